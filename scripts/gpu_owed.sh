@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # The GPU runs still owed by the open issues, one device command each (each fits the 600 s limit).
-#   bash scripts/gpu_owed.sh STAGE      STAGE: graph | rough | longrun | bench | foot_rl
+#   bash scripts/gpu_owed.sh STAGE      STAGE: graph | rough | rough_finish | longrun | bench | foot_rl
 # Expects `source /root/.hexwarp-gpu/env.sh` done by the caller; writes logs and JSON to $OUT.
 # Run `graph` first on a fresh machine: its tests compile the flat and rough scenes (~150 s cold),
 # and every later stage on the same warm machine reuses that kernel cache.
 set -uo pipefail
-stage=${1:?usage: gpu_owed.sh graph|rough|longrun|bench|foot_rl}
+stage=${1:?usage: gpu_owed.sh graph|rough|rough_finish|longrun|bench|foot_rl}
 out=${OUT:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD:${PYTHONPATH:-}
 noise="Module .* load|NewtonWarning|warnings.warn|pipe = newton"
@@ -25,17 +25,37 @@ case "$stage" in
         --num_envs 1024 4096 --steps 25 --repeats 3 --train_iterations 2 --env "sim.capture_env_step=$cap" \
         --out "$out/bench_capture_$cap.json"
     done ;;
-  rough)  # issue 4: the rough training run, then the success rate per terrain type and level
-    bash scripts/gpu_session.sh hexapod_rough 1500 400
-    quiet success.log 100 python -m hexwarp.experiments success-eval --methods cpg=hexapod_rough_cpg \
-      "cpg_rl=hexapod_rough:-1:-1" --robots_per_cell 32 --out "$out/fig7_rough" ;;
+  rough)  # issue 4, part 1: the rough training run (TRAIN_TIMEOUT_S, default 570; SIGTERM saves a checkpoint)
+    start=$(date +%s)
+    timeout --signal=TERM "${TRAIN_TIMEOUT_S:-570}" python train.py --task hexapod_rough --num_envs 4096 \
+      --max_iterations 1500 --headless > "$out/train_hexapod_rough.log" 2>&1
+    echo "train wall $(( $(date +%s) - start )) s" | tee -a "$out/train_hexapod_rough.log"
+    grep -v -E "$noise" "$out/train_hexapod_rough.log" | grep -E "Learning iteration|Steps per second|terrain_level|Traceback|Error" | tail -8
+    ls logs/hexapod_rough/*/ ;;
+  rough_finish)  # issue 4, part 2: resume to 1500 iterations, replay, success rate per terrain type and level
+    ckpt=$(python -c "import train; print(train.find_checkpoint('logs/hexapod_rough', '-1', -1))")
+    done_it=$(basename "$ckpt" | sed -E 's/model_([0-9]+).*/\1/'); left=$(( 1500 - done_it ))
+    echo "newest checkpoint $ckpt: $done_it iterations done, $left left"
+    if [ "$left" -gt 0 ]; then
+      start=$(date +%s)
+      timeout --signal=TERM 300 python train.py --task hexapod_rough --num_envs 4096 --max_iterations "$left" \
+        --headless --resume > "$out/train_hexapod_rough_resume.log" 2>&1
+      echo "resume wall $(( $(date +%s) - start )) s" | tee -a "$out/train_hexapod_rough_resume.log"
+      grep -v -E "$noise" "$out/train_hexapod_rough_resume.log" | grep -E "resumed|Learning iteration|Steps per second|Traceback|Error" | tail -6
+    fi
+    quiet play.log 120 python play.py --task hexapod_rough --num_envs 1024 --device cuda:0 --no_export
+    quiet success.log 150 python -m hexwarp.experiments success-eval --methods cpg=hexapod_rough_cpg \
+      "cpg_rl=hexapod_rough:-1:-1" --robots_per_cell 32 --out "$out/fig7_rough"
+    tar -czf "$out/hexapod_rough_runs.tar.gz" $(for r in logs/hexapod_rough/*/; do
+      echo "$r"params "$r"events.* "$r"play_summary.json; ls "$r"model_*.pt | sort -t_ -k2 -n | tail -1; done) 2>/dev/null
+    ls -la "$out" ;;
   longrun)  # issue 7 item 10: 10k steps, memory flat, no kernel compiled after warm-up
-    quiet longrun.log 200 python -m hexwarp.longrun --task hexapod_rough --num_envs 4096 --steps 10000 \
+    quiet longrun.log 320 python -m hexwarp.longrun --task hexapod_rough --num_envs 4096 --steps 10000 \
       --out "$out/longrun.json" ;;
   bench)  # issue 6 on the card its targets name (H100): the full table
     quiet bench.log 420 python -m hexwarp.bench --task hexapod_rough hexapod_flat --num_envs 4096 1024 16384 \
       --steps 25 --repeats 3 --train_iterations 2 --out "$out/bench.json" ;;
   foot_rl)  # issue 5 claim 1: the RL baseline on flat ground, beside the cpg_rl flat run
     bash scripts/gpu_session.sh hexapod_flat_foot_rl 1000 520 ;;
-  *) echo "unknown stage $stage (graph | rough | longrun | bench | foot_rl)"; exit 2 ;;
+  *) echo "unknown stage $stage (graph | rough | rough_finish | longrun | bench | foot_rl)"; exit 2 ;;
 esac
