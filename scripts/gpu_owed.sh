@@ -52,8 +52,8 @@ case "$stage" in
   longrun)  # issue 7 item 10: 10k steps, memory flat, no kernel compiled after warm-up
     quiet longrun.log 320 python -m hexwarp.longrun --task hexapod_rough --num_envs 4096 --steps 10000 \
       --out "$out/longrun.json" ;;
-  bench)  # issue 6 on the card its targets name (H100): the full table
-    quiet bench.log 420 python -m hexwarp.bench --task hexapod_rough hexapod_flat --num_envs 4096 1024 16384 \
+  bench)  # issue 6 on the card its targets name (H100): the full table (BENCH_ENVS narrows it)
+    quiet bench.log "${BENCH_TIMEOUT_S:-420}" python -m hexwarp.bench --task hexapod_rough hexapod_flat --num_envs ${BENCH_ENVS:-4096 1024 16384} \
       --steps 25 --repeats 3 --train_iterations 2 --out "$out/bench.json" ;;
   foot_rl)  # issue 5 claim 1: the RL baseline on flat ground, beside the cpg_rl flat run
     bash scripts/gpu_session.sh hexapod_flat_foot_rl 1000 520 ;;
