@@ -1,14 +1,18 @@
 #!/usr/bin/env bash
 # The GPU runs still owed by the open issues, one device command each (each fits the 600 s limit).
-#   bash scripts/gpu_owed.sh STAGE      STAGE: graph | rough | rough_finish | longrun | bench | foot_rl
+#   bash scripts/gpu_owed.sh STAGE      STAGE: graph | rough | rough_finish | longrun | bench | foot_rl | cache
 # Expects `source /root/.hexwarp-gpu/env.sh` done by the caller; writes logs and JSON to $OUT.
 # Run `graph` first on a fresh machine: its tests compile the flat and rough scenes (~150 s cold),
 # and every later stage on the same warm machine reuses that kernel cache.
 set -uo pipefail
-stage=${1:?usage: gpu_owed.sh graph|rough|rough_finish|longrun|bench|foot_rl}
+stage=${1:?usage: gpu_owed.sh graph|rough|rough_finish|longrun|bench|foot_rl|cache}
 out=${OUT:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD:${PYTHONPATH:-}
 noise="Module .* load|NewtonWarning|warnings.warn|pipe = newton"
+# a Warp kernel cache brought along (.gpu/cache, from the `cache` stage of an earlier machine) skips the cold compile
+if [ -f .gpu/cache/warp-cache.tar.xz ] && [ ! -d /root/.cache/warp ]; then
+  mkdir -p /root/.cache && xz -d -T0 < .gpu/cache/warp-cache.tar.xz | tar -x -C /root/.cache && echo "warp cache restored"
+fi
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee -a "$out/card.txt"
 
 quiet() {  # quiet LOG TIMEOUT CMD...: run, keep the log in $out, show its tail
@@ -57,5 +61,7 @@ case "$stage" in
       --steps 25 --repeats 3 --train_iterations 2 --out "$out/bench.json" ;;
   foot_rl)  # issue 5 claim 1: the RL baseline on flat ground, beside the cpg_rl flat run
     bash scripts/gpu_session.sh hexapod_flat_foot_rl 1000 520 ;;
-  *) echo "unknown stage $stage (graph | rough | rough_finish | longrun | bench | foot_rl)"; exit 2 ;;
+  cache)  # pack this machine's Warp kernel cache into $OUT (it comes back only under 16 MiB)
+    tar -C /root/.cache -cf - warp | xz -T0 -6 > "$out/warp-cache.tar.xz"; ls -la "$out/warp-cache.tar.xz" ;;
+  *) echo "unknown stage $stage (graph | rough | rough_finish | longrun | bench | foot_rl | cache)"; exit 2 ;;
 esac
