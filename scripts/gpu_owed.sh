@@ -35,7 +35,9 @@ case "$stage" in
       --max_iterations 1500 --headless > "$out/train_hexapod_rough.log" 2>&1
     echo "train wall $(( $(date +%s) - start )) s" | tee -a "$out/train_hexapod_rough.log"
     grep -v -E "$noise" "$out/train_hexapod_rough.log" | grep -E "Learning iteration|Steps per second|terrain_level|Traceback|Error" | tail -8
-    ls logs/hexapod_rough/*/ ;;
+    run=$(ls -d logs/hexapod_rough/*/ | tail -1); last=$(cd "$run" && ls model_*.pt | sort -t_ -k2 -n | tail -1)
+    tar -C "$run" -czf "$out/hexapod_rough_part1.tar.gz" params "$last" $(cd "$run" && ls events.*)
+    ls -la "$run" "$out" ;;
   rough_finish)  # issue 4, part 2: resume to 1500 iterations, replay, success rate per terrain type and level
     ckpt=$(python -c "import train; print(train.find_checkpoint('logs/hexapod_rough', '-1', -1))")
     done_it=$(basename "$ckpt" | sed -E 's/model_([0-9]+).*/\1/'); left=$(( 1500 - done_it ))
