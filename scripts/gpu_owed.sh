@@ -40,8 +40,8 @@ case "$stage" in
     ls -la "$run" "$out" ;;
   rough_finish)  # issue 4, part 2: resume to 1500 iterations, replay, success rate per terrain type and level
     ckpt=$(python -c "import train; print(train.find_checkpoint('logs/hexapod_rough', '-1', -1))")
-    done_it=$(basename "$ckpt" | sed -E 's/model_([0-9]+).*/\1/'); left=$(( 1500 - done_it ))
-    echo "newest checkpoint $ckpt: $done_it iterations done, $left left"
+    last_it=$(basename "$ckpt" | sed -E 's/model_([0-9]+).*/\1/'); left=$(( 1499 - last_it ))  # iterations 0..1499
+    echo "newest checkpoint $ckpt: iterations 0..$last_it done, $left left"
     if [ "$left" -gt 0 ]; then
       start=$(date +%s)
       timeout --signal=TERM 300 python train.py --task hexapod_rough --num_envs 4096 --max_iterations "$left" \
