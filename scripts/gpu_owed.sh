@@ -39,17 +39,18 @@ case "$stage" in
     tar -C "$run" -czf "$out/hexapod_rough_part1.tar.gz" params "$last" $(cd "$run" && ls events.*)
     ls -la "$run" "$out" ;;
   rough_finish)  # issue 4, part 2: resume to 1500 iterations, replay, success rate per terrain type and level
+    # RESUME_TIMEOUT_S=0 skips the resume, PLAY=0 the replay
     ckpt=$(python -c "import train; print(train.find_checkpoint('logs/hexapod_rough', '-1', -1))")
     last_it=$(basename "$ckpt" | sed -E 's/model_([0-9]+).*/\1/'); left=$(( 1499 - last_it ))  # iterations 0..1499
     echo "newest checkpoint $ckpt: iterations 0..$last_it done, $left left"
-    if [ "$left" -gt 0 ]; then
+    if [ "$left" -gt 0 ] && [ "${RESUME_TIMEOUT_S:-300}" -gt 0 ]; then
       start=$(date +%s)
-      timeout --signal=TERM 300 python train.py --task hexapod_rough --num_envs 4096 --max_iterations "$left" \
+      timeout --signal=TERM "${RESUME_TIMEOUT_S:-300}" python train.py --task hexapod_rough --num_envs 4096 --max_iterations "$left" \
         --headless --resume > "$out/train_hexapod_rough_resume.log" 2>&1
       echo "resume wall $(( $(date +%s) - start )) s" | tee -a "$out/train_hexapod_rough_resume.log"
       grep -v -E "$noise" "$out/train_hexapod_rough_resume.log" | grep -E "resumed|Learning iteration|Steps per second|Traceback|Error" | tail -6
     fi
-    quiet play.log 120 python play.py --task hexapod_rough --num_envs 1024 --device cuda:0 --no_export
+    [ "${PLAY:-1}" = 1 ] && quiet play.log 120 python play.py --task hexapod_rough --num_envs 1024 --device cuda:0 --no_export
     quiet success.log 150 python -m hexwarp.experiments success-eval --methods cpg=hexapod_rough_cpg \
       "cpg_rl=hexapod_rough:-1:-1" --robots_per_cell 32 --out "$out/fig7_rough"
     tar -czf "$out/hexapod_rough_runs.tar.gz" $(for r in logs/hexapod_rough/*/; do
