@@ -233,21 +233,53 @@ def cell_assignments(col_types: Sequence[str], num_levels: int, terrain_types: S
     return out
 
 
+def _reach(commands_cfg: Any, seconds: float) -> float:
+    """Farthest a robot can get from its spawn point in ``seconds`` at the top commanded speed."""
+    return max(abs(v) for v in (*commands_cfg.lin_vel_x, *commands_cfg.lin_vel_y)) * seconds
+
+
+def whole_episode_blocks(terrain_cfg: Any, commands_cfg: Any, seconds: float,
+                         terrain_types: Sequence[str]) -> dict[str, Any]:
+    """Terrain overrides that keep every robot on its own (type, level) block for a whole episode.
+
+    On the training map (8 m blocks) a robot commanded at ~1 m/s leaves its block after ~4 s of a
+    20 s episode and walks on the neighbours (other levels, other types), so a per-cell success
+    rate would mostly measure them. Here a block's side grows to twice the reach (plus spawn
+    scatter and margin), rounded up to whole wavelengths so the waves keep their shape and stay
+    zero on the block edges; slopes keep their face angle over a longer face. The columns shrink
+    to the fewest that give every evaluated type two of them (a hill and a pit for slopes), so the
+    map stays small. Returns {} when the blocks are already big enough.
+    """
+    from hexwarp.terrain import assign_column_types
+
+    needed = 2.0 * (_reach(commands_cfg, seconds) + SPAWN_SCATTER_M + MAP_MARGIN_M)
+    if needed <= min(terrain_cfg.block_size):
+        return {}
+    side = math.ceil(needed / terrain_cfg.wave_wavelength - 1e-9) * terrain_cfg.wave_wavelength
+    for num_cols in range(1, terrain_cfg.num_cols + 1):
+        types = assign_column_types(dataclasses.replace(terrain_cfg, num_cols=num_cols))
+        if all(types.count(t) >= 2 for t in terrain_types):
+            break
+    return {"terrain.block_size": (side, side), "terrain.num_cols": num_cols}
+
+
 def on_map_border(terrain_cfg: Any, commands_cfg: Any, seconds: float) -> float:
     """Flat border wide enough that no robot can walk off the heightfield within ``seconds``.
 
     Off the map there is no ground: a robot would fall forever, never touch the ground and so
     count as a success. Widening the flat border leaves every block unchanged.
     """
-    reach = max(abs(v) for v in (*commands_cfg.lin_vel_x, *commands_cfg.lin_vel_y)) * seconds
-    needed = reach + SPAWN_SCATTER_M + MAP_MARGIN_M - 0.5 * min(terrain_cfg.block_size)
+    needed = _reach(commands_cfg, seconds) + SPAWN_SCATTER_M + MAP_MARGIN_M - 0.5 * min(terrain_cfg.block_size)
     step = terrain_cfg.horizontal_scale
     return max(terrain_cfg.border_size, math.ceil(max(needed, 0.0) / step - 1e-9) * step)
 
 
 def _eval_task(task_name: str, num_envs: int, seed: int | None, seconds: float | None,
-               env_overrides: Mapping[str, Any] | None, keep_on_map: bool) -> tuple[Task, float]:
-    """The rough task with curriculum off, the episode length, and (optionally) a safe border."""
+               env_overrides: Mapping[str, Any] | None, keep_on_map: bool,
+               terrain_types: Sequence[str] = EVAL_TERRAIN_TYPES,
+               keep_on_block: bool = True) -> tuple[Task, float]:
+    """The rough task with curriculum off, the episode length, and (optionally) blocks that hold a
+    whole episode and a safe border."""
     from hexwarp.envs.config import with_overrides
     from hexwarp.tasks import resolve_task
 
@@ -259,6 +291,11 @@ def _eval_task(task_name: str, num_envs: int, seed: int | None, seconds: float |
     if task.env.terrain is None:
         raise ValueError(f"task {task_name} has flat ground; the success evaluation needs a terrain task")
     episode_s = task.env.sim.episode_length_s
+    user = env_overrides or {}
+    if keep_on_block and "terrain.block_size" not in user and "terrain.num_cols" not in user:
+        blocks = whole_episode_blocks(task.env.terrain, task.env.commands, episode_s, terrain_types)
+        if blocks:
+            task = dataclasses.replace(task, env=with_overrides(task.env, blocks))
     if keep_on_map and "terrain.border_size" not in (env_overrides or {}):
         border = on_map_border(task.env.terrain, task.env.commands, episode_s)
         if border > task.env.terrain.border_size:
@@ -316,6 +353,7 @@ def evaluate_success_episodes(
     env_overrides: Mapping[str, Any] | None = None,
     max_envs: int = 4096,
     keep_on_map: bool = True,
+    keep_on_block: bool = True,
 ) -> list[EpisodeOutcome]:
     """Walk ``robots_per_cell`` robots per (terrain type, level) for one episode each.
 
@@ -323,20 +361,23 @@ def evaluate_success_episodes(
     robot is placed on its block by writing the curriculum's levels/cols before a full reset.
     ``seconds`` shortens the episode (default: the task's 20 s). A trained task needs ``policy``
     or ``make_policy``; the plain CPG needs neither. More than ``max_envs`` robots run in
-    batches on one env. ``keep_on_map`` widens the flat border so nobody walks off the map.
+    batches on one env. ``keep_on_map`` widens the flat border so nobody walks off the map;
+    ``keep_on_block`` enlarges the blocks so nobody leaves their own (see :func:`whole_episode_blocks`;
+    an explicit ``terrain.block_size`` or ``terrain.num_cols`` override wins).
     """
     import torch
 
     from hexwarp.terrain import assign_column_types
 
     terrain_types = [_map_type(name) for name in terrain_types]
-    probe, _ = _eval_task(task, 1, seed, seconds, env_overrides, keep_on_map)
+    probe, _ = _eval_task(task, 1, seed, seconds, env_overrides, keep_on_map, terrain_types, keep_on_block)
     terrain_cfg = probe.env.terrain
     levels = list(range(terrain_cfg.num_levels)) if levels is None else [int(level) for level in levels]
     plan = cell_assignments(assign_column_types(terrain_cfg), terrain_cfg.num_levels, terrain_types, levels,
                             robots_per_cell)
     batch = min(len(plan), max_envs)
-    resolved, episode_s = _eval_task(task, batch, seed, seconds, env_overrides, keep_on_map)
+    resolved, episode_s = _eval_task(task, batch, seed, seconds, env_overrides, keep_on_map, terrain_types,
+                                     keep_on_block)
 
     from hexwarp.envs.hexapod_env import HexapodEnv
 
@@ -608,7 +649,8 @@ def run_success_eval(args: argparse.Namespace) -> None:
             outcomes += evaluate_success_episodes(
                 spec.task, spec.method, robots_per_cell=args.robots_per_cell, levels=args.levels,
                 terrain_types=args.terrain_types, seconds=args.seconds, make_policy=make_policy, device=device,
-                seed=args.seed + index, env_overrides=overrides, max_envs=args.max_envs)
+                seed=args.seed + index, env_overrides=overrides, max_envs=args.max_envs,
+                keep_on_block=not args.training_blocks)
         except (ValueError, KeyError) as error:
             raise EvalCliError(f"{spec.method}: {error}") from None
     records = [o.record() for o in outcomes]
@@ -693,6 +735,9 @@ def add_success_eval_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--confidence", type=float, default=0.95)
     parser.add_argument("--min_rate", type=float, default=0.8,
                         help="success rate that counts as 'keeps walking' in PREFIX_levels.csv (default 0.8)")
+    parser.add_argument("--training_blocks", action="store_true",
+                        help="walk on the training map's blocks (robots leave theirs within seconds) instead of "
+                             "blocks that hold a whole episode")
     parser.set_defaults(handler=run_success_eval)
 
 

@@ -27,6 +27,7 @@ from hexwarp.experiments.evaluate import (
     foot_heights,
     gait_metrics,
     on_map_border,
+    whole_episode_blocks,
     parse_method_spec,
     resolve_checkpoint,
     roll_pitch,
@@ -81,6 +82,21 @@ def test_border_keeps_a_full_episode_on_the_map() -> None:
     assert border >= 20.0 + 1.0 - 4.0
     assert math.isclose(border / cfg.horizontal_scale, round(border / cfg.horizontal_scale), abs_tol=1e-6)
     assert on_map_border(cfg, CommandCfg(), 0.5) == cfg.border_size  # never shrinks the map
+
+
+def test_whole_episode_blocks_hold_the_reach() -> None:
+    from hexwarp.envs.config import CommandCfg
+
+    cfg = TerrainCfg()  # 8 m blocks, 20 columns, three types
+    blocks = whole_episode_blocks(cfg, CommandCfg(), 20.0, EVAL_TERRAIN_TYPES)
+    side, _ = blocks["terrain.block_size"]
+    assert side >= 2.0 * (1.0 * 20.0 + 1.0 + 1.0)  # top command 1 m/s for 20 s, spawn scatter, margin
+    assert math.isclose(side / cfg.wave_wavelength, round(side / cfg.wave_wavelength))  # waves keep their shape
+    big = TerrainCfg(block_size=(side, side), num_cols=blocks["terrain.num_cols"])  # the overrides validate
+    assert Counter(assign_column_types(big)) == {"random_uniform": 2, "wave": 2, "slope": 2}
+    assert whole_episode_blocks(cfg, CommandCfg(), 1.0, EVAL_TERRAIN_TYPES) == {}  # 8 m already holds 1 s
+    only_waves = whole_episode_blocks(cfg, CommandCfg(), 20.0, ("wave",))
+    assert Counter(assign_column_types(TerrainCfg(block_size=(side, side), num_cols=only_waves["terrain.num_cols"])))["wave"] >= 2
 
 
 def test_parse_method_spec() -> None:
@@ -147,6 +163,18 @@ def test_success_fails_when_spawned_lying_on_the_ground() -> None:
     assert len(outcomes) == 3
     assert not any(o.success for o in outcomes)
     assert all(math.isclose(o.fall_time_s, 0.005) for o in outcomes)  # first policy step; later resets ignored
+
+
+def test_robots_stay_on_their_block_for_the_whole_episode() -> None:
+    """4 s at ~0.9 m/s: on 4 m training blocks robots walk off theirs; the enlarged blocks hold them."""
+    small = {"terrain.wave_wavelength": 4.0, "terrain.num_levels": 2, "terrain.border_size": 1.0}
+    kept = evaluate_success_episodes("hexapod_rough_cpg", "cpg", robots_per_cell=1, levels=[0], seconds=4.0,
+                                     env_overrides=small)
+    left = evaluate_success_episodes("hexapod_rough_cpg", "cpg", robots_per_cell=1, levels=[0], seconds=4.0,
+                                     env_overrides=TINY_TERRAIN, keep_on_block=False)
+    assert all(o.distance_m > 2.5 for o in kept + left)  # they walked farther than half a 4 m block
+    assert min(o.time_on_block for o in kept) == 1.0
+    assert np.mean([o.time_on_block for o in left]) < 0.9
 
 
 def test_trained_task_needs_a_policy() -> None:
