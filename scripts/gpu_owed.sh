@@ -54,7 +54,8 @@ case "$stage" in
     quiet success.log 150 python -m hexwarp.experiments success-eval --methods cpg=hexapod_rough_cpg \
       "cpg_rl=hexapod_rough:-1:-1" --robots_per_cell 32 --out "$out/fig7_rough"
     tar -czf "$out/hexapod_rough_runs.tar.gz" $(for r in logs/hexapod_rough/*/; do
-      echo "$r"params "$r"events.* "$r"play_summary.json; ls "$r"model_*.pt | sort -t_ -k2 -n | tail -1; done) 2>/dev/null
+      echo "$r"params "$r"events.* "$r"play_summary.json; echo "$r$(cd "$r" && ls model_*.pt | sort -t_ -k2 -n | tail -1)"
+      done) 2>/dev/null
     ls -la "$out" ;;
   longrun)  # issue 7 item 10: 10k steps, memory flat, no kernel compiled after warm-up
     quiet longrun.log 320 python -m hexwarp.longrun --task hexapod_rough --num_envs 4096 --steps 10000 \
