@@ -277,7 +277,7 @@ def on_map_border(terrain_cfg: Any, commands_cfg: Any, seconds: float) -> float:
 def _eval_task(task_name: str, num_envs: int, seed: int | None, seconds: float | None,
                env_overrides: Mapping[str, Any] | None, keep_on_map: bool,
                terrain_types: Sequence[str] = EVAL_TERRAIN_TYPES,
-               keep_on_block: bool = True) -> tuple[Task, float]:
+               keep_on_block: bool = False) -> tuple[Task, float]:
     """The rough task with curriculum off, the episode length, and (optionally) blocks that hold a
     whole episode and a safe border."""
     from hexwarp.envs.config import with_overrides
@@ -353,7 +353,7 @@ def evaluate_success_episodes(
     env_overrides: Mapping[str, Any] | None = None,
     max_envs: int = 4096,
     keep_on_map: bool = True,
-    keep_on_block: bool = True,
+    keep_on_block: bool = False,
 ) -> list[EpisodeOutcome]:
     """Walk ``robots_per_cell`` robots per (terrain type, level) for one episode each.
 
@@ -363,7 +363,9 @@ def evaluate_success_episodes(
     or ``make_policy``; the plain CPG needs neither. More than ``max_envs`` robots run in
     batches on one env. ``keep_on_map`` widens the flat border so nobody walks off the map;
     ``keep_on_block`` enlarges the blocks so nobody leaves their own (see :func:`whole_episode_blocks`;
-    an explicit ``terrain.block_size`` or ``terrain.num_cols`` override wins).
+    an explicit ``terrain.block_size`` or ``terrain.num_cols`` override wins). It is off by default:
+    on the resulting 480 m x 288 m heightfield some robots were thrown off the ground within 0.5 s
+    (MuJoCo-Warp contact artefact on that map, not seen on the 8 m-block map; docs/results.md, Fig. 7).
     """
     import torch
 
@@ -650,7 +652,7 @@ def run_success_eval(args: argparse.Namespace) -> None:
                 spec.task, spec.method, robots_per_cell=args.robots_per_cell, levels=args.levels,
                 terrain_types=args.terrain_types, seconds=args.seconds, make_policy=make_policy, device=device,
                 seed=args.seed + index, env_overrides=overrides, max_envs=args.max_envs,
-                keep_on_block=not args.training_blocks)
+                keep_on_block=args.whole_episode_blocks)
         except (ValueError, KeyError) as error:
             raise EvalCliError(f"{spec.method}: {error}") from None
     records = [o.record() for o in outcomes]
@@ -735,9 +737,9 @@ def add_success_eval_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--confidence", type=float, default=0.95)
     parser.add_argument("--min_rate", type=float, default=0.8,
                         help="success rate that counts as 'keeps walking' in PREFIX_levels.csv (default 0.8)")
-    parser.add_argument("--training_blocks", action="store_true",
-                        help="walk on the training map's blocks (robots leave theirs within seconds) instead of "
-                             "blocks that hold a whole episode")
+    parser.add_argument("--whole_episode_blocks", action="store_true",
+                        help="enlarge the blocks so a robot stays on its own for the whole episode (on the training "
+                             "map's 8 m blocks it leaves within ~4 s); experimental: see docs/results.md, Fig. 7")
     parser.set_defaults(handler=run_success_eval)
 
 

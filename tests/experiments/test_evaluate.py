@@ -169,9 +169,9 @@ def test_robots_stay_on_their_block_for_the_whole_episode() -> None:
     """4 s at ~0.9 m/s: on 4 m training blocks robots walk off theirs; the enlarged blocks hold them."""
     small = {"terrain.wave_wavelength": 4.0, "terrain.num_levels": 2, "terrain.border_size": 1.0}
     kept = evaluate_success_episodes("hexapod_rough_cpg", "cpg", robots_per_cell=1, levels=[0], seconds=4.0,
-                                     env_overrides=small)
+                                     env_overrides=small, keep_on_block=True)
     left = evaluate_success_episodes("hexapod_rough_cpg", "cpg", robots_per_cell=1, levels=[0], seconds=4.0,
-                                     env_overrides=TINY_TERRAIN, keep_on_block=False)
+                                     env_overrides=TINY_TERRAIN)
     assert all(o.distance_m > 2.5 for o in kept + left)  # they walked farther than half a 4 m block
     assert min(o.time_on_block for o in kept) == 1.0
     assert np.mean([o.time_on_block for o in left]) < 0.9
