@@ -420,6 +420,17 @@ def _map_type(name: str) -> str:
     raise ValueError(f"unknown terrain type {name!r}; use one of {tuple(TERRAIN_LABELS)}")
 
 
+def off_block_warnings(outcomes: Sequence[EpisodeOutcome], min_share: float = 0.9) -> list[str]:
+    """One line per (method, terrain type) whose robots spent on average less than ``min_share`` of
+    the episode on the block they are scored on: their cells then mostly measure the neighbours."""
+    shares: dict[tuple[str, str], list[float]] = {}
+    for o in outcomes:
+        shares.setdefault((o.method, o.terrain_type), []).append(o.time_on_block)
+    return [f"{method} on {terrain}: robots were on the block they are scored on {np.mean(v):.0%} of the "
+            f"episode; the per-level rates mix in neighbouring blocks (see --whole_episode_blocks)"
+            for (method, terrain), v in sorted(shares.items()) if np.mean(v) < min_share]
+
+
 def write_episodes_csv(path: str | Path, outcomes: Sequence[EpisodeOutcome]) -> Path:
     """Per-episode details (block column, fall time, time on the block, distance) next to the records."""
     return write_csv(path, EPISODE_COLUMNS, ((o.method, o.terrain_type, o.level, o.col, int(o.success),
@@ -664,11 +675,14 @@ def run_success_eval(args: argparse.Namespace) -> None:
     seconds = args.seconds if args.seconds is not None else "task default (20)"
     note = (f"{args.robots_per_cell} robots per cell per entry; episode {seconds} s; "
             f"{args.confidence:.0%} Wilson intervals; device: {_device_name(device)}")
+    note += f"; on own block {np.mean([o.time_on_block for o in outcomes]):.0%} of the time"
     if args.note:
         note += f"; {args.note}"
     png, table_path, summary_path = save_success_outputs(
         prefix, table, note, args.min_rate,
         title="Success rate by terrain difficulty (no base-ground contact in the episode)")
+    for line in off_block_warnings(outcomes):
+        print(f"warning: {line}")
     print(f"wrote {png}, {table_path}, {summary_path} and {records_path} ({len(records)} episodes, {len(table)} cells)")
 
 

@@ -26,6 +26,8 @@ from hexwarp.experiments.evaluate import (
     evaluate_success_episodes,
     foot_heights,
     gait_metrics,
+    EpisodeOutcome,
+    off_block_warnings,
     on_map_border,
     whole_episode_blocks,
     parse_method_spec,
@@ -97,6 +99,17 @@ def test_whole_episode_blocks_hold_the_reach() -> None:
     assert whole_episode_blocks(cfg, CommandCfg(), 1.0, EVAL_TERRAIN_TYPES) == {}  # 8 m already holds 1 s
     only_waves = whole_episode_blocks(cfg, CommandCfg(), 20.0, ("wave",))
     assert Counter(assign_column_types(TerrainCfg(block_size=(side, side), num_cols=only_waves["terrain.num_cols"])))["wave"] >= 2
+
+
+def test_off_block_warnings_name_the_cells_that_mix_in_neighbours() -> None:
+    def outcome(method: str, terrain: str, share: float) -> EpisodeOutcome:
+        return EpisodeOutcome(method, terrain, 0, 0, True, math.nan, share, 1.0)
+
+    outcomes = [outcome("cpg", "waves", 0.2), outcome("cpg", "waves", 0.3), outcome("cpg", "slopes", 1.0),
+                outcome("cpg_rl", "waves", 0.95), outcome("cpg_rl", "waves", 0.9)]
+    lines = off_block_warnings(outcomes)
+    assert len(lines) == 1 and lines[0].startswith("cpg on waves") and "25%" in lines[0]
+    assert off_block_warnings(outcomes, min_share=0.1) == []
 
 
 def test_parse_method_spec() -> None:
