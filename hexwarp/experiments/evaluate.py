@@ -50,8 +50,11 @@ SPAWN_SCATTER_M = 1.0
 """HexapodEnv._reset scatters the spawn point up to this far (per axis) around the block centre."""
 MAP_MARGIN_M = 1.0
 """Extra flat border beyond the farthest reachable point: about the robot's half length."""
+THROWN_HEIGHT_M = 0.6
+"""A base this high above the terrain under it was thrown, not walking (it stands ~0.2 m high and
+spawns ~0.33 m high): such an episode is a simulator artefact and is left out of the success rates."""
 EPISODE_COLUMNS = ("method", "terrain_type", "level", "col", "success", "fall_time_s", "time_on_block",
-                   "distance_m")
+                   "distance_m", "max_height_m")
 GAIT_COLUMNS = ("method", "metric", "leg", "value")
 
 
@@ -206,6 +209,12 @@ class EpisodeOutcome:
     fall_time_s: float  # time of the terminating contact; nan on success
     time_on_block: float  # fraction of the episode the base stayed above its assigned block
     distance_m: float  # horizontal distance from the spawn point at the end (or at the fall)
+    max_height_m: float  # highest base height above the terrain under it during the episode
+
+    @property
+    def thrown(self) -> bool:
+        """The base rose far above the ground: a contact artefact, neither a success nor a fall."""
+        return self.max_height_m > THROWN_HEIGHT_M
 
     def record(self) -> SuccessRecord:
         return SuccessRecord(self.method, self.terrain_type, self.level, self.success)
@@ -317,6 +326,7 @@ def _run_single_episode(env: HexapodEnv, policy: Policy | None) -> dict[str, tor
     fall_step = torch.full((n,), -1, dtype=torch.long, device=dev)
     on_block = torch.zeros(n, device=dev)
     recorded = torch.zeros(n, device=dev)
+    max_height = torch.full((n,), -math.inf, device=dev)
     obs = env._observations()  # env.obs predates the reset that placed the robots
     for step in range(env.max_episode_length):
         obs, _, dones, extras = env.step(_actions(env, policy, obs))
@@ -327,6 +337,8 @@ def _run_single_episode(env: HexapodEnv, policy: Policy | None) -> dict[str, tor
         last_xy = torch.where(counted[:, None], xy, last_xy)
         inside = ((xy - centre).abs() <= half_block).all(dim=1)
         on_block += (counted & inside).float()
+        height = env.v.joint_q[:, 2] - env.sampler.sample(xy)
+        max_height = torch.where(counted, torch.maximum(max_height, height), max_height)
         recorded += counted.float()
         newly_failed = live & dones & ~extras["time_outs"]
         failed |= newly_failed
@@ -335,7 +347,7 @@ def _run_single_episode(env: HexapodEnv, policy: Policy | None) -> dict[str, tor
     if not bool(ended.all()):
         raise RuntimeError("some envs did not reach the end of their episode: episode length bookkeeping is off")
     return {"success": ~failed, "fall_step": fall_step, "on_block": on_block / recorded.clamp(min=1.0),
-            "distance": torch.linalg.vector_norm(last_xy - spawn, dim=1)}
+            "distance": torch.linalg.vector_norm(last_xy - spawn, dim=1), "max_height": max_height}
 
 
 def evaluate_success_episodes(
@@ -401,13 +413,14 @@ def evaluate_success_episodes(
                 fall_time = math.nan if success else float(result["fall_step"][i]) * env.policy_dt
                 outcomes.append(EpisodeOutcome(method, TERRAIN_LABELS[cell.terrain_type], cell.level, cell.col,
                                                success, fall_time, float(result["on_block"][i]),
-                                               float(result["distance"][i])))
+                                               float(result["distance"][i]), float(result["max_height"][i])))
     return outcomes
 
 
 def evaluate_success(task: str, method: str, **kwargs: Any) -> list[SuccessRecord]:
-    """Success records of :func:`evaluate_success_episodes` (same arguments), for ``stats``."""
-    return [outcome.record() for outcome in evaluate_success_episodes(task, method, **kwargs)]
+    """Success records of :func:`evaluate_success_episodes` (same arguments), for ``stats``; thrown
+    episodes (see ``EpisodeOutcome.thrown``) are left out."""
+    return [outcome.record() for outcome in evaluate_success_episodes(task, method, **kwargs) if not outcome.thrown]
 
 
 def _map_type(name: str) -> str:
@@ -434,7 +447,8 @@ def off_block_warnings(outcomes: Sequence[EpisodeOutcome], min_share: float = 0.
 def write_episodes_csv(path: str | Path, outcomes: Sequence[EpisodeOutcome]) -> Path:
     """Per-episode details (block column, fall time, time on the block, distance) next to the records."""
     return write_csv(path, EPISODE_COLUMNS, ((o.method, o.terrain_type, o.level, o.col, int(o.success),
-                                              repr(o.fall_time_s), repr(o.time_on_block), repr(o.distance_m))
+                                              repr(o.fall_time_s), repr(o.time_on_block), repr(o.distance_m),
+                                              repr(o.max_height_m))
                                              for o in outcomes))
 
 
@@ -666,7 +680,7 @@ def run_success_eval(args: argparse.Namespace) -> None:
                 keep_on_block=args.whole_episode_blocks)
         except (ValueError, KeyError) as error:
             raise EvalCliError(f"{spec.method}: {error}") from None
-    records = [o.record() for o in outcomes]
+    records = [o.record() for o in outcomes if not o.thrown]
     prefix = Path(args.out)
     records_path = prefix.with_name(prefix.name + "_records.csv")
     write_success_records_csv(records_path, records)
@@ -675,7 +689,8 @@ def run_success_eval(args: argparse.Namespace) -> None:
     seconds = args.seconds if args.seconds is not None else "task default (20)"
     note = (f"{args.robots_per_cell} robots per cell per entry; episode {seconds} s; "
             f"{args.confidence:.0%} Wilson intervals; device: {_device_name(device)}")
-    note += f"; on own block {np.mean([o.time_on_block for o in outcomes]):.0%} of the time"
+    note += (f"; on own block {np.mean([o.time_on_block for o in outcomes]):.0%} of the time; "
+             f"{sum(o.thrown for o in outcomes)} thrown episodes left out")
     if args.note:
         note += f"; {args.note}"
     png, table_path, summary_path = save_success_outputs(
@@ -683,6 +698,12 @@ def run_success_eval(args: argparse.Namespace) -> None:
         title="Success rate by terrain difficulty (no base-ground contact in the episode)")
     for line in off_block_warnings(outcomes):
         print(f"warning: {line}")
+    thrown = [o for o in outcomes if o.thrown]
+    if thrown:
+        cells = sorted({(o.method, o.terrain_type, o.level) for o in thrown})
+        print(f"warning: {len(thrown)} of {len(outcomes)} episodes left out of the rates: the base rose more than "
+              f"{THROWN_HEIGHT_M} m above the terrain (a contact artefact; max_height_m in the episodes CSV), "
+              f"in cells {cells}")
     print(f"wrote {png}, {table_path}, {summary_path} and {records_path} ({len(records)} episodes, {len(table)} cells)")
 
 

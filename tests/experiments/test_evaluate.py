@@ -103,13 +103,19 @@ def test_whole_episode_blocks_hold_the_reach() -> None:
 
 def test_off_block_warnings_name_the_cells_that_mix_in_neighbours() -> None:
     def outcome(method: str, terrain: str, share: float) -> EpisodeOutcome:
-        return EpisodeOutcome(method, terrain, 0, 0, True, math.nan, share, 1.0)
+        return EpisodeOutcome(method, terrain, 0, 0, True, math.nan, share, 1.0, 0.3)
 
     outcomes = [outcome("cpg", "waves", 0.2), outcome("cpg", "waves", 0.3), outcome("cpg", "slopes", 1.0),
                 outcome("cpg_rl", "waves", 0.95), outcome("cpg_rl", "waves", 0.9)]
     lines = off_block_warnings(outcomes)
     assert len(lines) == 1 and lines[0].startswith("cpg on waves") and "25%" in lines[0]
     assert off_block_warnings(outcomes, min_share=0.1) == []
+
+
+def test_a_thrown_base_is_an_artefact_not_a_success() -> None:
+    walking = EpisodeOutcome("cpg", "waves", 9, 2, True, math.nan, 1.0, 20.0, 0.33)
+    thrown = EpisodeOutcome("cpg", "waves", 9, 3, True, math.nan, 0.3, 412.0, 1.7)
+    assert not walking.thrown and thrown.thrown
 
 
 def test_parse_method_spec() -> None:
@@ -158,6 +164,7 @@ def test_success_eval_cells_and_counts() -> None:
     assert all(TERRAIN_LABELS[col_types[o.col]] == o.terrain_type for o in cpg)
     for o in cpg:
         assert 0.0 <= o.time_on_block <= 1.0 and o.distance_m >= 0.0
+        assert 0.1 < o.max_height_m < 0.6 and not o.thrown  # standing ~0.2 m, spawned ~0.33 m above the ground
         assert math.isnan(o.fall_time_s) == o.success
     # level 0 is flat for waves and slopes: the plain CPG walks half a second without touching down
     assert all(o.success for o in cpg if o.level == 0 and o.terrain_type != "random_uniform")
