@@ -305,7 +305,7 @@ def _eval_task(task_name: str, num_envs: int, seed: int | None, seconds: float |
         blocks = whole_episode_blocks(task.env.terrain, task.env.commands, episode_s, terrain_types)
         if blocks:
             task = dataclasses.replace(task, env=with_overrides(task.env, blocks))
-    if keep_on_map and "terrain.border_size" not in (env_overrides or {}):
+    if keep_on_map and "terrain.border_size" not in user:
         border = on_map_border(task.env.terrain, task.env.commands, episode_s)
         if border > task.env.terrain.border_size:
             task = dataclasses.replace(task, env=with_overrides(task.env, {"terrain.border_size": border}))
@@ -680,6 +680,7 @@ def run_success_eval(args: argparse.Namespace) -> None:
                 keep_on_block=args.whole_episode_blocks)
         except (ValueError, KeyError) as error:
             raise EvalCliError(f"{spec.method}: {error}") from None
+    thrown = [o for o in outcomes if o.thrown]
     records = [o.record() for o in outcomes if not o.thrown]
     prefix = Path(args.out)
     records_path = prefix.with_name(prefix.name + "_records.csv")
@@ -690,7 +691,7 @@ def run_success_eval(args: argparse.Namespace) -> None:
     note = (f"{args.robots_per_cell} robots per cell per entry; episode {seconds} s; "
             f"{args.confidence:.0%} Wilson intervals; device: {_device_name(device)}")
     note += (f"; on own block {np.mean([o.time_on_block for o in outcomes]):.0%} of the time; "
-             f"{sum(o.thrown for o in outcomes)} thrown episodes left out")
+             f"{len(thrown)} thrown episodes left out")
     if args.note:
         note += f"; {args.note}"
     png, table_path, summary_path = save_success_outputs(
@@ -698,7 +699,6 @@ def run_success_eval(args: argparse.Namespace) -> None:
         title="Success rate by terrain difficulty (no base-ground contact in the episode)")
     for line in off_block_warnings(outcomes):
         print(f"warning: {line}")
-    thrown = [o for o in outcomes if o.thrown]
     if thrown:
         cells = sorted({(o.method, o.terrain_type, o.level) for o in thrown})
         print(f"warning: {len(thrown)} of {len(outcomes)} episodes left out of the rates: the base rose more than "

@@ -18,11 +18,12 @@ import torch
 from hexwarp.envs.hexapod_env import HexapodEnv
 from hexwarp.tasks import resolve_task
 
+from .test_graph_equivalence import SMALL_TERRAIN
+
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="the whole-step graph is CUDA only")
 
 NUM_STEPS = 30
 SEED = 11
-SMALL_TERRAIN = {"terrain.num_levels": 2, "terrain.num_cols": 2, "terrain.border_size": 1.0}
 CASES = {
     "flat": ("hexapod_flat", 64, {"sim.episode_length_s": 0.05}),
     "rough": ("hexapod_rough", 32, {"sim.episode_length_s": 0.05, **SMALL_TERRAIN}),
