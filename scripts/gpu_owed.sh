@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # The GPU runs still owed by the open issues, one device command each (each fits the 600 s limit).
-#   bash scripts/gpu_owed.sh STAGE      STAGE: graph | rough | rough_finish | longrun | bench | foot_rl | cache
+#   bash scripts/gpu_owed.sh STAGE      STAGE: graph | rough | rough_finish | batch | longrun | bench | foot_rl | cache
 # Expects `source /root/.hexwarp-gpu/env.sh` done by the caller; writes logs and JSON to $OUT.
 # Run `graph` first on a fresh machine: its tests compile the flat and rough scenes (~150 s cold),
 # and every later stage on the same warm machine reuses that kernel cache.
 set -uo pipefail
-stage=${1:?usage: gpu_owed.sh graph|rough|rough_finish|longrun|bench|foot_rl|cache}
+stage=${1:?usage: gpu_owed.sh graph|rough|rough_finish|batch|longrun|bench|foot_rl|cache}
 out=${OUT:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD:${PYTHONPATH:-}
 noise="Module .* load|NewtonWarning|warnings.warn|pipe = newton"
@@ -57,6 +57,34 @@ case "$stage" in
       echo "$r"params "$r"events.* "$r"play_summary.json; echo "$r$(cd "$r" && ls model_*.pt | sort -t_ -k2 -n | tail -1)"
       done) 2>/dev/null
     ls -la "$out" ;;
+  batch)  # trainings side by side on one GPU, each to its iteration count or BATCH_TIMEOUT_S (SIGTERM saves a checkpoint)
+    # JOBS="TASK_DIR:ITERATIONS ...", TASK_DIR = LOG_ROOT/TASK (e.g. logs/h100_s1/hexapod_flat:1000); a task dir
+    # that already holds a checkpoint is resumed up to ITERATIONS in all; new runs get --seed SEED --run_name seedSEED
+    pids=()
+    for job in ${JOBS:?JOBS=\"LOG_ROOT/TASK:ITERATIONS ...\"}; do
+      dir=${job%%:*}; total=${job##*:}; task=$(basename "$dir"); root=$(dirname "$dir")
+      args=(--max_iterations "$total" --seed "${SEED:-1}" --run_name "seed${SEED:-1}")
+      if ckpt=$(python -c "import train; print(train.find_checkpoint('$dir', '-1', -1))" 2>/dev/null); then
+        last_it=$(basename "$ckpt" | sed -E 's/model_([0-9]+).*/\1/'); left=$(( total - 1 - last_it ))
+        echo "$dir: resuming $ckpt, $left of $total iterations left"; [ "$left" -gt 0 ] || continue
+        args=(--max_iterations "$left" --resume --run_name "$(basename "$(dirname "$ckpt")" | sed -E 's/^[0-9_-]+_?//')")
+      fi
+      ( start=$(date +%s)
+        timeout --signal=TERM "${BATCH_TIMEOUT_S:-540}" python train.py --task "$task" --num_envs "${NUM_ENVS:-4096}" \
+          --log_root "$root" --headless "${args[@]}" > "$out/train_${task}.log" 2>&1
+        echo "rc=$? wall $(( $(date +%s) - start )) s" >> "$out/train_${task}.log" ) &
+      pids+=($!)
+    done
+    wait "${pids[@]}"
+    for job in $JOBS; do
+      dir=${job%%:*}; task=$(basename "$dir"); log="$out/train_${task}.log"
+      echo "== $task"; grep -v -E "$noise" "$log" | grep -E "resumed|Learning iteration|Steps per second|terrain_level|Traceback|Error|^rc=" | tail -5
+      newest=$(python -c "import train; print(train.find_checkpoint('$dir', '-1', -1))" 2>/dev/null)
+      # every folder's params + events, and the newest checkpoint only (a file must stay under 16 MiB to come back)
+      tar -czf "$out/runs_${task}.tar.gz" $newest $(for r in "$dir"/*/; do
+        echo "$r"params; (cd "$r" && ls events.* 2>/dev/null) | sed "s|^|$r|"; done) 2>/dev/null
+    done
+    ls -la "$out" ;;
   longrun)  # issue 7 item 10: 10k steps, memory flat, no kernel compiled after warm-up
     quiet longrun.log 320 python -m hexwarp.longrun --task hexapod_rough --num_envs 4096 --steps 10000 \
       --out "$out/longrun.json" ;;
@@ -67,5 +95,5 @@ case "$stage" in
     bash scripts/gpu_session.sh hexapod_flat_foot_rl 1000 520 ;;
   cache)  # pack this machine's Warp kernel cache into $OUT (it comes back only under 16 MiB)
     tar -C /root/.cache -cf - warp | xz -T0 -6 > "$out/warp-cache.tar.xz"; ls -la "$out/warp-cache.tar.xz" ;;
-  *) echo "unknown stage $stage (graph | rough | rough_finish | longrun | bench | foot_rl | cache)"; exit 2 ;;
+  *) echo "unknown stage $stage (graph | rough | rough_finish | batch | longrun | bench | foot_rl | cache)"; exit 2 ;;
 esac
