@@ -82,8 +82,10 @@ def run_curves(args: argparse.Namespace) -> None:
                 series[method] = aggregate_runs(run_dirs, args.tags, ddof=args.ddof)
         except MissingTagError as error:
             raise CliError(f"{method}: {error}") from None
+        except ValueError as error:  # e.g. two runs resumed from one folder
+            raise CliError(f"{method}: {error}") from None
         for warning in dropped:  # name the method, which the library warning cannot know
-            print(f"note: {method} ({len(run_dirs)} runs): {warning.message}", file=sys.stderr)
+            print(f"note: {method} ({len(run_dirs)} run folders): {warning.message}", file=sys.stderr)
     prefix = Path(args.out)
     csv_path = prefix.with_name(prefix.name + ".csv")
     write_curves_csv(csv_path, series)

@@ -2,6 +2,9 @@
 
 A run folder is ``logs/<task>/<date_run>/`` and holds one or more
 ``events.out.tfevents.*`` files (more than one when a run was resumed in place).
+``train.py --resume``, like legged_gym, logs the resumed run in a new folder of the same
+task and records the checkpoint in ``params/train.json``; such folders are joined to the
+run they continue (:func:`chain_resumed_runs`), so one training counts as one seed.
 rsl_rl uses the learning iteration as the TensorBoard step, so "step" and
 "iteration" are the same thing here.
 
@@ -12,6 +15,7 @@ Seeds of one method are aggregated on the iterations that *every* seed logged
 from __future__ import annotations
 
 import csv
+import json
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -221,9 +225,69 @@ def read_curves_csv(path: str | Path) -> dict[str, dict[str, AggregatedCurve]]:
     return series
 
 
+def resumed_from_run(run_dir: str | Path) -> Path | None:
+    """The run folder whose checkpoint ``run_dir`` was resumed from (train.py's params/train.json), if any."""
+    params = Path(run_dir) / "params" / "train.json"
+    if not params.is_file():
+        return None
+    checkpoint = json.loads(params.read_text()).get("resumed_from")
+    return Path(checkpoint).parent if checkpoint else None
+
+
+def chain_resumed_runs(run_dirs: Sequence[str | Path]) -> list[list[Path]]:
+    """Group run folders into trainings: each chain is a run and the folders resumed from it, oldest first.
+
+    A folder continues another when its recorded checkpoint lies in a folder of the same name in
+    the same task folder, and that folder is among ``run_dirs`` (a resumed run whose start is not
+    given stays a run of its own, starting at its checkpoint's iteration). Two runs resumed from
+    one folder are refused: which of them continues the training is not knowable from the logs.
+    """
+    dirs = [Path(d) for d in run_dirs]
+    by_location = {(d.parent.resolve(), d.name): d for d in dirs}
+    parent_of: dict[Path, Path] = {}
+    for run in dirs:
+        source = resumed_from_run(run)
+        if source is None:
+            continue
+        parent = by_location.get((run.parent.resolve(), source.name))
+        if parent is not None and parent != run:
+            parent_of[run] = parent
+    children: dict[Path, list[Path]] = {}
+    for child, parent in parent_of.items():
+        children.setdefault(parent, []).append(child)
+    for parent, kids in children.items():
+        if len(kids) > 1:
+            raise ValueError(f"{len(kids)} runs were resumed from {parent}: {', '.join(map(str, sorted(kids)))}; "
+                             f"select one continuation with the glob")
+    chains = []
+    for root in (d for d in dirs if d not in parent_of):
+        chain = [root]
+        while chain[-1] in children:
+            chain.append(children[chain[-1]][0])
+        chains.append(chain)
+    return chains
+
+
+def splice(older: Scalars, newer: Scalars) -> Scalars:
+    """``older`` up to where ``newer`` starts, then ``newer`` (a resumed run re-logs its first iteration)."""
+    if newer[0].size == 0:
+        return older
+    keep = older[0] < newer[0][0]
+    return np.concatenate([older[0][keep], newer[0]]), np.concatenate([older[1][keep], newer[1]])
+
+
+def load_chain_scalars(chain: Sequence[str | Path], tags: Sequence[str] = DEFAULT_TAGS) -> dict[str, Scalars]:
+    """The scalars of one training logged over several folders (see :func:`chain_resumed_runs`)."""
+    joined = load_scalars(chain[0], tags)
+    for folder in chain[1:]:
+        later = load_scalars(folder, tags)
+        joined = {tag: splice(joined[tag], later[tag]) for tag in tags}
+    return joined
+
+
 def aggregate_runs(
     run_dirs: Sequence[str | Path], tags: Sequence[str] = DEFAULT_TAGS, *, ddof: int = 0
 ) -> dict[str, AggregatedCurve]:
-    """Load every run of one method and aggregate each tag over them."""
-    runs = [load_scalars(run_dir, tags) for run_dir in run_dirs]
+    """Load every run of one method (resumed folders joined to their run) and aggregate each tag."""
+    runs = [load_chain_scalars(chain, tags) for chain in chain_resumed_runs(run_dirs)]
     return {tag: aggregate(runs, tag, ddof=ddof) for tag in tags}

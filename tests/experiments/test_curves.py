@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import warnings
 from pathlib import Path
 
@@ -18,6 +19,8 @@ from hexwarp.experiments.curves import (
     AggregatedCurve,
     MissingTagError,
     aggregate,
+    aggregate_runs,
+    chain_resumed_runs,
     episode_tag,
     load_scalars,
     read_curves_csv,
@@ -142,6 +145,49 @@ def test_resumed_run_keeps_latest_value_per_step(tmp_path: Path) -> None:
     np.testing.assert_array_equal(values, [1, 1, 1, 2, 2, 2, 2, 2])
 
 
+def write_run(folder: Path, values: dict[int, float], resumed_from: str | None = None) -> Path:
+    """A run folder as train.py leaves it: events plus params/train.json naming the checkpoint resumed."""
+    writer = SummaryWriter(log_dir=str(folder))
+    for it, value in values.items():
+        writer.add_scalar(TAG_MEAN_REWARD, value, it)
+    writer.close()
+    (folder / "params").mkdir(parents=True, exist_ok=True)
+    (folder / "params" / "train.json").write_text(json.dumps({"resumed_from": resumed_from}))
+    return folder
+
+
+def test_run_resumed_into_a_new_folder_counts_as_one_run(tmp_path: Path) -> None:
+    task = tmp_path / "logs" / "hexapod_rough"
+    first = write_run(task / "2026-01-01_10-00-00_seed1", {it: 1.0 for it in range(6)})
+    # train.py ran from another working directory: only the folder name of the checkpoint must match
+    second = write_run(task / "2026-01-01_11-00-00_seed1", {it: 2.0 for it in range(5, 9)},
+                       resumed_from="/elsewhere/logs/hexapod_rough/2026-01-01_10-00-00_seed1/model_5_interrupted.pt")
+    third = write_run(task / "2026-01-01_12-00-00_seed1", {it: 3.0 for it in range(8, 10)},
+                      resumed_from="logs/hexapod_rough/2026-01-01_11-00-00_seed1/model_8.pt")
+    other_seed = write_run(task / "2026-01-01_10-00-00_seed2", {it: 5.0 for it in range(10)})
+    assert chain_resumed_runs([third, other_seed, first, second]) == [[other_seed], [first, second, third]]
+    curve = aggregate_runs([first, second, third, other_seed], [TAG_MEAN_REWARD])[TAG_MEAN_REWARD]
+    assert curve.n == 2
+    np.testing.assert_array_equal(curve.iterations, np.arange(10))
+    joined = np.array([1.0] * 5 + [2.0] * 3 + [3.0] * 2)  # the re-logged first iteration of each resume wins
+    np.testing.assert_allclose(curve.mean, (joined + 5.0) / 2)
+
+
+def test_resumed_run_without_its_start_stays_a_run(tmp_path: Path) -> None:
+    task = tmp_path / "hexapod_flat"
+    resumed = write_run(task / "b", {5: 1.0, 6: 1.0}, resumed_from="logs/hexapod_flat/a/model_5.pt")
+    same_name_elsewhere = write_run(tmp_path / "hexapod_rough" / "a", {0: 0.0})
+    assert chain_resumed_runs([resumed, same_name_elsewhere]) == [[resumed], [same_name_elsewhere]]
+
+
+def test_two_resumes_of_one_run_are_refused(tmp_path: Path) -> None:
+    task = tmp_path / "hexapod_flat"
+    start = write_run(task / "a", {0: 0.0})
+    runs = [start] + [write_run(task / name, {1: 1.0}, resumed_from="logs/hexapod_flat/a/model_0.pt") for name in "bc"]
+    with pytest.raises(ValueError, match="2 runs were resumed from"):
+        chain_resumed_runs(runs)
+
+
 def test_new_style_scalars_are_read(tmp_path: Path) -> None:
     writer = SummaryWriter(log_dir=str(tmp_path))
     for it in range(4):
@@ -207,7 +253,7 @@ def test_cli_curves_end_to_end(log_root: Path, tmp_path: Path, capsys: pytest.Ca
     assert series["cpg_rl"][TAG_MEAN_REWARD].iterations[0] == 1
     captured = capsys.readouterr()
     assert "cpg_rl=3" in captured.out and "CPU test" in captured.out
-    assert "note: cpg_rl (3 runs)" in captured.err and "foot_rl" not in captured.err
+    assert "note: cpg_rl (3 run folders)" in captured.err and "foot_rl" not in captured.err
 
 
 def test_cli_curves_custom_tags(log_root: Path, tmp_path: Path) -> None:
