@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # The GPU runs still owed by the open issues, one device command each (each fits the 600 s limit).
-#   bash scripts/gpu_owed.sh STAGE      STAGE: graph | rough | rough_finish | batch | longrun | bench | foot_rl | cache
+#   bash scripts/gpu_owed.sh STAGE      STAGE: graph | rough | rough_finish | batch | stress | longrun | bench | foot_rl | cache
 # Expects `source /root/.hexwarp-gpu/env.sh` done by the caller; writes logs and JSON to $OUT.
 # Run `graph` first on a fresh machine: its tests compile the flat and rough scenes (~150 s cold),
 # and every later stage on the same warm machine reuses that kernel cache.
 set -uo pipefail
-stage=${1:?usage: gpu_owed.sh graph|rough|rough_finish|batch|longrun|bench|foot_rl|cache}
+stage=${1:?usage: gpu_owed.sh graph|rough|rough_finish|batch|stress|longrun|bench|foot_rl|cache}
 out=${OUT:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1 PYTHONPATH=$PWD:${PYTHONPATH:-}
 noise="Module .* load|NewtonWarning|warnings.warn|pipe = newton"
@@ -85,6 +85,19 @@ case "$stage" in
         echo "$r"params; (cd "$r" && ls events.* 2>/dev/null) | sed "s|^|$r|"; done) 2>/dev/null
     done
     ls -la "$out" ;;
+  stress)  # issues 4/5: the hardest level alone on whole-episode blocks, at the training range (x1) and beyond it
+    # STRESS_SCALES multiplies wave amplitude (0.45 m), slope angle (15 deg) and random height (0.03 m);
+    # STRESS_METHODS defaults to the plain CPG and the newest hexapod_rough checkpoint
+    mkdir -p "$out/stress"
+    for k in ${STRESS_SCALES:-1 1.5 2 2.5}; do
+      read -r amp slope rnd <<< "$(python -c "k=$k; print(0.45*k, 15*k, 0.03*k)")"
+      quiet "stress/x$k.log" "${STRESS_TIMEOUT_S:-150}" python -m hexwarp.experiments success-eval \
+        --methods ${STRESS_METHODS:-cpg=hexapod_rough_cpg cpg_rl=hexapod_rough:-1:-1} --robots_per_cell "${STRESS_ROBOTS:-32}" \
+        --whole_episode_blocks --env terrain.num_levels=2 --levels 1 --env "terrain.wave_amplitude_max=$amp" \
+        --env "terrain.slope_angle_max_deg=$slope" --env "terrain.random_height_range=[-$rnd,$rnd]" \
+        --note "hardest level alone x$k: waves $amp m, slopes $slope deg, random +-$rnd m" --out "$out/stress/x$k"
+    done
+    tar -C "$out" -czf "$out/stress.tar.gz" stress && rm -rf "$out/stress" ;;
   longrun)  # issue 7 item 10: 10k steps, memory flat, no kernel compiled after warm-up
     quiet longrun.log 320 python -m hexwarp.longrun --task hexapod_rough --num_envs 4096 --steps 10000 \
       --out "$out/longrun.json" ;;
@@ -95,5 +108,5 @@ case "$stage" in
     bash scripts/gpu_session.sh hexapod_flat_foot_rl 1000 520 ;;
   cache)  # pack this machine's Warp kernel cache into $OUT (it comes back only under 16 MiB)
     tar -C /root/.cache -cf - warp | xz -T0 -6 > "$out/warp-cache.tar.xz"; ls -la "$out/warp-cache.tar.xz" ;;
-  *) echo "unknown stage $stage (graph | rough | rough_finish | batch | longrun | bench | foot_rl | cache)"; exit 2 ;;
+  *) echo "unknown stage $stage (graph | rough | rough_finish | batch | stress | longrun | bench | foot_rl | cache)"; exit 2 ;;
 esac

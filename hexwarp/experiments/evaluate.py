@@ -54,7 +54,7 @@ THROWN_HEIGHT_M = 0.6
 """A base this high above the terrain under it was thrown, not walking (it stands ~0.2 m high and
 spawns ~0.33 m high): such an episode is a simulator artefact and is left out of the success rates."""
 EPISODE_COLUMNS = ("method", "terrain_type", "level", "col", "success", "fall_time_s", "time_on_block",
-                   "distance_m", "max_height_m")
+                   "distance_m", "max_height_m", "overflow_steps")
 GAIT_COLUMNS = ("method", "metric", "leg", "value")
 
 
@@ -210,6 +210,7 @@ class EpisodeOutcome:
     time_on_block: float  # fraction of the episode the base stayed above its assigned block
     distance_m: float  # horizontal distance from the spawn point at the end (or at the fall)
     max_height_m: float  # highest base height above the terrain under it during the episode
+    overflow_steps: int = 0  # policy steps in which this world's contacts overflowed sim.nconmax/njmax
 
     @property
     def thrown(self) -> bool:
@@ -327,6 +328,7 @@ def _run_single_episode(env: HexapodEnv, policy: Policy | None) -> dict[str, tor
     on_block = torch.zeros(n, device=dev)
     recorded = torch.zeros(n, device=dev)
     max_height = torch.full((n,), -math.inf, device=dev)
+    overflow_steps = torch.zeros(n, dtype=torch.long, device=dev)
     obs = env._observations()  # env.obs predates the reset that placed the robots
     for step in range(env.max_episode_length):
         obs, _, dones, extras = env.step(_actions(env, policy, obs))
@@ -340,6 +342,7 @@ def _run_single_episode(env: HexapodEnv, policy: Policy | None) -> dict[str, tor
         height = env.v.joint_q[:, 2] - env.sampler.sample(xy)
         max_height = torch.where(counted, torch.maximum(max_height, height), max_height)
         recorded += counted.float()
+        overflow_steps += (live & (env.v.overflow != 0)).long()  # the step that ended an episode counts too
         newly_failed = live & dones & ~extras["time_outs"]
         failed |= newly_failed
         fall_step = torch.where(newly_failed, torch.full_like(fall_step, step + 1), fall_step)
@@ -347,7 +350,8 @@ def _run_single_episode(env: HexapodEnv, policy: Policy | None) -> dict[str, tor
     if not bool(ended.all()):
         raise RuntimeError("some envs did not reach the end of their episode: episode length bookkeeping is off")
     return {"success": ~failed, "fall_step": fall_step, "on_block": on_block / recorded.clamp(min=1.0),
-            "distance": torch.linalg.vector_norm(last_xy - spawn, dim=1), "max_height": max_height}
+            "distance": torch.linalg.vector_norm(last_xy - spawn, dim=1), "max_height": max_height,
+            "overflow_steps": overflow_steps}
 
 
 def evaluate_success_episodes(
@@ -413,7 +417,8 @@ def evaluate_success_episodes(
                 fall_time = math.nan if success else float(result["fall_step"][i]) * env.policy_dt
                 outcomes.append(EpisodeOutcome(method, TERRAIN_LABELS[cell.terrain_type], cell.level, cell.col,
                                                success, fall_time, float(result["on_block"][i]),
-                                               float(result["distance"][i]), float(result["max_height"][i])))
+                                               float(result["distance"][i]), float(result["max_height"][i]),
+                                               int(result["overflow_steps"][i])))
     return outcomes
 
 
@@ -448,7 +453,7 @@ def write_episodes_csv(path: str | Path, outcomes: Sequence[EpisodeOutcome]) -> 
     """Per-episode details (block column, fall time, time on the block, distance) next to the records."""
     return write_csv(path, EPISODE_COLUMNS, ((o.method, o.terrain_type, o.level, o.col, int(o.success),
                                               repr(o.fall_time_s), repr(o.time_on_block), repr(o.distance_m),
-                                              repr(o.max_height_m))
+                                              repr(o.max_height_m), o.overflow_steps)
                                              for o in outcomes))
 
 
@@ -691,7 +696,8 @@ def run_success_eval(args: argparse.Namespace) -> None:
     note = (f"{args.robots_per_cell} robots per cell per entry; episode {seconds} s; "
             f"{args.confidence:.0%} Wilson intervals; device: {_device_name(device)}")
     note += (f"; on own block {np.mean([o.time_on_block for o in outcomes]):.0%} of the time; "
-             f"{len(thrown)} thrown episodes left out")
+             f"{len(thrown)} thrown episodes left out; "
+             f"{sum(1 for o in outcomes if o.overflow_steps)} with contact overflow")
     if args.note:
         note += f"; {args.note}"
     png, table_path, summary_path = save_success_outputs(
@@ -704,6 +710,12 @@ def run_success_eval(args: argparse.Namespace) -> None:
         print(f"warning: {len(thrown)} of {len(outcomes)} episodes left out of the rates: the base rose more than "
               f"{THROWN_HEIGHT_M} m above the terrain (a contact artefact; max_height_m in the episodes CSV), "
               f"in cells {cells}")
+    overflowed = [o for o in outcomes if o.overflow_steps]
+    if overflowed:
+        cells = sorted({(o.method, o.terrain_type, o.level) for o in overflowed})
+        print(f"warning: {len(overflowed)} of {len(outcomes)} episodes overflowed the contact budget "
+              f"(sim.nconmax / sim.njmax; overflow_steps in the episodes CSV), in cells {cells}: contacts were "
+              f"dropped there, so raise the budget with --env sim.njmax=... and evaluate again")
     print(f"wrote {png}, {table_path}, {summary_path} and {records_path} ({len(records)} episodes, {len(table)} cells)")
 
 

@@ -152,6 +152,16 @@ def test_roll_pitch_of_known_rotations() -> None:
 
 
 # ----------------------------------------------------------------------------- success-eval
+def test_success_eval_counts_contact_overflow_per_episode() -> None:
+    """A budget too small for six feet overflows on every step of every robot, and each episode says so."""
+    tiny_budget = {**TINY_TERRAIN, "sim.nconmax": 2, "sim.njmax": 8}
+    outcomes = evaluate_success_episodes("hexapod_rough_cpg", "cpg", robots_per_cell=1, seconds=0.2,
+                                         env_overrides=tiny_budget, levels=[0])
+    assert outcomes
+    for o in outcomes:  # every step up to the end of the episode, or to the fall that ended it
+        assert o.overflow_steps == round((0.2 if o.success else o.fall_time_s) / 0.005)
+
+
 def test_success_eval_cells_and_counts() -> None:
     """Plain CPG in two batches (12 robots, 8 at a time) and an untrained cpg_rl actor."""
     col_types = tiny_col_types()
@@ -165,6 +175,7 @@ def test_success_eval_cells_and_counts() -> None:
     for o in cpg:
         assert 0.0 <= o.time_on_block <= 1.0 and o.distance_m >= 0.0
         assert 0.1 < o.max_height_m < 0.6 and not o.thrown  # standing ~0.2 m, spawned ~0.33 m above the ground
+        assert o.overflow_steps == 0  # the default contact budget holds six feet on every block
         assert math.isnan(o.fall_time_s) == o.success
     # level 0 is flat for waves and slopes: the plain CPG walks half a second without touching down
     assert all(o.success for o in cpg if o.level == 0 and o.terrain_type != "random_uniform")
