@@ -1,7 +1,9 @@
 """rsl_rl's OnPolicyRunner with what a long training run must not lose.
 
 - Checkpoints also hold the env state (terrain levels, command RNG, counters), the adaptive
-  learning rate and the torch RNG states, so a resumed run continues where it stopped.
+  learning rate, the torch RNG states and the logger's running episode sums and buffers, so a
+  resumed run continues where it stopped, and so do its logged curves (without the logger's state
+  each resume would restart Train/mean_reward from partial episodes).
 - Checkpoints are written atomically (temp file + rename): a crash mid-save never corrupts the
   newest checkpoint.
 - A crash or Ctrl-C inside `learn` saves an `model_<it>_interrupted.pt` before re-raising.
@@ -112,7 +114,7 @@ class HexwarpRunner(OnPolicyRunner):
         saved["iter"] = self.current_learning_iteration
         extra = dict(infos or {})
         extra["hexwarp"] = {"env_state": self.env.state_dict(), "learning_rate": self.alg.learning_rate,
-                            "rng": _rng_states()}
+                            "rng": _rng_states(), "logger": self._logger_state()}
         saved["infos"] = extra
         atomic_torch_save(saved, path)
         self.logger.save_model(path, self.current_learning_iteration)
@@ -130,7 +132,29 @@ class HexwarpRunner(OnPolicyRunner):
             for group in self.alg.optimizer.param_groups:
                 group["lr"] = state["learning_rate"]
             _set_rng_states(state["rng"])
+            if "logger" in state:  # checkpoints from before it was saved resume without it
+                self._load_logger_state(state["logger"])
         return infos
+
+    def _logger_state(self) -> dict:
+        """What rsl_rl's Logger carries across iterations: per-env running sums and the episode buffers."""
+        lg = self.logger
+        return {"cur_reward_sum": lg.cur_reward_sum.clone(), "cur_episode_length": lg.cur_episode_length.clone(),
+                "rewbuffer": list(lg.rewbuffer), "lenbuffer": list(lg.lenbuffer),
+                "tot_timesteps": lg.tot_timesteps, "tot_time": lg.tot_time}
+
+    def _load_logger_state(self, state: dict) -> None:
+        lg = self.logger
+        if state["cur_reward_sum"].shape != lg.cur_reward_sum.shape:
+            print("[hexwarp] checkpoint logger state is for another number of envs: episode statistics start fresh")
+            return
+        lg.cur_reward_sum.copy_(state["cur_reward_sum"])  # in place: the device episode book holds these tensors
+        lg.cur_episode_length.copy_(state["cur_episode_length"])
+        lg.rewbuffer.clear()
+        lg.rewbuffer.extend(state["rewbuffer"])
+        lg.lenbuffer.clear()
+        lg.lenbuffer.extend(state["lenbuffer"])
+        lg.tot_timesteps, lg.tot_time = state["tot_timesteps"], state["tot_time"]
 
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
         try:

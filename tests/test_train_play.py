@@ -20,11 +20,12 @@ def _train(root: Path, *extra: str) -> Path:
     return Path(train.main(ARGS + ["--log_root", str(root), *extra]))
 
 
-def _losses(run: Path, step: int) -> dict[str, float]:
+def _losses(run: Path, step: int, tags: tuple[str, ...] | None = None) -> dict[str, float]:
+    """The scalars logged at iteration `step`: every Loss/ tag, or the given tags."""
     acc = EventAccumulator(str(run), size_guidance={"scalars": 0})
     acc.Reload()
-    return {tag: next(e.value for e in acc.Scalars(tag) if e.step == step)
-            for tag in acc.Tags()["scalars"] if tag.startswith("Loss/")}
+    tags = tags or tuple(tag for tag in acc.Tags()["scalars"] if tag.startswith("Loss/"))
+    return {tag: next(e.value for e in acc.Scalars(tag) if e.step == step) for tag in tags}
 
 
 def _actor(path: Path) -> dict[str, torch.Tensor]:
@@ -43,10 +44,14 @@ def test_train_writes_checkpoints_and_play_loads_the_newest(tmp_path):
 
 
 def test_resume_continues_bit_exactly(tmp_path):
-    full = _train(tmp_path / "a", "--max_iterations", "3", "--seed", "2", "--save_interval", "1")
+    short = ("--env", "sim.episode_length_s=0.06")  # 12-step episodes: episodes end in every iteration
+    full = _train(tmp_path / "a", "--max_iterations", "3", "--seed", "2", "--save_interval", "1", *short)
     resumed = _train(tmp_path / "a", "--max_iterations", "1", "--seed", "2", "--resume",
-                     "--load_run", full.name, "--checkpoint", "1", "--run_name", "resumed")
+                     "--load_run", full.name, "--checkpoint", "1", "--run_name", "resumed", *short)
     assert _losses(full, 2) == _losses(resumed, 2)
+    # the logged curves continue too: the same episode returns and lengths in the logger's buffers
+    curves = ("Train/mean_reward", "Train/mean_episode_length")
+    assert _losses(full, 2, curves) == _losses(resumed, 2, curves)
     a, b = _actor(full / "model_2.pt"), _actor(resumed / "model_2.pt")
     assert all(torch.equal(a[k], b[k]) for k in a)
 
