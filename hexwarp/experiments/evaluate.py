@@ -51,8 +51,13 @@ SPAWN_SCATTER_M = 1.0
 MAP_MARGIN_M = 1.0
 """Extra flat border beyond the farthest reachable point: about the robot's half length."""
 THROWN_HEIGHT_M = 0.6
-"""A base this high above the terrain under it was thrown, not walking (it stands ~0.2 m high and
-spawns ~0.33 m high): such an episode is a simulator artefact and is left out of the success rates."""
+"""A base this high above the highest ground within its footprint was thrown, not walking (it stands
+~0.2 m high and spawns ~0.33 m high): such an episode is a simulator artefact and is left out of the
+success rates."""
+FOOTPRINT_RADIUS_M = 0.4
+"""About the feet's distance from the base centre (coxa mount + stance radius 0.28 m). The clearance
+is taken above the highest ground within it: in a steep pit the feet stand on the walls, and the base
+is legitimately far above the point right under it (0.6-0.8 m at 37-45 deg, measured)."""
 EPISODE_COLUMNS = ("method", "terrain_type", "level", "col", "success", "fall_time_s", "time_on_block",
                    "distance_m", "max_height_m", "overflow_steps")
 GAIT_COLUMNS = ("method", "metric", "leg", "value")
@@ -209,7 +214,7 @@ class EpisodeOutcome:
     fall_time_s: float  # time of the terminating contact; nan on success
     time_on_block: float  # fraction of the episode the base stayed above its assigned block
     distance_m: float  # horizontal distance from the spawn point at the end (or at the fall)
-    max_height_m: float  # highest base height above the terrain under it during the episode
+    max_height_m: float  # highest base height above the highest ground within FOOTPRINT_RADIUS_M
     overflow_steps: int = 0  # policy steps in which this world's contacts overflowed sim.nconmax/njmax
 
     @property
@@ -313,6 +318,19 @@ def _eval_task(task_name: str, num_envs: int, seed: int | None, seconds: float |
     return task, episode_s
 
 
+def footprint_clearance(base_xyz: torch.Tensor, ground_height: Callable[[torch.Tensor], torch.Tensor],
+                        radius: float = FOOTPRINT_RADIUS_M, points: int = 8) -> torch.Tensor:
+    """Base height above the highest ground under its centre or on a ring of ``radius`` around it ([N])."""
+    import torch
+
+    angles = torch.arange(points, device=base_xyz.device, dtype=base_xyz.dtype) * (2.0 * math.pi / points)
+    ring = torch.cat([torch.zeros(1, 2, device=base_xyz.device, dtype=base_xyz.dtype),
+                      radius * torch.stack([torch.cos(angles), torch.sin(angles)], dim=1)])
+    where = base_xyz[:, None, :2] + ring[None]
+    ground = ground_height(where.reshape(-1, 2)).view(base_xyz.shape[0], points + 1).amax(dim=1)
+    return base_xyz[:, 2] - ground
+
+
 def _run_single_episode(env: HexapodEnv, policy: Policy | None) -> dict[str, torch.Tensor]:
     """Step every env through exactly one episode from a fresh reset; later auto-resets are ignored."""
     import torch
@@ -339,7 +357,7 @@ def _run_single_episode(env: HexapodEnv, policy: Policy | None) -> dict[str, tor
         last_xy = torch.where(counted[:, None], xy, last_xy)
         inside = ((xy - centre).abs() <= half_block).all(dim=1)
         on_block += (counted & inside).float()
-        height = env.v.joint_q[:, 2] - env.sampler.sample(xy)
+        height = footprint_clearance(env.v.joint_q[:, :3], env.sampler.sample)
         max_height = torch.where(counted, torch.maximum(max_height, height), max_height)
         recorded += counted.float()
         overflow_steps += (live & (env.v.overflow != 0)).long()  # the step that ended an episode counts too
@@ -708,7 +726,8 @@ def run_success_eval(args: argparse.Namespace) -> None:
     if thrown:
         cells = sorted({(o.method, o.terrain_type, o.level) for o in thrown})
         print(f"warning: {len(thrown)} of {len(outcomes)} episodes left out of the rates: the base rose more than "
-              f"{THROWN_HEIGHT_M} m above the terrain (a contact artefact; max_height_m in the episodes CSV), "
+              f"{THROWN_HEIGHT_M} m above the ground within its footprint (a contact artefact; max_height_m in "
+              f"the episodes CSV), "
               f"in cells {cells}")
     overflowed = [o for o in outcomes if o.overflow_steps]
     if overflowed:

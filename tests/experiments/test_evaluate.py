@@ -25,6 +25,7 @@ from hexwarp.experiments.evaluate import (
     evaluate_success,
     evaluate_success_episodes,
     foot_heights,
+    footprint_clearance,
     gait_metrics,
     EpisodeOutcome,
     off_block_warnings,
@@ -152,6 +153,20 @@ def test_roll_pitch_of_known_rotations() -> None:
 
 
 # ----------------------------------------------------------------------------- success-eval
+def test_footprint_clearance_measures_above_the_highest_ground_in_reach() -> None:
+    """In a V-shaped pit the feet stand on the walls: the base is not 'high' because the point under it is low."""
+    def pit(xy: torch.Tensor) -> torch.Tensor:  # 45 deg walls meeting at x = 0
+        return xy[:, 0].abs()
+
+    def flat(xy: torch.Tensor) -> torch.Tensor:
+        return torch.full((xy.shape[0],), 0.5)
+
+    base = torch.tensor([[0.0, 0.0, 0.2], [3.0, 1.0, 5.0]], dtype=torch.float64)
+    torch.testing.assert_close(footprint_clearance(base, pit, radius=0.4),
+                               torch.tensor([0.2 - 0.4, 5.0 - 3.4], dtype=torch.float64))
+    torch.testing.assert_close(footprint_clearance(base, flat), base[:, 2] - 0.5)
+
+
 def test_success_eval_counts_contact_overflow_per_episode() -> None:
     """A budget too small for six feet overflows on every step of every robot, and each episode says so."""
     tiny_budget = {**TINY_TERRAIN, "sim.nconmax": 2, "sim.njmax": 8}
