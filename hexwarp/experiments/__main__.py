@@ -116,6 +116,55 @@ def run_success(args: argparse.Namespace) -> None:
     print(f"wrote {png}, {csv_path} and {summary_path} ({len(records)} episodes, {len(table)} cells)")
 
 
+def parse_scaled_records(spec: str) -> tuple[float, Path]:
+    """Split ``SCALE=RECORDS_CSV`` (the scale of the terrain ranges the records were evaluated at)."""
+    scale, sep, path = spec.partition("=")
+    try:
+        value = float(scale)
+    except ValueError:
+        value = float("nan")
+    if not sep or not path or not value > 0:
+        raise CliError(f"--records entry {spec!r} must look like SCALE=RECORDS_CSV with SCALE > 0, e.g. 1.5=x1.5_records.csv")
+    return value, Path(path)
+
+
+def run_stress(args: argparse.Namespace) -> None:
+    """Success rate against the scale of the terrain ranges: one records CSV (or several, pooled) per scale."""
+    from hexwarp.experiments.plots import plot_success
+    from hexwarp.experiments.stats import (TERRAIN_TYPES, SuccessRecord, read_success_records_csv, success_table,
+                                           write_csv)
+
+    entries = [parse_scaled_records(spec) for spec in args.records]
+    scales = sorted({scale for scale, _ in entries})
+    records = []
+    for scale, path in entries:
+        if not path.is_file():
+            raise CliError(f"records CSV {path} does not exist")
+        try:
+            rows = read_success_records_csv(path)
+        except ValueError as error:
+            raise CliError(str(error)) from None
+        index = scales.index(scale)  # the scale's position stands in for the level
+        records += [SuccessRecord(r.method, r.terrain_type, index, r.success) for r in rows]
+    if not records:
+        raise CliError("the records CSVs hold no episodes")
+    table = success_table(records, confidence=args.confidence)
+    prefix = Path(args.out)
+    csv_path = write_csv(prefix.with_name(prefix.name + ".csv"),
+                         ("scale", "method", "terrain_type", "successes", "n", "rate", "ci_lo", "ci_hi"),
+                         ((scales[c.level], c.method, c.terrain_type, c.successes, c.n, repr(c.rate), repr(c.ci_lo),
+                           repr(c.ci_hi)) for c in table))
+    per_cell = sorted({cell.n for cell in table})
+    note = f"episodes per point: {per_cell[0]}–{per_cell[-1]}; {args.confidence:.0%} Wilson intervals"
+    if args.note:
+        note += f"; {args.note}"
+    labels = {index: f"x{scale:g}" for index, scale in enumerate(scales)}
+    types = [t for t in TERRAIN_TYPES if any(c.terrain_type == t for c in table)]
+    png = plot_success(table, prefix.with_name(prefix.name + ".png"), note, terrain_types=types,
+                       title=args.title, level_labels=labels, xlabel="terrain ranges, multiple of the training range")
+    print(f"wrote {png} and {csv_path} ({len(records)} episodes, {len(table)} points)")
+
+
 def add_curves_command(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("curves", help="learning curves (mean ± std over seeds) from TensorBoard runs")
     parser.add_argument("--runs", nargs="+", required=True, metavar="METHOD=GLOB",
@@ -143,12 +192,24 @@ def add_success_command(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run_success)
 
 
+def add_stress_command(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("stress", help="success rate vs the scale of the terrain ranges (records per scale)")
+    parser.add_argument("--records", nargs="+", required=True, metavar="SCALE=CSV",
+                        help="success-eval records CSV of each scale (e.g. 1.5=x1.5_records.csv); repeat a scale to pool")
+    parser.add_argument("--out", required=True, metavar="PREFIX", help="writes PREFIX.png and PREFIX.csv")
+    parser.add_argument("--confidence", type=float, default=0.95)
+    parser.add_argument("--title", default="Success rate beyond the training range (hardest level alone)")
+    parser.add_argument("--note", default="", help="extra text for the scale note (robots, card, checkpoint)")
+    parser.set_defaults(handler=run_stress)
+
+
 # Simulator-driven commands live in hexwarp.experiments.evaluate, which defers every
 # simulator import to its handlers; keep this module free of simulator imports.
 # success-eval writes its records with stats.write_success_records_csv, so `success` re-plots them.
 COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     add_curves_command,
     add_success_command,
+    add_stress_command,
     add_success_eval_command,
     add_gait_eval_command,
 )

@@ -122,10 +122,13 @@ def plot_success(
     *,
     terrain_types: Sequence[str] = TERRAIN_TYPES,
     title: str = "Success rate by terrain difficulty",
+    level_labels: Mapping[int, str] | None = None,
+    xlabel: str = "difficulty level",
 ) -> Path:
     """One panel per terrain type: success rate vs level with Wilson error bars, per method.
 
     Methods are nudged sideways a little so that overlapping error bars stay readable.
+    ``level_labels`` names the levels on the x axis (the stress test's "x1.5", ...).
     """
     cells = list(table)
     figure, axes = _new_figure(len(terrain_types), panel_size=(4.2, 3.4), ncols=len(terrain_types))
@@ -143,8 +146,11 @@ def plot_success(
             axis.errorbar(levels, rates, yerr=np.clip(errors, 0.0, None), color=method_color(method, index),
                           marker="o", markersize=4, capsize=3, linewidth=1.3, label=method)
         axis.set_title(terrain_type, fontsize=10)
-        axis.set_xlabel("difficulty level")
-        axis.xaxis.set_major_locator(MaxNLocator(integer=True))
+        axis.set_xlabel(xlabel)
+        if level_labels:
+            axis.set_xticks(sorted(level_labels), [level_labels[level] for level in sorted(level_labels)])
+        else:
+            axis.xaxis.set_major_locator(MaxNLocator(integer=True))
         axis.set_ylabel("success rate")
         axis.set_ylim(-0.05, 1.05)
         axis.grid(True, alpha=0.3)

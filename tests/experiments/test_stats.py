@@ -168,3 +168,26 @@ def test_cli_success_missing_file_as_subprocess(tmp_path: Path) -> None:
     )
     assert result.returncode == 2
     assert str(missing) in result.stderr and "Traceback" not in result.stderr
+
+
+def test_cli_stress_pools_records_per_scale(tmp_path: Path) -> None:
+    """Records of each terrain scale (the evaluated level is 1 in all of them) become one point per scale."""
+    def records(path: Path, slope_successes: int, n: int = 4) -> Path:
+        write_success_records_csv(path, [SuccessRecord("cpg", "slopes", 1, i < slope_successes) for i in range(n)]
+                                  + [SuccessRecord("cpg", "waves", 1, True)])
+        return path
+
+    first = records(tmp_path / "x1a.csv", 4)
+    second = records(tmp_path / "x1b.csv", 2)  # the same scale again: pooled
+    steep = records(tmp_path / "x2.csv", 1)
+    prefix = tmp_path / "stress"
+    assert main(["stress", "--records", f"1={first}", f"2={steep}", f"1={second}", "--out", str(prefix)]) == 0
+    assert_real_png(prefix.with_suffix(".png"))
+    rows = {(float(r["scale"]), r["terrain_type"]): r for r in csv.DictReader(prefix.with_suffix(".csv").open())}
+    assert (rows[1.0, "slopes"]["successes"], rows[1.0, "slopes"]["n"]) == ("6", "8")
+    assert (rows[2.0, "slopes"]["successes"], rows[2.0, "slopes"]["n"]) == ("1", "4")
+    assert rows[1.0, "waves"]["n"] == "2" and set(rows) == {(1.0, "slopes"), (1.0, "waves"), (2.0, "slopes"),
+                                                           (2.0, "waves")}
+    with pytest.raises(SystemExit) as exit_info:  # not a number: a clear error, no traceback
+        main(["stress", "--records", f"x1={first}", "--out", str(prefix)])
+    assert exit_info.value.code == 2
