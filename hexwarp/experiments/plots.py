@@ -194,8 +194,6 @@ def _grouped_bars(axis: Axes, groups: Sequence[str], values_by_method: Mapping[s
                  color=method_color(method, index))
     axis.set_xticks(x, labels=list(groups))
     axis.grid(True, axis="y", alpha=0.3)
-    axis.margins(y=0.2)  # headroom so the legend does not sit on the bars
-    axis.legend(fontsize=8, ncols=len(values_by_method), loc="upper center")
 
 
 def plot_gait_quality(
@@ -221,6 +219,9 @@ def plot_gait_quality(
     tilt = {m: (metrics_by_method[m][ROLL_RMS], metrics_by_method[m][PITCH_RMS]) for m in methods}
     _grouped_bars(tilt_axis, ("roll", "pitch"), tilt)
     tilt_axis.set_title("base RMS [rad]", fontsize=10)
+    # one legend for the three panels, above them: per-panel legends collide once there are 4+ methods
+    handles, labels = duty_axis.get_legend_handles_labels()
+    figure.legend(handles, labels, loc="outside upper center", ncols=len(methods), fontsize=8)
     _add_note(figure, scale_note)
     return _save(figure, path)
 
