@@ -6,7 +6,7 @@
 #   scripts/reproduce_paper.sh                                 # paper scale: 4 seeds x 1000 flat / 1500 rough
 #   scripts/reproduce_paper.sh --seeds 2 --iterations 300      # reduced scale (logs/ and figures/ per scale)
 #   scripts/reproduce_paper.sh --stage figures                 # only the figure commands (runs exist)
-#   scripts/reproduce_paper.sh --skip_finished                 # resume: skip trainings already finished
+#   scripts/reproduce_paper.sh --skip_finished                 # after a crash: skip finished trainings, resume the others
 #
 # All options: python -m hexwarp.experiments.protocol --help. The protocol itself (which runs feed
 # which figure) is data in hexwarp/experiments/protocol.py.

@@ -230,6 +230,33 @@ def has_finished_run(log_root: str, run: TrainingRun) -> bool:
     return any((d / f"model_{run.iterations - 1}.pt").is_file() for d in task_dir.glob(f"*_{run.run_name}"))
 
 
+def newest_checkpoint(log_root: str, run: TrainingRun) -> tuple[Path, int] | None:
+    """(run folder, iteration) of the newest ``model_<it>[_interrupted].pt`` over the run's ``*_seed<k>`` folders."""
+    newest: tuple[Path, int] | None = None
+    for folder in sorted((Path(log_root) / run.task).glob(f"*_{run.run_name}")):
+        for model in folder.glob("model_*.pt"):
+            iteration = int(model.stem[len("model_"):].split("_")[0])
+            if newest is None or iteration > newest[1]:
+                newest = (folder, iteration)
+    return newest
+
+
+def resume_argv(argv: Sequence[str], log_root: str, run: TrainingRun) -> list[str] | None:
+    """The training command that continues an interrupted run from its newest checkpoint, or None
+    when there is none to continue from (or the run is already finished).
+
+    ``model_<it>.pt`` holds iterations 0..it, so ``iterations - 1 - it`` are left; train.py logs the
+    continuation in a new folder, which ``curves`` joins to the run.
+    """
+    found = newest_checkpoint(log_root, run)
+    if found is None or found[1] >= run.iterations - 1:
+        return None
+    folder, iteration = found
+    cmd = list(argv)
+    cmd[cmd.index("--max_iterations") + 1] = str(run.iterations - 1 - iteration)
+    return cmd + ["--resume", "--load_run", folder.name, "--checkpoint", "-1"]
+
+
 def format_command(argv: Sequence[str]) -> str:
     return shlex.join(argv)
 
@@ -252,7 +279,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--python", default=sys.executable, help="interpreter for the commands")
     parser.add_argument("--stage", choices=("all", "train", "figures"), default="all")
     parser.add_argument("--skip_finished", action="store_true",
-                        help="skip a training whose *_seed<k> run already holds its final checkpoint")
+                        help="skip a training whose *_seed<k> run already holds its final checkpoint, and resume "
+                             "one that stopped earlier from its newest checkpoint")
     parser.add_argument("--dry_run", action="store_true", help="print the commands, run nothing")
     return parser.parse_args(argv)
 
@@ -277,11 +305,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.dry_run:
             print(command)
             continue
-        if step.run is not None and args.skip_finished and has_finished_run(protocol.log_root, step.run):
-            print(f"[{index}/{len(steps)}] skip {step.label}: finished run exists", flush=True)
-            continue
+        run_argv = list(step.argv)
+        if step.run is not None and args.skip_finished:
+            if has_finished_run(protocol.log_root, step.run):
+                print(f"[{index}/{len(steps)}] skip {step.label}: finished run exists", flush=True)
+                continue
+            run_argv = resume_argv(step.argv, protocol.log_root, step.run) or run_argv
+            command = format_command(run_argv)
         print(f"[{index}/{len(steps)}] {step.label}\n  {command}", flush=True)
-        result = subprocess.run(step.argv, check=False)
+        result = subprocess.run(run_argv, check=False)
         if result.returncode != 0:
             print(f"error: {step.label} failed with exit status {result.returncode}", file=sys.stderr)
             return result.returncode

@@ -13,6 +13,7 @@ from hexwarp.experiments.protocol import (
     TrainingRun,
     build_protocol,
     has_finished_run,
+    resume_argv,
     make_scale,
     task_name,
 )
@@ -91,6 +92,26 @@ def test_has_finished_run(tmp_path: Path) -> None:
     assert not has_finished_run(str(tmp_path), run)
     (folder / "model_299.pt").touch()
     assert has_finished_run(str(tmp_path), run)
+
+
+def test_an_interrupted_training_resumes_from_its_newest_checkpoint(tmp_path: Path) -> None:
+    run = TrainingRun("cpg_rl", "reward1", "rough", seed=1, iterations=300)
+    argv = run.argv("py", str(tmp_path), None, None)
+    assert resume_argv(argv, str(tmp_path), run) is None  # nothing trained yet: the plain command runs
+    first = tmp_path / "hexapod_rough" / "2026-01-01_00-00-00_seed1"
+    first.mkdir(parents=True)
+    (first / "model_200.pt").touch()
+    later = tmp_path / "hexapod_rough" / "2026-01-02_00-00-00_seed1"  # an earlier resume, stopped again
+    later.mkdir()
+    (later / "model_249_interrupted.pt").touch()
+    (tmp_path / "hexapod_rough" / "2026-01-03_00-00-00_seed11").mkdir()  # another seed's folder is not looked at
+    (tmp_path / "hexapod_rough" / "2026-01-03_00-00-00_seed11" / "model_298.pt").touch()
+    resumed = resume_argv(argv, str(tmp_path), run)
+    assert resumed[resumed.index("--max_iterations") + 1] == "50"  # 250..299
+    assert resumed[-5:] == ["--resume", "--load_run", later.name, "--checkpoint", "-1"]
+    assert resumed[:resumed.index("--max_iterations")] == argv[:argv.index("--max_iterations")]
+    (later / "model_299.pt").touch()
+    assert resume_argv(argv, str(tmp_path), run) is None and has_finished_run(str(tmp_path), run)
 
 
 def test_dry_run_executes_nothing(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
