@@ -27,6 +27,7 @@ from pathlib import Path
 
 from hexwarp.experiments.curves import DEFAULT_TAGS, AggregatedCurve, MissingTagError, has_event_files
 from hexwarp.experiments.evaluate import EvalCliError, add_gait_eval_command, add_success_eval_command
+from hexwarp.experiments.stats import SuccessRecord
 
 
 class CliError(Exception):
@@ -94,17 +95,24 @@ def run_curves(args: argparse.Namespace) -> None:
     print(f"wrote {png} and {csv_path} ({note})")
 
 
-def run_success(args: argparse.Namespace) -> None:
-    from hexwarp.experiments.plots import save_success_outputs
-    from hexwarp.experiments.stats import read_success_records_csv, success_table
+def read_records_or_fail(path: Path) -> list[SuccessRecord]:
+    """A success-eval records CSV, or a CliError that names what is wrong with it."""
+    from hexwarp.experiments.stats import read_success_records_csv
 
-    source = Path(args.csv)
-    if not source.is_file():
-        raise CliError(f"records CSV {source} does not exist")
+    if not path.is_file():
+        raise CliError(f"records CSV {path} does not exist")
     try:
-        records = read_success_records_csv(source)
+        return read_success_records_csv(path)
     except ValueError as error:
         raise CliError(str(error)) from None
+
+
+def run_success(args: argparse.Namespace) -> None:
+    from hexwarp.experiments.plots import save_success_outputs
+    from hexwarp.experiments.stats import success_table
+
+    source = Path(args.csv)
+    records = read_records_or_fail(source)
     if not records:
         raise CliError(f"records CSV {source} has no episodes")
     table = success_table(records, confidence=args.confidence)
@@ -131,21 +139,14 @@ def parse_scaled_records(spec: str) -> tuple[float, Path]:
 def run_stress(args: argparse.Namespace) -> None:
     """Success rate against the scale of the terrain ranges: one records CSV (or several, pooled) per scale."""
     from hexwarp.experiments.plots import plot_success
-    from hexwarp.experiments.stats import (TERRAIN_TYPES, SuccessRecord, read_success_records_csv, success_table,
-                                           write_csv)
+    from hexwarp.experiments.stats import TERRAIN_TYPES, success_table, write_csv
 
     entries = [parse_scaled_records(spec) for spec in args.records]
     scales = sorted({scale for scale, _ in entries})
     records = []
     for scale, path in entries:
-        if not path.is_file():
-            raise CliError(f"records CSV {path} does not exist")
-        try:
-            rows = read_success_records_csv(path)
-        except ValueError as error:
-            raise CliError(str(error)) from None
         index = scales.index(scale)  # the scale's position stands in for the level
-        records += [SuccessRecord(r.method, r.terrain_type, index, r.success) for r in rows]
+        records += [SuccessRecord(r.method, r.terrain_type, index, r.success) for r in read_records_or_fail(path)]
     if not records:
         raise CliError("the records CSVs hold no episodes")
     table = success_table(records, confidence=args.confidence)
