@@ -327,6 +327,8 @@ def test_no_host_sync_on_cuda(small_map: TerrainMap) -> None:
         ({"random_height_range": (0.03, -0.03)}, "low <= high"),
         ({"slope_direction": "sideways"}, "slope_direction"),
         ({"slope_platform_size": 5.0}, "slope_platform_size"),
+        ({"spawn_scatter": -0.5}, "spawn_scatter"),
+        ({"spawn_scatter": 50.0}, "spawn_scatter"),
     ],
 )
 def test_config_validation(changes: dict, message: str) -> None:

@@ -303,7 +303,7 @@ class HexapodEnv(VecEnv):
             else torch.zeros(n, device=dev)
         if self.curriculum is not None:
             origins = self.curriculum.env_origins()
-            offset = torch.rand(n, 2, generator=g, device=dev) * 2 - 1  # ±1 m around the block centre
+            offset = (torch.rand(n, 2, generator=g, device=dev) * 2 - 1) * self.cfg.terrain.spawn_scatter
         else:
             origins, offset = self._flat_origins3, self._zero_offset
         phase0 = torch.rand(n, generator=g, device=dev) * (2 * math.pi) if self.cfg.cpg.random_initial_phase \

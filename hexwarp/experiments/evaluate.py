@@ -46,8 +46,6 @@ EVAL_TERRAIN_TYPES: tuple[str, ...] = ("wave", "slope", "random_uniform")
 """Terrain column types of the success evaluation, as the terrain map names them."""
 TERRAIN_LABELS: Mapping[str, str] = {"wave": "waves", "slope": "slopes", "random_uniform": "random_uniform"}
 """Map column type → label in records and figures (the names ``stats.TERRAIN_TYPES`` plots)."""
-SPAWN_SCATTER_M = 1.0
-"""HexapodEnv._reset scatters the spawn point up to this far (per axis) around the block centre."""
 MAP_MARGIN_M = 1.0
 """Extra flat border beyond the farthest reachable point: about the robot's half length."""
 THROWN_HEIGHT_M = 0.6
@@ -267,7 +265,7 @@ def whole_episode_blocks(terrain_cfg: Any, commands_cfg: Any, seconds: float,
     """
     from hexwarp.terrain import assign_column_types
 
-    needed = 2.0 * (_reach(commands_cfg, seconds) + SPAWN_SCATTER_M + MAP_MARGIN_M)
+    needed = 2.0 * (_reach(commands_cfg, seconds) + terrain_cfg.spawn_scatter + MAP_MARGIN_M)
     if needed <= min(terrain_cfg.block_size):
         return {}
     side = math.ceil(needed / terrain_cfg.wave_wavelength - 1e-9) * terrain_cfg.wave_wavelength
@@ -284,7 +282,7 @@ def on_map_border(terrain_cfg: Any, commands_cfg: Any, seconds: float) -> float:
     Off the map there is no ground: a robot would fall forever, never touch the ground and so
     count as a success. Widening the flat border leaves every block unchanged.
     """
-    needed = _reach(commands_cfg, seconds) + SPAWN_SCATTER_M + MAP_MARGIN_M - 0.5 * min(terrain_cfg.block_size)
+    needed = _reach(commands_cfg, seconds) + terrain_cfg.spawn_scatter + MAP_MARGIN_M - 0.5 * min(terrain_cfg.block_size)
     step = terrain_cfg.horizontal_scale
     return max(terrain_cfg.border_size, math.ceil(max(needed, 0.0) / step - 1e-9) * step)
 

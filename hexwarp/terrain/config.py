@@ -68,6 +68,8 @@ class TerrainCfg:
     slope_direction: str = "alternate"
     slope_platform_size: float = 1.0
     friction: float = 1.0  # Coulomb friction of the terrain shape
+    # Robots spawn at a uniform random point up to this far (per axis) from their block's centre.
+    spawn_scatter: float = 1.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -107,6 +109,9 @@ class TerrainCfg:
             raise ValueError(f"TerrainCfg.seed must be a non-negative int, got {self.seed!r}")
         if not self.friction >= 0.0:
             raise ValueError(f"TerrainCfg.friction must be >= 0, got {self.friction}")
+        if not 0.0 <= self.spawn_scatter <= 0.5 * min(self.block_size):
+            raise ValueError(f"TerrainCfg.spawn_scatter must be in [0, half the block size = "
+                             f"{0.5 * min(self.block_size)}], got {self.spawn_scatter}")
 
     def _validate_proportions(self) -> None:
         seen: set[str] = set()

@@ -60,3 +60,15 @@ def test_curriculum_task_logs_the_mean_terrain_level():
     assert "terrain_level" in extras["log"]
     # 0.05 s episodes cover far less than half the commanded distance... which is tiny too; levels stay valid
     assert ((env.curriculum.levels >= 0) & (env.curriculum.levels < SMALL_MAP.num_levels)).all()
+
+
+def test_spawn_points_scatter_within_spawn_scatter_of_the_block_centre():
+    """Robots spawn uniformly within +-spawn_scatter (per axis) of their block centre; 0 puts them on it."""
+    for scatter in (0.0, 0.5):
+        cfg = with_overrides(EnvCfg(num_envs=16, terrain=SMALL_MAP, curriculum=True),
+                             {"action.mode": "cpg_rl", "terrain.spawn_scatter": scatter})
+        env = HexapodEnv(cfg, "cpu")
+        offset = env.v.joint_q[:, :2] - env.curriculum.env_origins()[:, :2]
+        assert offset.abs().max() <= scatter + 1e-5
+        if scatter:
+            assert offset.abs().max() > 0.5 * scatter  # 32 uniform draws: spread over the square, not at its centre
