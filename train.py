@@ -20,6 +20,7 @@ import sys
 
 import torch
 
+from hexwarp.checkpoints import checkpoint_iteration
 from hexwarp.envs.config import parse_override_pairs, to_dict
 from hexwarp.tasks import TASKS, resolve_task
 
@@ -73,9 +74,7 @@ def find_checkpoint(task_dir: str, load_run: str, checkpoint: int) -> str:
     if not models:
         raise FileNotFoundError(f"no model_*.pt in {run_dir}")
     if checkpoint == -1:
-        def it_of(name: str) -> int:
-            return int(name[len("model_"):].split("_")[0].split(".")[0])
-        return os.path.join(run_dir, max(models, key=it_of))
+        return os.path.join(run_dir, max(models, key=checkpoint_iteration))
     path = os.path.join(run_dir, f"model_{checkpoint}.pt")
     if not os.path.isfile(path):
         raise FileNotFoundError(f"{path} does not exist; checkpoints: {sorted(models)}")

@@ -25,6 +25,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from hexwarp.checkpoints import checkpoint_iteration
 from hexwarp.experiments.curves import DEFAULT_TAGS, TAG_MEAN_EPISODE_LENGTH, TAG_TERRAIN_LEVEL
 
 TRAINED_METHODS: tuple[str, ...] = ("cpg_rl", "foot_rl")
@@ -235,7 +236,7 @@ def newest_checkpoint(log_root: str, run: TrainingRun) -> tuple[Path, int] | Non
     newest: tuple[Path, int] | None = None
     for folder in sorted((Path(log_root) / run.task).glob(f"*_{run.run_name}")):
         for model in folder.glob("model_*.pt"):
-            iteration = int(model.stem[len("model_"):].split("_")[0])
+            iteration = checkpoint_iteration(model)
             if newest is None or iteration > newest[1]:
                 newest = (folder, iteration)
     return newest
