@@ -39,16 +39,9 @@ case "$stage" in
     tar -C "$run" -czf "$out/hexapod_rough_part1.tar.gz" params "$last" $(cd "$run" && ls events.*)
     ls -la "$run" "$out" ;;
   rough_finish)  # issue 4, part 2: resume to 1500 iterations, replay, success rate per terrain type and level
-    # RESUME_TIMEOUT_S=0 skips the resume, PLAY=0 the replay
-    ckpt=$(python -c "import train; print(train.find_checkpoint('logs/hexapod_rough', '-1', -1))")
-    last_it=$(basename "$ckpt" | sed -E 's/model_([0-9]+).*/\1/'); left=$(( 1499 - last_it ))  # iterations 0..1499
-    echo "newest checkpoint $ckpt: iterations 0..$last_it done, $left left"
-    if [ "$left" -gt 0 ] && [ "${RESUME_TIMEOUT_S:-300}" -gt 0 ]; then
-      start=$(date +%s)
-      timeout --signal=TERM "${RESUME_TIMEOUT_S:-300}" python train.py --task hexapod_rough --num_envs 4096 --max_iterations "$left" \
-        --headless --resume > "$out/train_hexapod_rough_resume.log" 2>&1
-      echo "resume wall $(( $(date +%s) - start )) s" | tee -a "$out/train_hexapod_rough_resume.log"
-      grep -v -E "$noise" "$out/train_hexapod_rough_resume.log" | grep -E "resumed|Learning iteration|Steps per second|Traceback|Error" | tail -6
+    # RESUME_TIMEOUT_S=0 skips the resume (the batch stage's, up to 1500 iterations in all), PLAY=0 the replay
+    if [ "${RESUME_TIMEOUT_S:-300}" -gt 0 ]; then
+      JOBS="logs/hexapod_rough:1500" BATCH_TIMEOUT_S="${RESUME_TIMEOUT_S:-300}" bash "$0" batch
     fi
     [ "${PLAY:-1}" = 1 ] && quiet play.log 120 python play.py --task hexapod_rough --num_envs 1024 --device cuda:0 --no_export
     quiet success.log 150 python -m hexwarp.experiments success-eval --methods cpg=hexapod_rough_cpg \
@@ -78,7 +71,7 @@ case "$stage" in
     wait "${pids[@]}"
     for job in $JOBS; do
       dir=${job%%:*}; task=$(basename "$dir"); log="$out/train_${task}.log"
-      echo "== $task"; grep -v -E "$noise" "$log" | grep -E "resumed|Learning iteration|Steps per second|terrain_level|Traceback|Error|^rc=" | tail -5
+      echo "== $task"; grep -v -E "$noise" "$log" 2>/dev/null | grep -E "resumed|Learning iteration|Steps per second|terrain_level|Traceback|Error|^rc=" | tail -5
       newest=$(python -c "import train; print(train.find_checkpoint('$dir', '-1', -1))" 2>/dev/null)
       # every folder's params + events, and the newest checkpoint only (a file must stay under 16 MiB to come back)
       tar -czf "$out/runs_${task}.tar.gz" $newest $(for r in "$dir"/*/; do
@@ -86,11 +79,12 @@ case "$stage" in
     done
     ls -la "$out" ;;
   stress)  # issues 4/5: the hardest level alone on whole-episode blocks, at the training range (x1) and beyond it
-    # STRESS_SCALES multiplies wave amplitude (0.45 m), slope angle (15 deg) and random height (0.03 m);
+    # STRESS_SCALES multiplies hexapod_rough's wave amplitude, slope angle and random height range;
     # STRESS_METHODS defaults to the plain CPG and the newest hexapod_rough checkpoint
     mkdir -p "$out/stress"
     for k in ${STRESS_SCALES:-1 1.5 2 2.5}; do
-      read -r amp slope rnd <<< "$(python -c "k=$k; print(0.45*k, 15*k, 0.03*k)")"
+      read -r amp slope rnd <<< "$(python -c "from hexwarp.tasks import resolve_task; t = resolve_task('hexapod_rough').env.terrain
+print(t.wave_amplitude_max * $k, t.slope_angle_max_deg * $k, max(map(abs, t.random_height_range)) * $k)")"
       quiet "stress/x$k.log" "${STRESS_TIMEOUT_S:-150}" python -m hexwarp.experiments success-eval \
         --methods ${STRESS_METHODS:-cpg=hexapod_rough_cpg cpg_rl=hexapod_rough:-1:-1} --robots_per_cell "${STRESS_ROBOTS:-32}" \
         --whole_episode_blocks --env terrain.num_levels=2 --levels 1 --env "terrain.wave_amplitude_max=$amp" \

@@ -681,6 +681,11 @@ def _policy_source(spec: MethodSpec, log_root: str) -> tuple[PolicyFactory | Non
     return checkpoint_policy(path), f"{spec.method}: {path}"
 
 
+def _cells_of(outcomes: Sequence[EpisodeOutcome]) -> list[tuple[str, str, int]]:
+    """The (method, terrain type, level) cells the episodes belong to, sorted, for warnings."""
+    return sorted({(o.method, o.terrain_type, o.level) for o in outcomes})
+
+
 def run_success_eval(args: argparse.Namespace) -> None:
     """CLI handler: evaluate every spec, write PREFIX_records.csv, PREFIX_episodes.csv, PREFIX.csv, PREFIX.png."""
     from hexwarp.experiments.plots import save_success_outputs
@@ -722,14 +727,14 @@ def run_success_eval(args: argparse.Namespace) -> None:
     for line in off_block_warnings(outcomes):
         print(f"warning: {line}")
     if thrown:
-        cells = sorted({(o.method, o.terrain_type, o.level) for o in thrown})
+        cells = _cells_of(thrown)
         print(f"warning: {len(thrown)} of {len(outcomes)} episodes left out of the rates: the base rose more than "
               f"{THROWN_HEIGHT_M} m above the ground within its footprint (a contact artefact; max_height_m in "
               f"the episodes CSV), "
               f"in cells {cells}")
     overflowed = [o for o in outcomes if o.overflow_steps]
     if overflowed:
-        cells = sorted({(o.method, o.terrain_type, o.level) for o in overflowed})
+        cells = _cells_of(overflowed)
         print(f"warning: {len(overflowed)} of {len(outcomes)} episodes overflowed the contact budget "
               f"(sim.nconmax / sim.njmax; overflow_steps in the episodes CSV), in cells {cells}: contacts were "
               f"dropped there, so raise the budget with --env sim.njmax=... and evaluate again")
