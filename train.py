@@ -75,10 +75,12 @@ def find_checkpoint(task_dir: str, load_run: str, checkpoint: int) -> str:
         raise FileNotFoundError(f"no model_*.pt in {run_dir}")
     if checkpoint == -1:
         return os.path.join(run_dir, max(models, key=checkpoint_iteration))
-    path = os.path.join(run_dir, f"model_{checkpoint}.pt")
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"{path} does not exist; checkpoints: {sorted(models)}")
-    return path
+    # iteration N is model_N.pt, or model_N_interrupted.pt when a SIGTERM / Ctrl-C saved it
+    for name in (f"model_{checkpoint}.pt", f"model_{checkpoint}_interrupted.pt"):
+        if os.path.isfile(os.path.join(run_dir, name)):
+            return os.path.join(run_dir, name)
+    raise FileNotFoundError(f"{os.path.join(run_dir, f'model_{checkpoint}.pt')} does not exist; "
+                            f"checkpoints: {sorted(models, key=checkpoint_iteration)}")
 
 
 def configure_cpu_threads() -> None:

@@ -121,7 +121,8 @@ class HexwarpRunner(OnPolicyRunner):
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
              map_location: str | None = None) -> dict:
-        infos = super().load(path, load_cfg=load_cfg, strict=strict, map_location=map_location)
+        # onto this runner's device by default: a checkpoint trained on a GPU resumes or plays on a CPU
+        infos = super().load(path, load_cfg=load_cfg, strict=strict, map_location=map_location or self.device)
         # model_<it>.pt holds the result of iteration <it>: continue with the next one (rsl_rl would repeat it)
         if load_cfg is None or load_cfg.get("iteration", False):
             self.current_learning_iteration += 1

@@ -51,12 +51,14 @@ case "$stage" in
       done) 2>/dev/null
     ls -la "$out" ;;
   batch)  # trainings side by side on one GPU, each to its iteration count or BATCH_TIMEOUT_S (SIGTERM saves a checkpoint)
-    # JOBS="TASK_DIR:ITERATIONS ...", TASK_DIR = LOG_ROOT/TASK (e.g. logs/h100_s1/hexapod_flat:1000); a task dir
-    # that already holds a checkpoint is resumed up to ITERATIONS in all; new runs get --seed SEED --run_name seedSEED
+    # JOBS="TASK_DIR:ITERATIONS[:SEED] ...", TASK_DIR = LOG_ROOT/TASK (e.g. logs/h100_s1/hexapod_flat:1000:2); a task
+    # dir that already holds a checkpoint is resumed up to ITERATIONS in all; new runs get --seed SEED (default $SEED,
+    # else 1) and --run_name seedSEED; TRAIN_ARGS is added to every train.py (e.g. "--env rewards.only_positive_rewards=true")
     pids=()
-    for job in ${JOBS:?JOBS=\"LOG_ROOT/TASK:ITERATIONS ...\"}; do
-      dir=${job%%:*}; total=${job##*:}; task=$(basename "$dir"); root=$(dirname "$dir")
-      args=(--max_iterations "$total" --seed "${SEED:-1}" --run_name "seed${SEED:-1}")
+    for job in ${JOBS:?JOBS=\"LOG_ROOT/TASK:ITERATIONS[:SEED] ...\"}; do
+      IFS=: read -r dir total seed <<< "$job"; seed=${seed:-${SEED:-1}}; task=$(basename "$dir"); root=$(dirname "$dir")
+      tag=$(basename "$root")_$task  # log and pack names: the same task may run under two roots (seeds)
+      args=(--max_iterations "$total" --seed "$seed" --run_name "seed$seed")
       if ckpt=$(python -c "import train; print(train.find_checkpoint('$dir', '-1', -1))" 2>/dev/null); then
         last_it=$(basename "$ckpt" | sed -E 's/model_([0-9]+).*/\1/'); left=$(( total - 1 - last_it ))
         echo "$dir: resuming $ckpt, $left of $total iterations left"; [ "$left" -gt 0 ] || continue
@@ -64,17 +66,17 @@ case "$stage" in
       fi
       ( start=$(date +%s)
         timeout --signal=TERM "${BATCH_TIMEOUT_S:-540}" python train.py --task "$task" --num_envs "${NUM_ENVS:-4096}" \
-          --log_root "$root" --headless "${args[@]}" > "$out/train_${task}.log" 2>&1
-        echo "rc=$? wall $(( $(date +%s) - start )) s" >> "$out/train_${task}.log" ) &
+          --log_root "$root" --headless "${args[@]}" ${TRAIN_ARGS:-} > "$out/train_${tag}.log" 2>&1
+        echo "rc=$? wall $(( $(date +%s) - start )) s" >> "$out/train_${tag}.log" ) &
       pids+=($!)
     done
     wait "${pids[@]}"
     for job in $JOBS; do
-      dir=${job%%:*}; task=$(basename "$dir"); log="$out/train_${task}.log"
-      echo "== $task"; grep -v -E "$noise" "$log" 2>/dev/null | grep -E "resumed|Learning iteration|Steps per second|terrain_level|Traceback|Error|^rc=" | tail -5
+      dir=${job%%:*}; tag=$(basename "$(dirname "$dir")")_$(basename "$dir"); log="$out/train_${tag}.log"
+      echo "== $tag"; grep -v -E "$noise" "$log" 2>/dev/null | grep -E "resumed|Learning iteration|Steps per second|terrain_level|Traceback|Error|^rc=" | tail -5
       newest=$(python -c "import train; print(train.find_checkpoint('$dir', '-1', -1))" 2>/dev/null)
       # every folder's params + events, and the newest checkpoint only (a file must stay under 16 MiB to come back)
-      tar -czf "$out/runs_${task}.tar.gz" $newest $(for r in "$dir"/*/; do
+      tar -czf "$out/runs_${tag}.tar.gz" $newest $(for r in "$dir"/*/; do
         echo "$r"params; (cd "$r" && ls events.* 2>/dev/null) | sed "s|^|$r|"; done) 2>/dev/null
     done
     ls -la "$out" ;;

@@ -17,3 +17,17 @@ def test_checkpoint_iteration_reads_plain_and_interrupted_names() -> None:
 def test_checkpoint_iteration_refuses_other_files(name: str) -> None:
     with pytest.raises(ValueError, match="not a checkpoint name"):
         checkpoint_iteration(name)
+
+
+def test_find_checkpoint_takes_an_interrupted_checkpoint_by_its_iteration(tmp_path) -> None:
+    from train import find_checkpoint
+
+    run = tmp_path / "2026-01-01_00-00-00_seed1"
+    run.mkdir()
+    for name in ("model_50.pt", "model_100.pt", "model_130_interrupted.pt"):
+        (run / name).write_bytes(b"")
+    assert find_checkpoint(str(tmp_path), "-1", -1).endswith("model_130_interrupted.pt")
+    assert find_checkpoint(str(tmp_path), "-1", 130).endswith("model_130_interrupted.pt")
+    assert find_checkpoint(str(tmp_path), "-1", 100).endswith("model_100.pt")
+    with pytest.raises(FileNotFoundError, match=r"model_7.pt does not exist.*model_50.pt', 'model_100.pt'"):
+        find_checkpoint(str(tmp_path), "-1", 7)

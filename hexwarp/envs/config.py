@@ -169,6 +169,9 @@ class RewardCfg:
     joint_sets: tuple[tuple[str, str], ...] = (
         ("hip_rotation", "coxa"), ("joint_vel", "all"), ("joint_acc", "all"), ("torques", "all"))
     contact_threshold: float = 1.0  # N: a body touches when its contact force exceeds this
+    # clip each step's total at 0 (legged_gym's default; off here, as in every run docs/results.md reports):
+    # without it, a policy whose penalties outweigh its tracking reward learns to fall at once
+    only_positive_rewards: bool = False
 
     def __post_init__(self) -> None:
         from hexwarp.envs.rewards import REWARD_TERMS  # the registry validates names at build time

@@ -163,7 +163,8 @@ class HexapodEnv(VecEnv):
             collision_contacts=s["contact_norm"][:, self._collision_idx] > self.cfg.rewards.contact_threshold,
             first_contact=first_contact, last_air_time=last_air_time, joint_masks=self.joint_masks,
             tracking_sigma=self.cfg.rewards.tracking_sigma, air_time_target=self.cfg.rewards.air_time_target)
-        reward, parts = compute_rewards(inputs, self.cfg.rewards.terms, self.policy_dt)
+        reward, parts = compute_rewards(inputs, self.cfg.rewards.terms, self.policy_dt,
+                                        self.cfg.rewards.only_positive_rewards)
         finite_reward = torch.isfinite(reward)
         reward = torch.where(finite_reward & ~nonfinite, reward, torch.zeros_like(reward))
         self.episode_sums += torch.nan_to_num(torch.stack([parts[t] for t in self.term_names]))

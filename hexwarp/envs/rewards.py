@@ -106,9 +106,14 @@ REWARD_TERMS: dict[str, Term] = {
 }
 
 
-def compute_rewards(d: RewardInputs, terms: tuple[tuple[str, float], ...], dt: float
-                    ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """Total reward and each scaled term (scale × dt × term), per env."""
+def compute_rewards(d: RewardInputs, terms: tuple[tuple[str, float], ...], dt: float,
+                    only_positive: bool = False) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Total reward and each scaled term (scale × dt × term), per env.
+
+    `only_positive` clips the total at 0 (legged_gym's `only_positive_rewards`): where the penalties
+    outweigh what a policy can earn, a negative total makes ending the episode early the best policy.
+    The terms are returned unclipped, so the logged terms show what was really paid.
+    """
     parts = {name: REWARD_TERMS[name](d) * (scale * dt) for name, scale in terms}
     total = torch.stack(list(parts.values()), dim=0).sum(dim=0)
-    return total, parts
+    return (total.clamp(min=0.0) if only_positive else total), parts

@@ -95,14 +95,29 @@ def run_curves(args: argparse.Namespace) -> None:
     print(f"wrote {png} and {csv_path} ({note})")
 
 
-def read_records_or_fail(path: Path) -> list[SuccessRecord]:
-    """A success-eval records CSV, or a CliError that names what is wrong with it."""
-    from hexwarp.experiments.stats import read_success_records_csv
+def read_records_or_fail(path: Path, min_distance_m: float | None = None) -> list[SuccessRecord]:
+    """A success-eval records CSV, or an episodes CSV re-scored with a walking distance; else a CliError."""
+    import csv
+
+    from hexwarp.experiments.stats import EPISODE_SCORE_COLUMNS, read_episodes_as_records, read_success_records_csv
 
     if not path.is_file():
         raise CliError(f"records CSV {path} does not exist")
+    with path.open(newline="") as handle:
+        header = next(csv.reader(handle), [])
     try:
-        return read_success_records_csv(path)
+        if not set(EPISODE_SCORE_COLUMNS) <= set(header):
+            if min_distance_m is not None:
+                raise CliError(f"{path} is a records CSV; --min_distance_m needs the episodes CSV "
+                               f"(PREFIX_episodes.csv, with distance_m)")
+            return read_success_records_csv(path)
+        if min_distance_m is None:
+            raise CliError(f"{path} is an episodes CSV: give --min_distance_m (success-eval's default is 8 m, half of "
+                           f"16 m = 0.8 m/s x 20 s; 0 scores base contact alone)")
+        records, thrown, stalled = read_episodes_as_records(path, min_distance_m)
+        print(f"{path.name}: {stalled} stalled episodes (< {min_distance_m:g} m) counted as failures, "
+              f"{thrown} thrown left out")
+        return records
     except ValueError as error:
         raise CliError(str(error)) from None
 
@@ -112,7 +127,7 @@ def run_success(args: argparse.Namespace) -> None:
     from hexwarp.experiments.stats import success_table
 
     source = Path(args.csv)
-    records = read_records_or_fail(source)
+    records = read_records_or_fail(source, args.min_distance_m)
     if not records:
         raise CliError(f"records CSV {source} has no episodes")
     table = success_table(records, confidence=args.confidence)
@@ -146,7 +161,8 @@ def run_stress(args: argparse.Namespace) -> None:
     records = []
     for scale, path in entries:
         index = scales.index(scale)  # the scale's position stands in for the level
-        records += [SuccessRecord(r.method, r.terrain_type, index, r.success) for r in read_records_or_fail(path)]
+        records += [SuccessRecord(r.method, r.terrain_type, index, r.success)
+                    for r in read_records_or_fail(path, args.min_distance_m)]
     if not records:
         raise CliError("the records CSVs hold no episodes")
     table = success_table(records, confidence=args.confidence)
@@ -184,7 +200,11 @@ def add_curves_command(subparsers: argparse._SubParsersAction) -> None:
 def add_success_command(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("success", help="success rate vs terrain level from a per-episode records CSV")
     parser.add_argument("--csv", required=True, metavar="IN",
-                        help="per-episode records with columns method,terrain_type,level,success")
+                        help="per-episode records with columns method,terrain_type,level,success (or an "
+                             "episodes CSV, with --min_distance_m)")
+    parser.add_argument("--min_distance_m", type=float, default=None,
+                        help="read success-eval episodes CSVs instead and count a success only if the robot covered "
+                             "this many metres (re-scores stored evaluations; 0 = base contact alone)")
     parser.add_argument("--out", required=True, metavar="PREFIX", help="writes PREFIX.png and PREFIX.csv (table)")
     parser.add_argument("--confidence", type=float, default=0.95)
     parser.add_argument("--min_rate", type=float, default=0.8,
@@ -197,6 +217,9 @@ def add_stress_command(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("stress", help="success rate vs the scale of the terrain ranges (records per scale)")
     parser.add_argument("--records", nargs="+", required=True, metavar="SCALE=CSV",
                         help="success-eval records CSV of each scale (e.g. 1.5=x1.5_records.csv); repeat a scale to pool")
+    parser.add_argument("--min_distance_m", type=float, default=None,
+                        help="read success-eval episodes CSVs instead and count a success only if the robot covered "
+                             "this many metres (re-scores stored evaluations; 0 = base contact alone)")
     parser.add_argument("--out", required=True, metavar="PREFIX", help="writes PREFIX.png and PREFIX.csv")
     parser.add_argument("--confidence", type=float, default=0.95)
     parser.add_argument("--title", default="Success rate beyond the training range (hardest level alone)")

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hexwarp.experiments.stats import SuccessRecord, write_csv
+from hexwarp.experiments.stats import THROWN_HEIGHT_M, SuccessRecord, min_walk_distance, score_episode, write_csv
 
 if TYPE_CHECKING:
     import torch
@@ -48,16 +48,15 @@ TERRAIN_LABELS: Mapping[str, str] = {"wave": "waves", "slope": "slopes", "random
 """Map column type → label in records and figures (the names ``stats.TERRAIN_TYPES`` plots)."""
 MAP_MARGIN_M = 1.0
 """Extra flat border beyond the farthest reachable point: about the robot's half length."""
-THROWN_HEIGHT_M = 0.6
-"""A base this high above the highest ground within its footprint was thrown, not walking (it stands
-~0.2 m high and spawns ~0.33 m high): such an episode is a simulator artefact and is left out of the
-success rates."""
 FOOTPRINT_RADIUS_M = 0.4
 """About the feet's distance from the base centre (coxa mount + stance radius 0.28 m). The clearance
 is taken above the highest ground within it: in a steep pit the feet stand on the walls, and the base
 is legitimately far above the point right under it (0.6-0.8 m at 37-45 deg, measured)."""
 EPISODE_COLUMNS = ("method", "terrain_type", "level", "col", "success", "fall_time_s", "time_on_block",
-                   "distance_m", "max_height_m", "overflow_steps")
+                   "distance_m", "max_height_m", "overflow_steps", "stalled")
+"""`success` here is "no base contact"; `stalled` marks such an episode that covered less than the
+walking distance, so it is a failure in the records CSV (see `stats.score_episode`)."""
+DEFAULT_MIN_PROGRESS = 0.5
 GAIT_COLUMNS = ("method", "metric", "leg", "value")
 
 
@@ -214,14 +213,21 @@ class EpisodeOutcome:
     distance_m: float  # horizontal distance from the spawn point at the end (or at the fall)
     max_height_m: float  # highest base height above the highest ground within FOOTPRINT_RADIUS_M
     overflow_steps: int = 0  # policy steps in which this world's contacts overflowed sim.nconmax/njmax
+    min_distance_m: float = 0.0  # what a robot must cover to count as walking (see stats.min_walk_distance)
 
     @property
     def thrown(self) -> bool:
         """The base rose far above the ground: a contact artefact, neither a success nor a fall."""
         return self.max_height_m > THROWN_HEIGHT_M
 
+    @property
+    def stalled(self) -> bool:
+        """No base contact, but the robot stood or was stuck: not walking the terrain, so not a success."""
+        return self.success and self.distance_m < self.min_distance_m
+
     def record(self) -> SuccessRecord:
-        return SuccessRecord(self.method, self.terrain_type, self.level, self.success)
+        success = score_episode(self.success, self.distance_m, self.max_height_m, self.min_distance_m)
+        return SuccessRecord(self.method, self.terrain_type, self.level, bool(success))
 
 
 def cell_assignments(col_types: Sequence[str], num_levels: int, terrain_types: Sequence[str],
@@ -244,6 +250,14 @@ def cell_assignments(col_types: Sequence[str], num_levels: int, terrain_types: S
         for level in levels:
             out.extend(CellAssignment(terrain_type, level, cols[k % len(cols)]) for k in range(robots_per_cell))
     return out
+
+
+def slowest_speed(commands_cfg: Any) -> float:
+    """The lowest planar speed the command ranges can ask for (0 when a range holds 0 for both axes)."""
+    def nearest_zero(lo: float, hi: float) -> float:
+        return 0.0 if lo <= 0.0 <= hi else min(abs(lo), abs(hi))
+
+    return math.hypot(nearest_zero(*commands_cfg.lin_vel_x), nearest_zero(*commands_cfg.lin_vel_y))
 
 
 def _reach(commands_cfg: Any, seconds: float) -> float:
@@ -386,6 +400,7 @@ def evaluate_success_episodes(
     max_envs: int = 4096,
     keep_on_map: bool = True,
     keep_on_block: bool = False,
+    min_progress: float = DEFAULT_MIN_PROGRESS,
 ) -> list[EpisodeOutcome]:
     """Walk ``robots_per_cell`` robots per (terrain type, level) for one episode each.
 
@@ -394,6 +409,8 @@ def evaluate_success_episodes(
     ``seconds`` shortens the episode (default: the task's 20 s). A trained task needs ``policy``
     or ``make_policy``; the plain CPG needs neither. More than ``max_envs`` robots run in
     batches on one env. ``keep_on_map`` widens the flat border so nobody walks off the map;
+    ``min_progress``: a robot must also cover that share of the distance the slowest command asks
+    for in the episode (:func:`stats.min_walk_distance`), or it is "stalled" and fails.
     ``keep_on_block`` enlarges the blocks so nobody leaves their own (see :func:`whole_episode_blocks`;
     an explicit ``terrain.block_size`` or ``terrain.num_cols`` override wins). It is off by default:
     on the resulting 480 m x 288 m heightfield some robots were thrown off the ground within 0.5 s
@@ -415,6 +432,7 @@ def evaluate_success_episodes(
 
     from hexwarp.envs.hexapod_env import HexapodEnv
 
+    min_distance = min_walk_distance(min_progress, slowest_speed(resolved.env.commands), episode_s)
     env = HexapodEnv(resolved.env, device=device)
     if tuple(env.sim.terrain.col_types) != tuple(assign_column_types(terrain_cfg)):
         raise RuntimeError("the env's terrain columns differ from the planned ones")
@@ -434,7 +452,7 @@ def evaluate_success_episodes(
                 outcomes.append(EpisodeOutcome(method, TERRAIN_LABELS[cell.terrain_type], cell.level, cell.col,
                                                success, fall_time, float(result["on_block"][i]),
                                                float(result["distance"][i]), float(result["max_height"][i]),
-                                               int(result["overflow_steps"][i])))
+                                               int(result["overflow_steps"][i]), min_distance))
     return outcomes
 
 
@@ -469,7 +487,7 @@ def write_episodes_csv(path: str | Path, outcomes: Sequence[EpisodeOutcome]) -> 
     """Per-episode details (block column, fall time, time on the block, distance) next to the records."""
     return write_csv(path, EPISODE_COLUMNS, ((o.method, o.terrain_type, o.level, o.col, int(o.success),
                                               repr(o.fall_time_s), repr(o.time_on_block), repr(o.distance_m),
-                                              repr(o.max_height_m), o.overflow_steps)
+                                              repr(o.max_height_m), o.overflow_steps, int(o.stalled))
                                              for o in outcomes))
 
 
@@ -703,7 +721,7 @@ def run_success_eval(args: argparse.Namespace) -> None:
                 spec.task, spec.method, robots_per_cell=args.robots_per_cell, levels=args.levels,
                 terrain_types=args.terrain_types, seconds=args.seconds, make_policy=make_policy, device=device,
                 seed=args.seed + index, env_overrides=overrides, max_envs=args.max_envs,
-                keep_on_block=args.whole_episode_blocks)
+                keep_on_block=args.whole_episode_blocks, min_progress=args.min_progress)
         except (ValueError, KeyError) as error:
             raise EvalCliError(f"{spec.method}: {error}") from None
     thrown = [o for o in outcomes if o.thrown]
@@ -716,6 +734,9 @@ def run_success_eval(args: argparse.Namespace) -> None:
     seconds = args.seconds if args.seconds is not None else "task default (20)"
     note = (f"{args.robots_per_cell} robots per cell per entry; episode {seconds} s; "
             f"{args.confidence:.0%} Wilson intervals; device: {_device_name(device)}")
+    stalled = [o for o in outcomes if o.stalled and not o.thrown]
+    walk = outcomes[0].min_distance_m if outcomes else 0.0
+    note += f"; success also needs >= {walk:.1f} m walked ({len(stalled)} stalled episodes failed)"
     note += (f"; on own block {np.mean([o.time_on_block for o in outcomes]):.0%} of the time; "
              f"{len(thrown)} thrown episodes left out; "
              f"{sum(1 for o in outcomes if o.overflow_steps)} with contact overflow")
@@ -723,7 +744,7 @@ def run_success_eval(args: argparse.Namespace) -> None:
         note += f"; {args.note}"
     png, table_path, summary_path = save_success_outputs(
         prefix, table, note, args.min_rate,
-        title="Success rate by terrain difficulty (no base-ground contact in the episode)")
+        title="Success rate by terrain difficulty (no base-ground contact, walked)")
     for line in off_block_warnings(outcomes):
         print(f"warning: {line}")
     if thrown:
@@ -732,6 +753,10 @@ def run_success_eval(args: argparse.Namespace) -> None:
               f"{THROWN_HEIGHT_M} m above the ground within its footprint (a contact artefact; max_height_m in "
               f"the episodes CSV), "
               f"in cells {cells}")
+    if stalled:
+        print(f"note: {len(stalled)} of {len(outcomes)} episodes had no base contact but covered less than "
+              f"{walk:.1f} m (--min_progress {args.min_progress} of the slowest command's distance): counted as "
+              f"failures, in cells {_cells_of(stalled)}; --min_progress 0 scores base contact alone")
     overflowed = [o for o in outcomes if o.overflow_steps]
     if overflowed:
         cells = _cells_of(overflowed)
@@ -792,7 +817,8 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
 def add_success_eval_command(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "success-eval", help="Fig. 7: success rate per terrain type and level (simulates; needs Warp)",
-        description="Each robot walks one episode on a fixed terrain block; success = no base-ground contact. "
+        description="Each robot walks one episode on a fixed terrain block; success = no base-ground contact and "
+                    "at least --min_progress of the commanded distance covered. "
                     "Writes PREFIX_records.csv (re-plot with `success`), PREFIX_episodes.csv, PREFIX.csv, PREFIX.png. "
                     "Repeating a NAME pools its entries (e.g. one per training seed).")
     _add_common(parser)
@@ -806,6 +832,10 @@ def add_success_eval_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--confidence", type=float, default=0.95)
     parser.add_argument("--min_rate", type=float, default=0.8,
                         help="success rate that counts as 'keeps walking' in PREFIX_levels.csv (default 0.8)")
+    parser.add_argument("--min_progress", type=float, default=DEFAULT_MIN_PROGRESS,
+                        help="a success must also cover this share of the distance the slowest command asks for in "
+                             f"the episode (default {DEFAULT_MIN_PROGRESS}: 8 m of 16 m at 0.8 m/s for 20 s); "
+                             "0 scores base contact alone")
     parser.add_argument("--whole_episode_blocks", action="store_true",
                         help="enlarge the blocks so a robot stays on its own for the whole episode (on the training "
                              "map's 8 m blocks it leaves within ~4 s); experimental: see docs/results.md, Fig. 7")

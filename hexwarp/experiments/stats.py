@@ -183,6 +183,53 @@ def read_success_records_csv(path: str | Path) -> list[SuccessRecord]:
         return [as_record(row) for row in reader]
 
 
+THROWN_HEIGHT_M = 0.6
+"""A base this high above the highest ground within its footprint was thrown, not walking (it stands
+~0.2 m high and spawns ~0.33 m high): such an episode is neither a success nor a fall and is left out of
+success rates."""
+EPISODE_SCORE_COLUMNS = ("method", "terrain_type", "level", "success", "distance_m", "max_height_m")
+
+
+def min_walk_distance(min_progress: float, slowest_speed: float, seconds: float) -> float:
+    """Metres a robot must cover to count as walking: `min_progress` of what the slowest command asks.
+
+    Without it a robot that stands still, or is stuck against a face, for the whole episode "succeeds"
+    (no base contact). The distance is the straight line from the spawn, so the yaw-rate command
+    (±0.1 rad/s bends a 20 s path to a chord of >= 0.84 of its length) must stay inside the margin."""
+    if not 0.0 <= min_progress <= 1.0:
+        raise ValueError(f"min_progress must lie in [0, 1], got {min_progress}")
+    return float(min_progress * max(slowest_speed, 0.0) * seconds)
+
+
+def score_episode(no_fall: bool, distance_m: float, max_height_m: float, min_distance_m: float) -> bool | None:
+    """Success of one episode: no base contact and at least `min_distance_m` covered; None if thrown."""
+    if max_height_m > THROWN_HEIGHT_M:
+        return None
+    return bool(no_fall) and distance_m >= min_distance_m
+
+
+def read_episodes_as_records(path: str | Path, min_distance_m: float) -> tuple[list[SuccessRecord], int, int]:
+    """Re-score a success-eval episodes CSV with a walking distance: (records, thrown, stalled).
+
+    Stalled episodes (no fall, less than `min_distance_m` covered) count as failures; thrown ones are
+    left out, as success-eval does. With `min_distance_m` 0 this gives back the records CSV."""
+    records, thrown, stalled = [], 0, 0
+    with Path(path).open(newline="") as handle:
+        reader = csv.DictReader(handle)
+        missing = [name for name in EPISODE_SCORE_COLUMNS if name not in (reader.fieldnames or [])]
+        if missing:
+            raise ValueError(f"{path}: missing column(s) {missing}; expected an episodes CSV with {EPISODE_SCORE_COLUMNS}")
+        for row in reader:
+            no_fall, distance = parse_success(row["success"]), float(row["distance_m"])
+            success = score_episode(no_fall, distance, float(row["max_height_m"]), min_distance_m)
+            if success is None:
+                thrown += 1
+                continue
+            stalled += int(no_fall and not success)
+            records.append(SuccessRecord(row["method"], row["terrain_type"], int(row["level"]), success))
+    return records, thrown, stalled
+
+
 @dataclass(frozen=True)
 class LevelSummary:
     """How far up the difficulty levels one method keeps walking on one terrain type."""

@@ -35,6 +35,17 @@ def test_steps_with_right_shapes_and_finite_values(mode, num_actions):
         assert torch.isfinite(value), key
 
 
+def test_only_positive_rewards_reaches_the_env():
+    # random foot targets make every step's total negative; the option must turn those into zeros
+    def rewards(**over) -> torch.Tensor:
+        env, g = _env("foot_rl", **over), torch.Generator().manual_seed(0)
+        return torch.stack([env.step(torch.rand(3, 18, generator=g) * 2 - 1)[1] for _ in range(20)])
+
+    plain, clipped = rewards(), rewards(**{"rewards.only_positive_rewards": True})
+    assert (plain < 0).float().mean() > 0.5
+    assert (clipped >= 0).all() and torch.allclose(clipped, plain.clamp(min=0.0), atol=1e-6)
+
+
 def test_observation_layout():
     env = _env("cpg_rl", n=2)
     actions = torch.tensor([[0.5] * 8, [-0.25] * 8])

@@ -82,6 +82,16 @@ def test_compute_rewards_scales_by_scale_and_dt_and_returns_every_term():
     assert set(parts2) == {"tracking_lin_vel", "tracking_ang_vel", "torques", "collision"}
 
 
+def test_only_positive_clips_the_total_at_zero_but_not_the_logged_terms():
+    # env 0 tracks its command (total > 0); env 1 bounces at 3 m/s (lin_vel_z: -9 outweighs the tracking 5)
+    d = _inputs(base_lin_vel=torch.tensor([[0.0, 0.0, 0.0], [0.0, 0.0, 3.0]]))
+    total, parts = compute_rewards(d, REWARD1, dt=0.005)
+    assert total[0].item() > 0 > total[1].item()
+    clipped, clipped_parts = compute_rewards(d, REWARD1, dt=0.005, only_positive=True)
+    assert clipped[0].item() == pytest.approx(total[0].item()) and clipped[1].item() == 0.0
+    assert all(torch.equal(parts[n], clipped_parts[n]) for n in parts)
+
+
 def test_unknown_reward_term_is_rejected_at_build_time_listing_valid_ones():
     with pytest.raises(ValueError, match="unknown reward terms.*tracking_lin_vel"):
         RewardCfg(terms=(("trackin_lin_vel", 1.0),))

@@ -35,6 +35,7 @@ from hexwarp.experiments.evaluate import (
     resolve_checkpoint,
     roll_pitch,
     rollout_gait,
+    slowest_speed,
     untrained_policy,
 )
 from hexwarp.experiments.stats import read_success_records_csv, success_table
@@ -117,6 +118,31 @@ def test_a_thrown_base_is_an_artefact_not_a_success() -> None:
     walking = EpisodeOutcome("cpg", "waves", 9, 2, True, math.nan, 1.0, 20.0, 0.33)
     thrown = EpisodeOutcome("cpg", "waves", 9, 3, True, math.nan, 0.3, 412.0, 1.7)
     assert not walking.thrown and thrown.thrown
+
+
+def test_a_robot_that_does_not_walk_is_stalled_not_a_success() -> None:
+    from hexwarp.envs.config import CommandCfg
+
+    walked = EpisodeOutcome("cpg", "slopes", 9, 2, True, math.nan, 1.0, 17.0, 0.3, min_distance_m=8.0)
+    stuck = EpisodeOutcome("cpg", "slopes", 9, 2, True, math.nan, 1.0, 0.9, 0.3, min_distance_m=8.0)
+    fell = EpisodeOutcome("cpg", "slopes", 9, 2, False, 3.0, 1.0, 2.0, 0.3, min_distance_m=8.0)
+    assert walked.record().success and not walked.stalled
+    assert stuck.stalled and not stuck.record().success
+    assert not fell.stalled and not fell.record().success
+    assert slowest_speed(CommandCfg()) == pytest.approx(0.8)
+    assert slowest_speed(CommandCfg(lin_vel_x=(-1.0, 1.0))) == 0.0
+    assert slowest_speed(CommandCfg(lin_vel_x=(-1.0, -0.6), lin_vel_y=(0.3, 0.5))) == pytest.approx(math.hypot(0.6, 0.3))
+
+
+def test_success_eval_fails_a_cpg_that_steps_in_place() -> None:
+    """A stride of 0 keeps the robot up but in place: no base contact, yet not walking the block."""
+    kw = dict(robots_per_cell=1, levels=[0], terrain_types=["wave"], seconds=2.0, env_overrides=TINY_TERRAIN)
+    walking = evaluate_success_episodes("hexapod_rough_cpg", "cpg", **kw)
+    in_place = evaluate_success_episodes("hexapod_rough_cpg", "cpg", **{
+        **kw, "env_overrides": {**TINY_TERRAIN, "action.fixed_d_step": 0.0}})
+    assert all(o.min_distance_m == pytest.approx(0.8) for o in walking + in_place)  # 0.5 x 0.8 m/s x 2 s
+    assert all(o.success and not o.stalled and o.record().success for o in walking)
+    assert all(o.success and o.stalled and not o.record().success for o in in_place)
 
 
 def test_parse_method_spec() -> None:

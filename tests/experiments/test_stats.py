@@ -15,6 +15,9 @@ from hexwarp.experiments.plots import plot_success
 from hexwarp.experiments.stats import (
     SuccessRecord,
     level_summary,
+    min_walk_distance,
+    read_episodes_as_records,
+    score_episode,
     read_success_records_csv,
     success_table,
     wilson_interval,
@@ -191,3 +194,53 @@ def test_cli_stress_pools_records_per_scale(tmp_path: Path) -> None:
     with pytest.raises(SystemExit) as exit_info:  # not a number: a clear error, no traceback
         main(["stress", "--records", f"x1={first}", "--out", str(prefix)])
     assert exit_info.value.code == 2
+
+
+def test_a_walking_success_needs_the_distance_and_a_thrown_one_is_left_out() -> None:
+    assert min_walk_distance(0.5, 0.8, 20.0) == pytest.approx(8.0)
+    assert min_walk_distance(0.0, 0.8, 20.0) == 0.0 and min_walk_distance(0.5, 0.0, 20.0) == 0.0
+    with pytest.raises(ValueError, match="min_progress"):
+        min_walk_distance(1.5, 0.8, 20.0)
+    assert score_episode(True, 17.0, 0.3, 8.0) is True
+    assert score_episode(True, 0.4, 0.3, 8.0) is False  # stood or stuck: not walking
+    assert score_episode(False, 17.0, 0.3, 8.0) is False
+    assert score_episode(True, 400.0, 1.7, 8.0) is None  # thrown: neither
+
+
+def write_episodes(path: Path) -> Path:
+    rows = [("cpg", "slopes", 1, 1, 17.0, 0.3), ("cpg", "slopes", 1, 1, 0.5, 0.3), ("cpg", "slopes", 1, 0, 3.0, 0.3),
+            ("cpg", "slopes", 1, 1, 90.0, 2.0), ("cpg", "waves", 1, 1, 12.0, 0.25)]
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["method", "terrain_type", "level", "col", "success", "fall_time_s", "time_on_block",
+                         "distance_m", "max_height_m", "overflow_steps"])
+        for method, terrain, level, success, distance, height in rows:
+            writer.writerow([method, terrain, level, 0, success, "nan", 1.0, distance, height, 0])
+    return path
+
+
+def test_episodes_are_re_scored_with_a_walking_distance(tmp_path: Path) -> None:
+    episodes = write_episodes(tmp_path / "x_episodes.csv")
+    contact_only, thrown, stalled = read_episodes_as_records(episodes, 0.0)
+    assert (thrown, stalled) == (1, 0) and [r.success for r in contact_only] == [True, True, False, True]
+    walking, thrown, stalled = read_episodes_as_records(episodes, 8.0)
+    assert (thrown, stalled) == (1, 1) and [r.success for r in walking] == [True, False, False, True]
+    write_success_records_csv(tmp_path / "records.csv", walking)
+    with pytest.raises(ValueError, match="distance_m"):  # a records CSV cannot be re-scored
+        read_episodes_as_records(tmp_path / "records.csv", 8.0)
+
+
+def test_cli_stress_re_scores_episodes_csvs_only_when_told_the_distance(tmp_path: Path,
+                                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    episodes = write_episodes(tmp_path / "x2_episodes.csv")
+    prefix = tmp_path / "stress"
+    assert main(["stress", "--records", f"2={episodes}", "--min_distance_m", "8", "--out", str(prefix)]) == 0
+    assert "1 stalled episodes (< 8 m) counted as failures, 1 thrown left out" in capsys.readouterr().out
+    rows = {r["terrain_type"]: r for r in csv.DictReader(prefix.with_suffix(".csv").open())}
+    assert (rows["slopes"]["successes"], rows["slopes"]["n"]) == ("1", "3")
+    for argv in (["stress", "--records", f"2={episodes}"],  # an episodes CSV without the distance
+                 ["success", "--csv", str(episodes)]):
+        with pytest.raises(SystemExit) as exit_info:
+            main([*argv, "--out", str(prefix)])
+        assert exit_info.value.code == 2
+        assert "--min_distance_m" in capsys.readouterr().err
