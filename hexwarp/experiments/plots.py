@@ -6,6 +6,7 @@ GUI backend is ever selected and no global figure state is kept between calls.
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -51,11 +52,16 @@ def _new_figure(n_panels: int, panel_size: tuple[float, float], ncols: int) -> t
 
 
 def _add_note(figure: Figure, note: str | None) -> None:
-    """Write the run-scale note under the panels, reserving room so nothing overlaps."""
+    """Write the run-scale note under the panels, reserving room for all its lines so nothing overlaps."""
     if not note:
         return
-    figure.get_layout_engine().set(rect=(0.0, NOTE_HEIGHT, 1.0, 1.0 - NOTE_HEIGHT))
-    figure.text(0.01, 0.01, note, fontsize=NOTE_FONT_SIZE, ha="left", va="bottom", wrap=True)
+    width_in, height_in = figure.get_size_inches()
+    chars_per_line = max(40, int(width_in * 72 / (NOTE_FONT_SIZE * 0.55)))  # ~0.55 em per character
+    text = textwrap.fill(note, width=chars_per_line)
+    line_in = NOTE_FONT_SIZE * 1.35 / 72
+    reserved = max(NOTE_HEIGHT, min(0.35, (text.count("\n") + 1) * line_in / height_in + 0.03))
+    figure.get_layout_engine().set(rect=(0.0, reserved, 1.0, 1.0 - reserved))
+    figure.text(0.01, 0.01, text, fontsize=NOTE_FONT_SIZE, ha="left", va="bottom")
 
 
 def _save(figure: Figure, path: str | Path) -> Path:

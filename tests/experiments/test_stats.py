@@ -244,3 +244,18 @@ def test_cli_stress_re_scores_episodes_csvs_only_when_told_the_distance(tmp_path
             main([*argv, "--out", str(prefix)])
         assert exit_info.value.code == 2
         assert "--min_distance_m" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("words", [5, 40])  # one line, five lines
+def test_a_long_scale_note_stays_below_the_panels(words: int) -> None:
+    from hexwarp.experiments.plots import _add_note, _new_figure
+
+    figure, axes = _new_figure(3, (5.0, 3.5), ncols=3)
+    for ax in axes:
+        ax.plot([0, 1], [0, 1])
+        ax.set_xlabel("difficulty level")
+    _add_note(figure, " ".join(["robots per cell, card, seeds;"] * words))
+    figure.canvas.draw()
+    renderer = figure.canvas.get_renderer()
+    note_top = figure.texts[-1].get_window_extent(renderer).y1
+    assert all(note_top < ax.get_tightbbox(renderer).y0 for ax in axes)  # x labels and ticks included
