@@ -70,3 +70,24 @@ def test_device_episode_book_logs_the_same_numbers_as_rsl_rl(tmp_path, monkeypat
     a, b = scalars(ours), scalars(stock)
     assert len(a["Train/mean_reward"]) == 3
     assert a == b
+
+
+def test_load_maps_a_checkpoint_onto_the_runners_device(tmp_path, monkeypatch):
+    """A checkpoint saved on a GPU must resume on a CPU: load maps to the runner's device unless told."""
+    from rsl_rl.runners import on_policy_runner
+
+    from hexwarp.envs.hexapod_env import HexapodEnv
+    from hexwarp.tasks import resolve_task
+
+    task = resolve_task("hexapod_flat", num_envs=2)
+    hexwarp_runner = runner.HexwarpRunner(HexapodEnv(task.env, device="cpu"), task.train.rsl_rl_dict(), device="cpu")
+    hexwarp_runner.save(str(tmp_path / "model_3.pt"))
+    seen, real_load = [], torch.load
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("map_location"))
+        return real_load(*args, **kwargs)
+
+    monkeypatch.setattr(on_policy_runner.torch, "load", spy)
+    hexwarp_runner.load(str(tmp_path / "model_3.pt"))
+    assert seen == ["cpu"] and hexwarp_runner.current_learning_iteration == 1
