@@ -215,9 +215,15 @@ class EnvCfg:
     curriculum: bool = False
     env_spacing: float = 3.0  # flat ground: worlds are separate, spacing only spreads spawn points
     nan_guard: bool = True
+    # m/s; 0 = off. A base faster than this was thrown by the contact solver (no gait reaches it): the
+    # world is reset like a time-out (its step earns 0, PPO bootstraps the value), so a policy is neither
+    # charged the throw's penalties nor paid for provoking it. Seen with near bang-bang foot targets on
+    # rough ground (docs/results.md, Fig. 6). Off by default: every reported run trained without it.
+    max_base_speed: float = 0.0
 
     def __post_init__(self) -> None:
         _check(self.num_envs >= 1, f"num_envs must be >= 1, got {self.num_envs}")
+        _check(self.max_base_speed >= 0.0, f"max_base_speed must be >= 0 (0 = off), got {self.max_base_speed}")
         _check(not (self.curriculum and self.terrain is None), "curriculum needs a terrain (terrain is None)")
 
 

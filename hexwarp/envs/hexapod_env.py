@@ -71,7 +71,7 @@ class HexapodEnv(VecEnv):
         self.episode_sums = torch.zeros(len(self.term_names), n, device=dev)
         self.stats = EpisodeStats([f"rew_{t}" for t in self.term_names], capacity=max(n, 256), device=dev)
         # one tensor (logged with one cast), addressed by name through 0-dim views of it
-        counter_names = ("contact_overflow_steps", "nonfinite_resets", "nonfinite_actions")
+        counter_names = ("contact_overflow_steps", "nonfinite_resets", "nonfinite_actions", "thrown_resets")
         self._counter_values = torch.zeros(len(counter_names), dtype=torch.long, device=dev)
         self.counters = {k: self._counter_values[i] for i, k in enumerate(counter_names)}
         self.curriculum = None
@@ -151,8 +151,11 @@ class HexapodEnv(VecEnv):
         nonfinite = ~(torch.isfinite(self.v.joint_q).all(dim=1) & torch.isfinite(self.v.joint_qd).all(dim=1)
                       & (self.v.joint_qd.abs() < MAX_JOINT_SPEED).all(dim=1)) if self.cfg.nan_guard else \
             torch.zeros_like(base_contact)
-        time_out = self.episode_length_buf >= self.max_episode_length
-        terminated = base_contact | nonfinite
+        # a thrown world ends like a time-out: the throw is the solver's, not a fall the policy should learn from
+        thrown = (torch.linalg.vector_norm(s["lin_vel"], dim=1) > self.cfg.max_base_speed) & ~nonfinite \
+            if self.cfg.max_base_speed > 0.0 else torch.zeros_like(base_contact)
+        time_out = (self.episode_length_buf >= self.max_episode_length) | thrown
+        terminated = (base_contact | nonfinite) & ~thrown
         dones = terminated | time_out
 
         inputs = RewardInputs(
@@ -166,11 +169,12 @@ class HexapodEnv(VecEnv):
         reward, parts = compute_rewards(inputs, self.cfg.rewards.terms, self.policy_dt,
                                         self.cfg.rewards.only_positive_rewards)
         finite_reward = torch.isfinite(reward)
-        reward = torch.where(finite_reward & ~nonfinite, reward, torch.zeros_like(reward))
+        reward = torch.where(finite_reward & ~nonfinite & ~thrown, reward, torch.zeros_like(reward))
         self.episode_sums += torch.nan_to_num(torch.stack([parts[t] for t in self.term_names]))
         self.last_joint_vel.copy_(torch.nan_to_num(s["joint_vel"]))
         self.counters["contact_overflow_steps"] += (self.v.overflow != 0).sum()
         self.counters["nonfinite_resets"] += nonfinite.sum()
+        self.counters["thrown_resets"] += thrown.sum()
 
         self._finish_episodes(dones)
         self._reset(dones, inline=inline)

@@ -310,7 +310,8 @@ def _eval_task(task_name: str, num_envs: int, seed: int | None, seconds: float |
     from hexwarp.envs.config import with_overrides
     from hexwarp.tasks import resolve_task
 
-    overrides: dict[str, Any] = {"curriculum": False}
+    # the evaluation has its own thrown rule (THROWN_HEIGHT_M); a speed guard would end those episodes as time-outs
+    overrides: dict[str, Any] = {"curriculum": False, "max_base_speed": 0.0}
     if seconds is not None:
         overrides["sim.episode_length_s"] = float(seconds)
     overrides.update(env_overrides or {})

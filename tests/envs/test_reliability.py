@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from hexwarp.envs.config import EnvCfg, with_overrides
@@ -55,3 +56,22 @@ def test_contact_budget_overflow_is_detected_and_counted():
     for _ in range(5):
         _, _, _, extras = ok.step(torch.zeros(N, 8))
     assert ok.counters["contact_overflow_steps"].item() == 0
+
+
+def test_a_thrown_base_ends_like_a_time_out_with_no_reward():
+    """With the speed guard set below walking speed every moving world is 'thrown': reset, reward 0,
+    reported as a time-out (bootstrapped), counted; with the guard off (default) nothing changes."""
+    guarded, plain = _env(max_base_speed=0.05), _env()
+    g = torch.Generator().manual_seed(5)
+    thrown_steps = 0
+    for _ in range(40):
+        a = torch.rand(N, 8, generator=g) * 2 - 1
+        _, rew_g, dones_g, extras_g = guarded.step(a)
+        plain.step(a)
+        speed_over = dones_g & extras_g["time_outs"]  # no real time-out in 40 steps of a 20 s episode
+        thrown_steps += int(speed_over.sum())
+        assert (rew_g[speed_over] == 0).all()
+    assert thrown_steps > 0 and guarded.counters["thrown_resets"].item() == thrown_steps
+    assert plain.counters["thrown_resets"].item() == 0
+    with pytest.raises(ValueError, match="max_base_speed"):
+        EnvCfg(max_base_speed=-1.0)
