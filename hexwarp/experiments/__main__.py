@@ -197,14 +197,19 @@ def add_curves_command(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run_curves)
 
 
+def add_min_distance_option(parser: argparse.ArgumentParser) -> None:
+    """`success` and `stress` re-score stored episodes CSVs with a walking distance."""
+    parser.add_argument("--min_distance_m", type=float, default=None,
+                        help="read success-eval episodes CSVs instead and count a success only if the robot covered "
+                             "this many metres (re-scores stored evaluations; 0 = base contact alone)")
+
+
 def add_success_command(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("success", help="success rate vs terrain level from a per-episode records CSV")
     parser.add_argument("--csv", required=True, metavar="IN",
                         help="per-episode records with columns method,terrain_type,level,success (or an "
                              "episodes CSV, with --min_distance_m)")
-    parser.add_argument("--min_distance_m", type=float, default=None,
-                        help="read success-eval episodes CSVs instead and count a success only if the robot covered "
-                             "this many metres (re-scores stored evaluations; 0 = base contact alone)")
+    add_min_distance_option(parser)
     parser.add_argument("--out", required=True, metavar="PREFIX", help="writes PREFIX.png and PREFIX.csv (table)")
     parser.add_argument("--confidence", type=float, default=0.95)
     parser.add_argument("--min_rate", type=float, default=0.8,
@@ -217,9 +222,7 @@ def add_stress_command(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("stress", help="success rate vs the scale of the terrain ranges (records per scale)")
     parser.add_argument("--records", nargs="+", required=True, metavar="SCALE=CSV",
                         help="success-eval records CSV of each scale (e.g. 1.5=x1.5_records.csv); repeat a scale to pool")
-    parser.add_argument("--min_distance_m", type=float, default=None,
-                        help="read success-eval episodes CSVs instead and count a success only if the robot covered "
-                             "this many metres (re-scores stored evaluations; 0 = base contact alone)")
+    add_min_distance_option(parser)
     parser.add_argument("--out", required=True, metavar="PREFIX", help="writes PREFIX.png and PREFIX.csv")
     parser.add_argument("--confidence", type=float, default=0.95)
     parser.add_argument("--title", default="Success rate beyond the training range (hardest level alone)")
