@@ -59,8 +59,10 @@ case "$stage" in
       IFS=: read -r dir total seed <<< "$job"; seed=${seed:-${SEED:-1}}; task=$(basename "$dir"); root=$(dirname "$dir")
       tag=$(basename "$root")_$task  # log and pack names: the same task may run under two roots (seeds)
       args=(--max_iterations "$total" --seed "$seed" --run_name "seed$seed")
-      if ckpt=$(python -c "import train; print(train.find_checkpoint('$dir', '-1', -1))" 2>/dev/null); then
-        last_it=$(basename "$ckpt" | sed -E 's/model_([0-9]+).*/\1/'); left=$(( total - 1 - last_it ))
+      read -r ckpt last_it <<< "$(python -c "import train; from hexwarp.checkpoints import checkpoint_iteration
+p = train.find_checkpoint('$dir', '-1', -1); print(p, checkpoint_iteration(p))" 2>/dev/null)"
+      if [ -n "$ckpt" ]; then  # the newest checkpoint and its iteration (hexwarp.checkpoints reads the name)
+        left=$(( total - 1 - last_it ))
         echo "$dir: resuming $ckpt, $left of $total iterations left"; [ "$left" -gt 0 ] || continue
         args=(--max_iterations "$left" --resume --run_name "$(basename "$(dirname "$ckpt")" | sed -E 's/^[0-9_-]+_?//')")
       fi
