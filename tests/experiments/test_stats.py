@@ -208,15 +208,14 @@ def test_a_walking_success_needs_the_distance_and_a_thrown_one_is_left_out() -> 
 
 
 def write_episodes(path: Path) -> Path:
-    rows = [("cpg", "slopes", 1, 1, 17.0, 0.3), ("cpg", "slopes", 1, 1, 0.5, 0.3), ("cpg", "slopes", 1, 0, 3.0, 0.3),
-            ("cpg", "slopes", 1, 1, 90.0, 2.0), ("cpg", "waves", 1, 1, 12.0, 0.25)]
-    with path.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(["method", "terrain_type", "level", "col", "success", "fall_time_s", "time_on_block",
-                         "distance_m", "max_height_m", "overflow_steps"])
-        for method, terrain, level, success, distance, height in rows:
-            writer.writerow([method, terrain, level, 0, success, "nan", 1.0, distance, height, 0])
-    return path
+    """An episodes CSV as success-eval writes it (its own writer, so the two cannot drift apart)."""
+    from hexwarp.experiments.evaluate import EpisodeOutcome, write_episodes_csv
+
+    rows = [("cpg", "slopes", 1, True, 17.0, 0.3), ("cpg", "slopes", 1, True, 0.5, 0.3),
+            ("cpg", "slopes", 1, False, 3.0, 0.3), ("cpg", "slopes", 1, True, 90.0, 2.0),
+            ("cpg", "waves", 1, True, 12.0, 0.25)]
+    return write_episodes_csv(path, [EpisodeOutcome(method, terrain, level, 0, success, float("nan"), 1.0, distance,
+                                                    height) for method, terrain, level, success, distance, height in rows])
 
 
 def test_episodes_are_re_scored_with_a_walking_distance(tmp_path: Path) -> None:
