@@ -51,12 +51,14 @@ case "$stage" in
       done) 2>/dev/null
     ls -la "$out" ;;
   batch)  # trainings side by side on one GPU, each to its iteration count or BATCH_TIMEOUT_S (SIGTERM saves a checkpoint)
-    # JOBS="TASK_DIR:ITERATIONS[:SEED] ...", TASK_DIR = LOG_ROOT/TASK (e.g. logs/h100_s1/hexapod_flat:1000:2); a task
-    # dir that already holds a checkpoint is resumed up to ITERATIONS in all; new runs get --seed SEED (default $SEED,
-    # else 1) and --run_name seedSEED; TRAIN_ARGS is added to every train.py (e.g. "--env rewards.only_positive_rewards=true")
+    # JOBS="TASK_DIR:ITERATIONS[:SEED[:ENV,ENV...]] ...", TASK_DIR = LOG_ROOT/TASK (e.g. logs/h100_s1/hexapod_flat:1000:2);
+    # a task dir that already holds a checkpoint is resumed up to ITERATIONS in all; new runs get --seed SEED (default
+    # $SEED, else 1) and --run_name seedSEED; each ENV becomes that job's --env ENV (no commas inside a value), e.g.
+    # logs/clip/hexapod_rough_foot_rl:1500:1:rewards.only_positive_rewards=true,max_base_speed=10; TRAIN_ARGS is
+    # added to every train.py
     pids=()
     for job in ${JOBS:?JOBS=\"LOG_ROOT/TASK:ITERATIONS[:SEED] ...\"}; do
-      IFS=: read -r dir total seed <<< "$job"; seed=${seed:-${SEED:-1}}; task=$(basename "$dir"); root=$(dirname "$dir")
+      IFS=: read -r dir total seed envs <<< "$job"; seed=${seed:-${SEED:-1}}; task=$(basename "$dir"); root=$(dirname "$dir")
       tag=$(basename "$root")_$task  # log and pack names: the same task may run under two roots (seeds)
       args=(--max_iterations "$total" --seed "$seed" --run_name "seed$seed")
       read -r ckpt last_it <<< "$(python -c "import train; from hexwarp.checkpoints import checkpoint_iteration
@@ -66,6 +68,7 @@ p = train.find_checkpoint('$dir', '-1', -1); print(p, checkpoint_iteration(p))" 
         echo "$dir: resuming $ckpt, $left of $total iterations left"; [ "$left" -gt 0 ] || continue
         args=(--max_iterations "$left" --resume --run_name "$(basename "$(dirname "$ckpt")" | sed -E 's/^[0-9_-]+_?//')")
       fi
+      for e in ${envs//,/ }; do args+=(--env "$e"); done  # this job's own overrides, on a fresh run and a resumed one
       ( start=$(date +%s)
         timeout --signal=TERM "${BATCH_TIMEOUT_S:-540}" python train.py --task "$task" --num_envs "${NUM_ENVS:-4096}" \
           --log_root "$root" --headless "${args[@]}" ${TRAIN_ARGS:-} > "$out/train_${tag}.log" 2>&1
