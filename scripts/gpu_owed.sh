@@ -23,7 +23,8 @@ quiet() {  # quiet LOG TIMEOUT CMD...: run, keep the log in $out, show its tail
 
 case "$stage" in
   graph)  # issue 6: is the whole-step graph right on rough, and what does it buy?
-    quiet cuda_tests.log 300 python -m pytest -q -s -p no:cacheprovider tests/envs/test_cuda_step_graph.py
+    quiet cuda_tests.log 300 python -m pytest -q -s -p no:cacheprovider tests/envs/test_cuda_step_graph.py \
+      "tests/test_runner.py::test_resume_restores_env_and_curriculum_generators"  # the CUDA half of that test
     for cap in false true; do
       quiet "bench_capture_$cap.log" 120 python -m hexwarp.bench --task hexapod_rough hexapod_flat \
         --num_envs 1024 4096 --steps 25 --repeats 3 --train_iterations 2 --env "sim.capture_env_step=$cap" \

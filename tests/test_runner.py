@@ -91,3 +91,28 @@ def test_load_maps_a_checkpoint_onto_the_runners_device(tmp_path, monkeypatch):
     monkeypatch.setattr(on_policy_runner.torch, "load", spy)
     hexwarp_runner.load(str(tmp_path / "model_3.pt"))
     assert seen == ["cpu"] and hexwarp_runner.current_learning_iteration == 1
+
+
+def test_resume_restores_env_and_curriculum_generators(tmp_path, device):
+    """A full resume on the device that trained: generator states are CPU tensors even for CUDA generators.
+
+    map_location moves every tensor of a checkpoint to the runner's device; a CUDA generator's state must
+    be handed back on the CPU (a resume on an H100 failed with "RNG state must be a torch.ByteTensor").
+    """
+    from hexwarp.envs.hexapod_env import HexapodEnv
+    from hexwarp.tasks import resolve_task
+
+    task = resolve_task("hexapod_rough", num_envs=2, env_overrides={"terrain.num_levels": 2, "terrain.num_cols": 3})
+
+    def fresh_runner() -> runner.HexwarpRunner:
+        return runner.HexwarpRunner(HexapodEnv(task.env, device=device), task.train.rsl_rl_dict(), device=device)
+
+    trained = fresh_runner()
+    torch.rand(5, generator=trained.env.generator, device=device)  # both generators move on from the seed
+    torch.rand(5, generator=trained.env.curriculum.generator, device=trained.env.curriculum.generator.device)
+    trained.save(str(tmp_path / "model_7.pt"))
+    resumed = fresh_runner()
+    assert not torch.equal(resumed.env.generator.get_state(), trained.env.generator.get_state())
+    resumed.load(str(tmp_path / "model_7.pt"))
+    assert torch.equal(resumed.env.generator.get_state(), trained.env.generator.get_state())
+    assert torch.equal(resumed.env.curriculum.generator.get_state(), trained.env.curriculum.generator.get_state())

@@ -169,8 +169,9 @@ class RewardCfg:
     joint_sets: tuple[tuple[str, str], ...] = (
         ("hip_rotation", "coxa"), ("joint_vel", "all"), ("joint_acc", "all"), ("torques", "all"))
     contact_threshold: float = 1.0  # N: a body touches when its contact force exceeds this
-    # clip each step's total at 0 (legged_gym's default; off here, as in every run docs/results.md reports):
-    # without it, a policy whose penalties outweigh its tracking reward learns to fall at once
+    # clip each step's total at 0 (legged_gym's default; off here): without it, a policy whose penalties
+    # outweigh its tracking reward learns to fall at once, but with it a policy none of whose steps earn
+    # more than they cost gets no signal at all (docs/results.md, Fig. 6: the rough foot_rl baseline)
     only_positive_rewards: bool = False
 
     def __post_init__(self) -> None:

@@ -422,7 +422,7 @@ class HexapodEnv(VecEnv):
             print(f"[hexwarp] checkpoint env state is for {saved_envs} envs, this env has {self.num_envs}: "
                   "policy and optimizer resume, the env starts fresh")
             return
-        self.generator.set_state(d["generator"])
+        self.generator.set_state(d["generator"].cpu())  # CPU ByteTensor even for a CUDA generator
         targets = self._resumable_tensors()
         for k, v in d["tensors"].items():
             targets[k].copy_(v.to(targets[k].device))

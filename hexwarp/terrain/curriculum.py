@@ -102,4 +102,4 @@ class TerrainCurriculum:
         self.levels.copy_(levels)
         self.cols.copy_(cols)
         if "generator" in state:
-            self.generator.set_state(state["generator"])
+            self.generator.set_state(state["generator"].cpu())  # CPU ByteTensor even for a CUDA generator
