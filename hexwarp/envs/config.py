@@ -239,8 +239,13 @@ def parse_override_pairs(pairs: list[str] | tuple[str, ...]) -> dict[str, Any]:
             value = json.loads(raw)
         except json.JSONDecodeError:
             value = raw
-        out[key] = tuple(value) if isinstance(value, list) else value
+        out[key] = _lists_to_tuples(value)
     return out
+
+
+def _lists_to_tuples(value: Any) -> Any:
+    """JSON lists at any depth become tuples: `terrain.type_proportions=[["wave", 1.0]]` is a tuple of pairs."""
+    return tuple(_lists_to_tuples(v) for v in value) if isinstance(value, list) else value
 
 
 def to_dict(cfg: Any) -> Any:

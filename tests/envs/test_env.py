@@ -192,3 +192,15 @@ def test_solver_iteration_caps_reach_mujoco():
     assert (default.iterations, default.ls_iterations) == (100, 50)
     with pytest.raises(ValueError, match="solver_iterations"):
         make_env("hexapod_flat", num_envs=2, env_overrides={"sim.solver_iterations": -1})
+
+
+def test_command_line_overrides_of_nested_tuples_build_a_valid_config():
+    """`--env terrain.type_proportions=[["wave", 1.0]]` (JSON lists at every depth) must pass build-time validation."""
+    from hexwarp.envs.config import parse_override_pairs
+    from hexwarp.tasks import resolve_task
+
+    pairs = ['terrain.type_proportions=[["wave", 1.0]]', "terrain.random_height_range=[-0.05, 0.05]"]
+    overrides = parse_override_pairs(pairs)
+    assert overrides == {"terrain.type_proportions": (("wave", 1.0),), "terrain.random_height_range": (-0.05, 0.05)}
+    terrain = resolve_task("hexapod_rough", env_overrides=overrides).env.terrain
+    assert terrain.type_proportions == (("wave", 1.0),) and terrain.random_height_range == (-0.05, 0.05)
