@@ -57,10 +57,11 @@ case "$stage" in
     # $SEED, else 1) and --run_name seedSEED; each ENV becomes that job's --env ENV (no commas inside a value), e.g.
     # logs/clip/hexapod_rough_foot_rl:1500:1:rewards.only_positive_rewards=true,max_base_speed=10; TRAIN_ARGS is
     # added to every train.py
-    pids=()
+    pids=(); dirs=(); tags=()
     for job in ${JOBS:?JOBS=\"LOG_ROOT/TASK:ITERATIONS[:SEED] ...\"}; do
       IFS=: read -r dir total seed envs <<< "$job"; seed=${seed:-${SEED:-1}}; task=$(basename "$dir"); root=$(dirname "$dir")
       tag=$(basename "$root")_$task  # log and pack names: the same task may run under two roots (seeds)
+      dirs+=("$dir"); tags+=("$tag")  # every job is packed below, a finished one too
       args=(--max_iterations "$total" --seed "$seed" --run_name "seed$seed")
       read -r ckpt last_it <<< "$(python -c "import train; from hexwarp.checkpoints import checkpoint_iteration
 p = train.find_checkpoint('$dir', '-1', -1); print(p, checkpoint_iteration(p))" 2>/dev/null)"
@@ -77,8 +78,8 @@ p = train.find_checkpoint('$dir', '-1', -1); print(p, checkpoint_iteration(p))" 
       pids+=($!)
     done
     wait "${pids[@]}"
-    for job in $JOBS; do
-      dir=${job%%:*}; tag=$(basename "$(dirname "$dir")")_$(basename "$dir"); log="$out/train_${tag}.log"
+    for i in "${!dirs[@]}"; do
+      dir=${dirs[$i]}; tag=${tags[$i]}; log="$out/train_${tag}.log"
       echo "== $tag"; grep -v -E "$noise" "$log" 2>/dev/null | grep -E "resumed|Learning iteration|Steps per second|terrain_level|Traceback|Error|^rc=" | tail -5
       newest=$(python -c "import train; print(train.find_checkpoint('$dir', '-1', -1))" 2>/dev/null)
       # every folder's params + events, and the newest checkpoint only (a file must stay under 16 MiB to come back)
