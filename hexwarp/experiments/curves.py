@@ -196,11 +196,13 @@ def write_curves_csv(path: str | Path, series: CurveSeries) -> None:
     """Write aggregated curves in long format, one row per (method, tag, iteration).
 
     Long format keeps methods with different iteration ranges in one file and is
-    what pandas/spreadsheets pivot easily. Floats are written with full precision.
+    what pandas/spreadsheets pivot easily. Floats get 9 significant digits: read back as float32, that
+    returns the values TensorBoard stores bit for bit, and keeps the files small enough to travel with the
+    working tree to the GPU machine (64 MiB in all).
     """
     from hexwarp.experiments.stats import write_csv
 
-    write_csv(path, CSV_COLUMNS, ((method, tag, int(it), repr(float(m)), repr(float(s)), int(n))
+    write_csv(path, CSV_COLUMNS, ((method, tag, int(it), f"{float(m):.9g}", f"{float(s):.9g}", int(n))
                                   for method, by_tag in series.items()
                                   for tag, (iterations, mean, std, n) in by_tag.items()
                                   for it, m, s in zip(iterations, mean, std, strict=True)))

@@ -213,8 +213,8 @@ def test_curves_csv_content_and_round_trip(tmp_path: Path) -> None:
         rows = list(csv.reader(handle))
     assert rows[0] == ["method", "tag", "iteration", "mean", "std", "n"]
     assert rows[1:] == [
-        ["cpg_rl", "A", "0", "1.0", "0.0", "3"],
-        ["cpg_rl", "A", "1", "2.0", "0.1", "3"],
+        ["cpg_rl", "A", "0", "1", "0", "3"],
+        ["cpg_rl", "A", "1", "2", "0.1", "3"],
         ["cpg_rl", "A", "2", "3.5", "0.2", "3"],
         ["foot_rl", "A", "0", "0.5", "0.3", "2"],
         ["foot_rl", "A", "1", "0.25", "0.3", "2"],
@@ -224,6 +224,19 @@ def test_curves_csv_content_and_round_trip(tmp_path: Path) -> None:
         for tag, curve in by_tag.items():
             for got, want in zip(back[method][tag], curve, strict=True):
                 np.testing.assert_array_equal(got, want)
+
+
+def test_curves_csv_round_trips_float32_logs_exactly(tmp_path: Path) -> None:
+    """TensorBoard stores float32: 9 significant digits give every such value back bit for bit as float32."""
+    values = np.random.default_rng(0).normal(0.0, 1e3, 500).astype(np.float32).astype(np.float64)
+    its = np.arange(values.size, dtype=np.int64)
+    series = {"m": {"T": AggregatedCurve(its, values, np.abs(values) / 7.0, 1)}}
+    path = tmp_path / "f32.csv"
+    write_curves_csv(path, series)
+    back = read_curves_csv(path)["m"]["T"]
+    np.testing.assert_array_equal(back.mean.astype(np.float32), values.astype(np.float32))
+    np.testing.assert_allclose(back.std, np.abs(values) / 7.0, rtol=1e-8)
+    assert max(len(row) for row in path.read_text().splitlines()) < 48  # no 17-digit reprs
 
 
 def assert_real_png(path: Path, min_side: int = 200) -> None:
@@ -249,7 +262,7 @@ def test_cli_curves_end_to_end(log_root: Path, tmp_path: Path, capsys: pytest.Ca
     assert set(series) == set(METHODS)
     assert set(series["foot_rl"]) == set(DEFAULT_TAGS)
     expected = aggregate(load_method(log_root, "foot_rl"), TAG_MEAN_REWARD)
-    np.testing.assert_allclose(series["foot_rl"][TAG_MEAN_REWARD].mean, expected.mean, rtol=1e-15)
+    np.testing.assert_allclose(series["foot_rl"][TAG_MEAN_REWARD].mean, expected.mean, rtol=1e-8)  # the CSV keeps 9 significant digits
     assert series["cpg_rl"][TAG_MEAN_REWARD].iterations[0] == 1
     captured = capsys.readouterr()
     assert "cpg_rl=3" in captured.out and "CPU test" in captured.out
