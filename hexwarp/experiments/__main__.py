@@ -1,7 +1,7 @@
 """Command line: ``python -m hexwarp.experiments <command>``.
 
 Commands
-  curves        aggregate rsl_rl TensorBoard runs per method → PREFIX.png + PREFIX.csv
+  curves        aggregate rsl_rl TensorBoard runs per method → PREFIX.png + PREFIX.csv (.csv.gz with --gzip_csv)
   success       re-plot success rates from a per-episode records CSV → PREFIX.png + PREFIX.csv
   success-eval  simulate: success per terrain type and level (Fig. 7) → PREFIX_records.csv, PREFIX.csv, PREFIX.png
   gait-eval     simulate: duty factor, foot clearance, roll/pitch RMS (Fig. 8) → PREFIX.csv, PREFIX.png
@@ -88,7 +88,7 @@ def run_curves(args: argparse.Namespace) -> None:
         for warning in dropped:  # name the method, which the library warning cannot know
             print(f"note: {method} ({len(run_dirs)} run folders): {warning.message}", file=sys.stderr)
     prefix = Path(args.out)
-    csv_path = prefix.with_name(prefix.name + ".csv")
+    csv_path = prefix.with_name(prefix.name + (".csv.gz" if args.gzip_csv else ".csv"))
     write_curves_csv(csv_path, series)
     note = describe_scale(series, args.card, args.note)
     png = plot_curves(series, args.tags, prefix.with_name(prefix.name + ".png"), args.title, note)
@@ -194,6 +194,8 @@ def add_curves_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--note", default="", help="extra text for the scale note")
     parser.add_argument("--ddof", type=int, default=0, choices=(0, 1),
                         help="std over seeds: 0 = population (numpy default), 1 = sample")
+    parser.add_argument("--gzip_csv", action="store_true",
+                        help="write PREFIX.csv.gz instead (how docs/figures keeps its per-iteration tables small)")
     parser.set_defaults(handler=run_curves)
 
 

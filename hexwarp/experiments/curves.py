@@ -209,9 +209,11 @@ def write_curves_csv(path: str | Path, series: CurveSeries) -> None:
 
 
 def read_curves_csv(path: str | Path) -> dict[str, dict[str, AggregatedCurve]]:
-    """Inverse of :func:`write_curves_csv`, so figures can be redrawn without the logs."""
+    """Inverse of :func:`write_curves_csv` (a .csv.gz too), so figures can be redrawn without the logs."""
+    from hexwarp.experiments.stats import open_csv
+
     rows: dict[str, dict[str, list[tuple[int, float, float, int]]]] = {}
-    with Path(path).open(newline="") as handle:
+    with open_csv(path) as handle:
         for row in csv.DictReader(handle):
             point = (int(row["iteration"]), float(row["mean"]), float(row["std"]), int(row["n"]))
             rows.setdefault(row["method"], {}).setdefault(row["tag"], []).append(point)

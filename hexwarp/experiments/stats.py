@@ -13,6 +13,8 @@ runs episodes writes it with :func:`write_success_records_csv`, and
 from __future__ import annotations
 
 import csv
+import gzip
+import io
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -150,11 +152,25 @@ def success_table(records: Iterable[RecordLike], confidence: float = 0.95) -> li
     ]
 
 
+def open_csv(path: str | Path, mode: str = "r") -> io.TextIOBase:
+    """A CSV file opened as text for `csv`; a name ending in .gz is gzip-compressed.
+
+    Written gzip files carry no timestamp, so the same table gives the same bytes (diffable in git).
+    """
+    path = Path(path)
+    if mode not in ("r", "w"):
+        raise ValueError(f"mode must be 'r' or 'w', got {mode!r}")
+    if path.suffix != ".gz":
+        return path.open(mode, newline="")
+    raw = gzip.GzipFile(filename="", fileobj=path.open(mode + "b"), mode=mode + "b", mtime=0)
+    return io.TextIOWrapper(raw, encoding="utf-8", newline="")
+
+
 def write_csv(path: str | Path, header: Sequence[str], rows: Iterable[Sequence]) -> Path:
-    """One header line then the rows; the parent folder is created. Floats go in as repr (exact)."""
+    """One header line then the rows; the parent folder is created (gzip-compressed if PATH ends in .gz)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as handle:
+    with open_csv(path, "w") as handle:
         writer = csv.writer(handle)
         writer.writerow(header)
         writer.writerows(rows)

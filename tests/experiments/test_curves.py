@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import gzip
 import json
 import warnings
 from pathlib import Path
@@ -275,6 +276,21 @@ def test_cli_curves_custom_tags(log_root: Path, tmp_path: Path) -> None:
           "--out", str(prefix)])
     series = read_curves_csv(prefix.with_suffix(".csv"))
     assert list(series["foot_rl"]) == ["Perf/total_fps"]
+
+
+def test_cli_curves_gzip_csv_same_table_reproducible_bytes(log_root: Path, tmp_path: Path) -> None:
+    """--gzip_csv writes the same table compressed, and twice the same bytes (no timestamp in the header)."""
+    runs = [f"{m}={log_root}/logs/hexapod_{m}/*" for m in METHODS]
+    main(["curves", "--runs", *runs, "--out", str(tmp_path / "plain")])
+    for name in ("gz_a", "gz_b"):
+        main(["curves", "--runs", *runs, "--out", str(tmp_path / name), "--gzip_csv"])
+    packed = tmp_path / "gz_a.csv.gz"
+    assert packed.read_bytes()[:2] == b"\x1f\x8b" and not (tmp_path / "gz_a.csv").exists()
+    assert packed.read_bytes() == (tmp_path / "gz_b.csv.gz").read_bytes()
+    assert gzip.decompress(packed.read_bytes()) == (tmp_path / "plain.csv").read_bytes()
+    back, plain = read_curves_csv(packed), read_curves_csv(tmp_path / "plain.csv")
+    for method in METHODS:
+        np.testing.assert_array_equal(back[method][TAG_MEAN_REWARD].mean, plain[method][TAG_MEAN_REWARD].mean)
 
 
 def test_cli_curves_helpful_errors(log_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
