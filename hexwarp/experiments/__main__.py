@@ -99,11 +99,12 @@ def read_records_or_fail(path: Path, min_distance_m: float | None = None) -> lis
     """A success-eval records CSV, or an episodes CSV re-scored with a walking distance; else a CliError."""
     import csv
 
-    from hexwarp.experiments.stats import EPISODE_SCORE_COLUMNS, read_episodes_as_records, read_success_records_csv
+    from hexwarp.experiments.stats import (EPISODE_SCORE_COLUMNS, open_csv, read_episodes_as_records,
+                                           read_success_records_csv)
 
     if not path.is_file():
         raise CliError(f"records CSV {path} does not exist")
-    with path.open(newline="") as handle:
+    with open_csv(path) as handle:
         header = next(csv.reader(handle), [])
     try:
         if not set(EPISODE_SCORE_COLUMNS) <= set(header):

@@ -15,11 +15,12 @@ from __future__ import annotations
 import csv
 import gzip
 import io
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from statistics import NormalDist
-from typing import Any
+from typing import Any, TextIO
 
 import numpy as np
 
@@ -152,8 +153,9 @@ def success_table(records: Iterable[RecordLike], confidence: float = 0.95) -> li
     ]
 
 
-def open_csv(path: str | Path, mode: str = "r") -> io.TextIOBase:
-    """A CSV file opened as text for `csv`; a name ending in .gz is gzip-compressed.
+@contextmanager
+def open_csv(path: str | Path, mode: str = "r") -> Iterator[TextIO]:
+    """A CSV file opened as text for `csv`, closed on exit; a name ending in .gz is gzip-compressed.
 
     Written gzip files carry no timestamp, so the same table gives the same bytes (diffable in git).
     """
@@ -161,9 +163,14 @@ def open_csv(path: str | Path, mode: str = "r") -> io.TextIOBase:
     if mode not in ("r", "w"):
         raise ValueError(f"mode must be 'r' or 'w', got {mode!r}")
     if path.suffix != ".gz":
-        return path.open(mode, newline="")
-    raw = gzip.GzipFile(filename="", fileobj=path.open(mode + "b"), mode=mode + "b", mtime=0)
-    return io.TextIOWrapper(raw, encoding="utf-8", newline="")
+        with path.open(mode, newline="") as handle:
+            yield handle
+        return
+    # GzipFile leaves a file object it was given open, so each layer is closed here, the text first
+    with (path.open(mode + "b") as raw,
+          gzip.GzipFile(filename="", fileobj=raw, mode=mode + "b", mtime=0) as packed,
+          io.TextIOWrapper(packed, encoding="utf-8", newline="") as text):
+        yield text
 
 
 def write_csv(path: str | Path, header: Sequence[str], rows: Iterable[Sequence]) -> Path:
@@ -191,7 +198,7 @@ def write_success_records_csv(path: str | Path, records: Iterable[RecordLike]) -
 
 def read_success_records_csv(path: str | Path) -> list[SuccessRecord]:
     """Read per-episode records; the header must name RECORD_COLUMNS (extra columns ignored)."""
-    with Path(path).open(newline="") as handle:
+    with open_csv(path) as handle:
         reader = csv.DictReader(handle)
         missing = [name for name in RECORD_COLUMNS if name not in (reader.fieldnames or [])]
         if missing:
@@ -230,7 +237,7 @@ def read_episodes_as_records(path: str | Path, min_distance_m: float) -> tuple[l
     Stalled episodes (no fall, less than `min_distance_m` covered) count as failures; thrown ones are
     left out, as success-eval does. With `min_distance_m` 0 this gives back the records CSV."""
     records, thrown, stalled = [], 0, 0
-    with Path(path).open(newline="") as handle:
+    with open_csv(path) as handle:
         reader = csv.DictReader(handle)
         missing = [name for name in EPISODE_SCORE_COLUMNS if name not in (reader.fieldnames or [])]
         if missing:

@@ -16,6 +16,7 @@ from hexwarp.experiments.stats import (
     SuccessRecord,
     level_summary,
     min_walk_distance,
+    open_csv,
     read_episodes_as_records,
     score_episode,
     read_success_records_csv,
@@ -120,6 +121,26 @@ def test_success_csvs_round_trip(tmp_path: Path) -> None:
     first = table[0]
     assert rows[0]["method"] == first.method and int(rows[0]["successes"]) == first.successes
     assert float(rows[0]["ci_lo"]) == first.ci_lo
+
+
+def test_gzip_csv_closes_every_layer_and_round_trips(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """GzipFile leaves a file object it was given open: open_csv must close the raw file itself."""
+    opened = []
+    real_open = Path.open
+
+    def recording_open(self: Path, *args, **kwargs):
+        handle = real_open(self, *args, **kwargs)
+        opened.append(handle)
+        return handle
+
+    monkeypatch.setattr(Path, "open", recording_open)
+    records = make_records()
+    write_success_records_csv(tmp_path / "episodes.csv.gz", records)
+    assert read_success_records_csv(tmp_path / "episodes.csv.gz") == records
+    assert len(opened) == 2 and all(handle.closed for handle in opened)
+    with pytest.raises(ValueError, match="mode"):
+        with open_csv(tmp_path / "x.csv", "a"):
+            pass
 
 
 def test_read_records_names_missing_columns(tmp_path: Path) -> None:
