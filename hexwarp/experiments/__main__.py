@@ -4,7 +4,7 @@ Commands
   curves        aggregate rsl_rl TensorBoard runs per method → PREFIX.png + PREFIX.csv (.csv.gz with --gzip_csv)
   success       re-plot success rates from a per-episode records CSV → PREFIX.png + PREFIX.csv
   success-eval  simulate: success per terrain type and level (Fig. 7) → PREFIX_records.csv, PREFIX.csv, PREFIX.png
-  gait-eval     simulate: duty factor, foot clearance, roll/pitch RMS (Fig. 8) → PREFIX.csv, PREFIX.png
+  gait-eval     simulate: duty factor, foot clearance, roll/pitch RMS, command following (Fig. 8) → PREFIX.csv, PREFIX.png
 
 Examples
   python -m hexwarp.experiments curves \\

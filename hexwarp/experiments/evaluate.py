@@ -507,6 +507,9 @@ class GaitRollout:
     speed: np.ndarray  # [T, N] horizontal base speed, m/s
     fell: np.ndarray  # bool [N]: terminated during warm-up or recording; excluded from the metrics
     mass: float  # robot mass, kg
+    yaw_rate: np.ndarray  # [T, N] base-frame yaw rate, rad/s (what the yaw-tracking term reads)
+    command: np.ndarray  # [T, N, 3] the velocity command (vx, vy, yaw rate)
+    base_xy: np.ndarray  # [T, N, 2] base position in the world, m
 
 
 def _quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
@@ -584,7 +587,8 @@ def rollout_gait(
     threshold = resolved.env.rewards.contact_threshold
     n = env.num_envs
     fell = torch.zeros(n, dtype=torch.bool, device=env.device)
-    signals: dict[str, list[torch.Tensor]] = {k: [] for k in ("contact", "foot", "roll", "pitch", "power", "speed")}
+    signals: dict[str, list[torch.Tensor]] = {
+        k: [] for k in ("contact", "foot", "roll", "pitch", "power", "speed", "yaw_rate", "command", "base_xy")}
     with torch.inference_mode():
         actor = _make_policy(resolved, env, policy, make_policy)
         obs = env.get_observations()
@@ -601,23 +605,30 @@ def rollout_gait(
             signals["pitch"].append(pitch)
             signals["power"].append((env.v.torque * s["joint_vel"]).abs().sum(dim=1))
             signals["speed"].append(torch.linalg.vector_norm(env.v.joint_qd[:, :2], dim=1))
+            signals["yaw_rate"].append(s["ang_vel"][:, 2].clone())
+            signals["command"].append(env.commands.clone())
+            signals["base_xy"].append(s["base_pos"][:, :2].clone())
     stacked = {k: torch.stack(v).cpu().numpy() for k, v in signals.items()}
     return GaitRollout(method, dt, stacked["contact"], stacked["foot"], stacked["roll"], stacked["pitch"],
-                       stacked["power"], stacked["speed"], fell.cpu().numpy(), float(env.sim.spec.total_mass))
+                       stacked["power"], stacked["speed"], fell.cpu().numpy(), float(env.sim.spec.total_mass),
+                       stacked["yaw_rate"], stacked["command"], stacked["base_xy"])
 
 
 def gait_metrics(rollout: GaitRollout) -> dict[str, Any]:
     """Per-robot :func:`hexwarp.experiments.gait.gait_quality`, averaged over robots that did not fall.
 
     Adds ``robots`` (robots averaged) and ``fallen``. Clearance is a nan-mean: a leg that never
-    completed a swing in the window has no clearance.
+    completed a swing in the window has no clearance. The command-following pair (yaw-rate error,
+    path progress) sits beside the gait metrics because a policy can trade one for the other.
     """
     from hexwarp.experiments.gait import (
         COST_OF_TRANSPORT,
         DUTY_FACTOR,
         FOOT_CLEARANCE,
+        PATH_PROGRESS,
         PITCH_RMS,
         ROLL_RMS,
+        YAW_RATE_ERROR,
         gait_quality,
     )
 
@@ -626,22 +637,29 @@ def gait_metrics(rollout: GaitRollout) -> dict[str, Any]:
     if kept.size == 0:
         nan_legs = np.full(legs, np.nan)
         return {DUTY_FACTOR: nan_legs, FOOT_CLEARANCE: nan_legs.copy(), ROLL_RMS: math.nan, PITCH_RMS: math.nan,
-                COST_OF_TRANSPORT: math.nan, "robots": 0, "fallen": int(rollout.fell.sum())}
+                COST_OF_TRANSPORT: math.nan, YAW_RATE_ERROR: math.nan, PATH_PROGRESS: math.nan,
+                "robots": 0, "fallen": int(rollout.fell.sum())}
+    commanded_speed = np.linalg.norm(rollout.command[..., :2], axis=-1)
     per_robot = [
         gait_quality(rollout.contact[:, i], rollout.foot_height[:, i], rollout.roll[:, i], rollout.pitch[:, i],
-                     power=rollout.power[:, i], mass=rollout.mass, speed=rollout.speed[:, i])
+                     power=rollout.power[:, i], mass=rollout.mass, speed=rollout.speed[:, i],
+                     yaw_rate=rollout.yaw_rate[:, i], yaw_rate_command=rollout.command[:, i, 2],
+                     base_xy=rollout.base_xy[:, i], commanded_speed=commanded_speed[:, i], dt=rollout.dt)
         for i in kept
     ]
     with warnings.catch_warnings():  # an all-nan leg (no complete swing) is a legitimate nan
         warnings.filterwarnings("ignore", message="Mean of empty slice", category=RuntimeWarning)
         clearance = np.nanmean(np.stack([m[FOOT_CLEARANCE] for m in per_robot]), axis=0)
         cot = float(np.nanmean([m[COST_OF_TRANSPORT] for m in per_robot]))
+        progress = float(np.nanmean([m[PATH_PROGRESS] for m in per_robot]))  # nan where nothing was commanded
     return {
         DUTY_FACTOR: np.mean(np.stack([m[DUTY_FACTOR] for m in per_robot]), axis=0),
         FOOT_CLEARANCE: clearance,
         ROLL_RMS: float(np.mean([m[ROLL_RMS] for m in per_robot])),
         PITCH_RMS: float(np.mean([m[PITCH_RMS] for m in per_robot])),
         COST_OF_TRANSPORT: cot,
+        YAW_RATE_ERROR: float(np.mean([m[YAW_RATE_ERROR] for m in per_robot])),
+        PATH_PROGRESS: progress,
         "robots": int(kept.size),
         "fallen": int(rollout.fell.sum()),
     }
@@ -845,7 +863,8 @@ def add_success_eval_command(subparsers: argparse._SubParsersAction) -> None:
 
 def add_gait_eval_command(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
-        "gait-eval", help="Fig. 8: duty factor, foot clearance, base roll/pitch RMS on flat ground (simulates)",
+        "gait-eval", help="Fig. 8: duty factor, foot clearance, base roll/pitch RMS, yaw-rate error and path progress "
+                          "(simulates)",
         description="Rolls each method out, skips the warm-up, and writes PREFIX.csv, PREFIX.png and "
                     "PREFIX_diagram_<method>.png. Robots that fall are left out of the averages.")
     _add_common(parser)

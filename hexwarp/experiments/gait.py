@@ -19,6 +19,8 @@ FOOT_CLEARANCE = "foot_clearance"
 ROLL_RMS = "roll_rms"
 PITCH_RMS = "pitch_rms"
 COST_OF_TRANSPORT = "cost_of_transport"
+YAW_RATE_ERROR = "yaw_rate_error"
+PATH_PROGRESS = "path_progress"
 
 
 @dataclass(frozen=True)
@@ -125,6 +127,40 @@ def cost_of_transport(power: np.ndarray, mass: float, g: float, speed: np.ndarra
     return mean_power / (mass * g * mean_speed)
 
 
+def yaw_rate_error(yaw_rate: np.ndarray, command: np.ndarray) -> float:
+    """Mean ``|yaw rate - commanded yaw rate|`` over a rollout [T] (rad/s).
+
+    The tracking terms reward heading and speed separately, so a policy can earn most of the
+    speed term while turning far faster than asked; this is the part of that it gives up.
+    """
+    yaw_rate = np.asarray(yaw_rate, dtype=np.float64)
+    command = np.broadcast_to(np.asarray(command, dtype=np.float64), yaw_rate.shape)
+    if yaw_rate.size == 0:
+        raise ValueError("yaw_rate_error of an empty rollout")
+    return float(np.mean(np.abs(yaw_rate - command)))
+
+
+def path_progress(base_xy: np.ndarray, commanded_speed: np.ndarray, dt: float) -> float:
+    """Net displacement over the path length the command asks for: ``|xy[-1] - xy[0]| / sum(|v_cmd| dt)``.
+
+    ``base_xy[T, 2]`` is the base position in the world (m), ``commanded_speed[T]`` the commanded
+    planar speed (m/s). 1 is a straight walk at the commanded speed; a robot that stands or walks
+    in circles scores near 0 however well its body-frame speed tracks. A yaw command of w over
+    the rollout's T seconds bends even a perfect follower's path into an arc, whose chord is
+    ``sin(wT/2) / (wT/2)`` of its length (0.96 for 0.1 rad/s over 10 s). nan when nothing is commanded.
+    """
+    base_xy = np.asarray(base_xy, dtype=np.float64)
+    if base_xy.ndim != 2 or base_xy.shape[1] != 2 or len(base_xy) < 2:
+        raise ValueError(f"base_xy must be [T>=2, 2], got {base_xy.shape}")
+    if dt <= 0:
+        raise ValueError("dt must be positive")
+    speed = np.broadcast_to(np.abs(np.asarray(commanded_speed, dtype=np.float64)), (len(base_xy),))
+    asked = float(np.sum(speed[1:]) * dt)  # T-1 intervals between the T recorded positions
+    if asked <= 0:
+        return float("nan")
+    return float(np.linalg.norm(base_xy[-1] - base_xy[0]) / asked)
+
+
 def gait_quality(
     contact: np.ndarray,
     foot_z_above_ground: np.ndarray,
@@ -135,10 +171,16 @@ def gait_quality(
     mass: float | None = None,
     g: float = 9.81,
     speed: np.ndarray | None = None,
+    yaw_rate: np.ndarray | None = None,
+    yaw_rate_command: np.ndarray | None = None,
+    base_xy: np.ndarray | None = None,
+    commanded_speed: np.ndarray | None = None,
+    dt: float | None = None,
 ) -> dict[str, Any]:
     """All metrics of one rollout in the dict layout that plot_gait_quality() expects.
 
-    Cost of transport is included only when power, mass and speed are all given.
+    Cost of transport is included only when power, mass and speed are all given; the yaw-rate
+    error when yaw_rate and yaw_rate_command are; path progress when base_xy, commanded_speed and dt are.
     """
     roll_rms, pitch_rms = rms_roll_pitch(roll, pitch)
     metrics: dict[str, Any] = {
@@ -149,4 +191,8 @@ def gait_quality(
     }
     if power is not None and mass is not None and speed is not None:
         metrics[COST_OF_TRANSPORT] = cost_of_transport(power, mass, g, speed)
+    if yaw_rate is not None and yaw_rate_command is not None:
+        metrics[YAW_RATE_ERROR] = yaw_rate_error(yaw_rate, yaw_rate_command)
+    if base_xy is not None and commanded_speed is not None and dt is not None:
+        metrics[PATH_PROGRESS] = path_progress(base_xy, commanded_speed, dt)
     return metrics

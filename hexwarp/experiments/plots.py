@@ -22,8 +22,10 @@ from hexwarp.experiments.gait import (
     DUTY_FACTOR,
     FOOT_CLEARANCE,
     LEG_NAMES,
+    PATH_PROGRESS,
     PITCH_RMS,
     ROLL_RMS,
+    YAW_RATE_ERROR,
     stance_swing_segments,
 )
 from hexwarp.experiments.stats import METHODS, TERRAIN_TYPES, SuccessCell, report_level_summary, write_success_csv
@@ -209,14 +211,21 @@ def plot_gait_quality(
     leg_names: Sequence[str] = LEG_NAMES,
     scale_note: str = "",
 ) -> Path:
-    """Bar charts comparing methods: duty factor and clearance per leg, roll/pitch RMS.
+    """Bar charts comparing methods: duty factor and clearance per leg, roll/pitch RMS, and a
+    command-following panel (yaw-rate error, path progress) when every method has both.
 
     Each method's metrics use the keys of :func:`hexwarp.experiments.gait.gait_quality`.
     """
     if not metrics_by_method:
         raise ValueError("plot_gait_quality needs at least one method")
     methods = _ordered_methods(metrics_by_method)
-    figure, (duty_axis, clearance_axis, tilt_axis) = _new_figure(3, panel_size=(4.5, 3.2), ncols=3)
+    following = all(YAW_RATE_ERROR in metrics_by_method[m] and PATH_PROGRESS in metrics_by_method[m] for m in methods)
+    figure, axes = _new_figure(4 if following else 3, panel_size=(4.5, 3.2), ncols=4 if following else 3)
+    duty_axis, clearance_axis, tilt_axis = axes[:3]
+    if following:
+        _grouped_bars(axes[3], ("yaw-rate error [rad/s]", "path progress"),
+                      {m: (metrics_by_method[m][YAW_RATE_ERROR], metrics_by_method[m][PATH_PROGRESS]) for m in methods})
+        axes[3].set_title("command following", fontsize=10)
     _grouped_bars(duty_axis, leg_names, {m: metrics_by_method[m][DUTY_FACTOR] for m in methods})
     duty_axis.set_title("duty factor", fontsize=10)
     duty_axis.set_ylim(0.0, 1.15)

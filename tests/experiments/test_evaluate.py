@@ -324,6 +324,9 @@ def test_gait_eval_plain_cpg_on_flat_ground(tmp_path: Path) -> None:
     assert metrics["robots"] == 2 and metrics["fallen"] == 0
     assert 0.0 <= metrics["roll_rms"] < 0.2 and 0.0 <= metrics["pitch_rms"] < 0.2
     assert np.nanmax(metrics["foot_clearance"]) > 0.0
+    # the plain CPG walks straight ahead at about the commanded 0.8-1.0 m/s, turning little
+    assert rollout.command.shape == (200, 2, 3) and rollout.base_xy.shape == (200, 2, 2)
+    assert 0.5 < metrics["path_progress"] < 1.5 and 0.0 <= metrics["yaw_rate_error"] < 0.5
 
     prefix = tmp_path / "fig8_gait"
     argv = ["gait-eval", "--methods", "cpg=hexapod_flat_cpg", "--num_envs", "2", "--seconds", "0.5",
@@ -333,6 +336,7 @@ def test_gait_eval_plain_cpg_on_flat_ground(tmp_path: Path) -> None:
         rows = list(csv.DictReader(handle))
     duty = [float(r["value"]) for r in rows if r["metric"] == "duty_factor"]
     assert len(duty) == 6 and all(0.0 < d < 1.0 for d in duty)
-    assert {r["metric"] for r in rows} >= {"duty_factor", "foot_clearance", "roll_rms", "pitch_rms", "robots"}
+    assert {r["metric"] for r in rows} >= {"duty_factor", "foot_clearance", "roll_rms", "pitch_rms", "robots",
+                                           "yaw_rate_error", "path_progress"}
     assert_real_png(prefix.with_suffix(".png"))
     assert_real_png(tmp_path / "fig8_gait_diagram_cpg.png")

@@ -12,13 +12,17 @@ from hexwarp.experiments.gait import (
     DUTY_FACTOR,
     FOOT_CLEARANCE,
     LEG_NAMES,
+    PATH_PROGRESS,
+    YAW_RATE_ERROR,
     Segment,
     cost_of_transport,
     duty_factor,
     foot_clearance,
     gait_quality,
+    path_progress,
     rms_roll_pitch,
     stance_swing_segments,
+    yaw_rate_error,
 )
 from hexwarp.experiments.plots import plot_gait_diagram, plot_gait_quality
 
@@ -83,6 +87,39 @@ def test_cost_of_transport() -> None:
         cost_of_transport(power, 0.0, 9.81, speed)
 
 
+def arc(speed: float, yaw_rate: float, seconds: float, dt: float) -> np.ndarray:
+    """Base positions [T, 2] of a robot walking at ``speed`` while turning at ``yaw_rate`` (exact)."""
+    t = np.arange(int(round(seconds / dt)) + 1) * dt
+    if yaw_rate == 0.0:
+        return np.stack([speed * t, np.zeros_like(t)], axis=1)
+    radius = speed / yaw_rate
+    return np.stack([radius * np.sin(yaw_rate * t), radius * (1.0 - np.cos(yaw_rate * t))], axis=1)
+
+
+def test_path_progress_straight_arc_and_circles() -> None:
+    dt = 0.005
+    assert path_progress(arc(0.9, 0.0, 10.0, dt), 0.9, dt) == pytest.approx(1.0)
+    assert path_progress(arc(0.45, 0.0, 10.0, dt), 0.9, dt) == pytest.approx(0.5)  # half the asked speed
+    # a perfect follower of a 0.1 rad/s yaw command: the chord of its arc, sin(wT/2) / (wT/2)
+    assert path_progress(arc(0.9, 0.1, 10.0, dt), 0.9, dt) == pytest.approx(math.sin(0.5) / 0.5)
+    # speed tracked in the body frame, but turning at 1.4 rad/s: a circle of 0.64 m radius
+    circling = path_progress(arc(0.9, 1.4, 10.0, dt), 0.9, dt)
+    assert circling < 0.15
+    assert circling == pytest.approx(2 * abs(math.sin(0.7 * 10.0)) / (1.4 * 10.0))
+    assert math.isnan(path_progress(arc(0.9, 0.0, 1.0, dt), 0.0, dt))  # nothing commanded
+    with pytest.raises(ValueError):
+        path_progress(np.zeros((5, 3)), 0.9, dt)
+    with pytest.raises(ValueError):
+        path_progress(np.zeros((5, 2)), 0.9, 0.0)
+
+
+def test_yaw_rate_error() -> None:
+    assert yaw_rate_error(np.full(50, 0.1), 0.1) == pytest.approx(0.0)
+    assert yaw_rate_error(np.array([1.5, -1.3]), np.array([0.1, -0.1])) == pytest.approx(1.3)
+    with pytest.raises(ValueError):
+        yaw_rate_error(np.zeros(0), 0.0)
+
+
 def test_gait_quality_bundle() -> None:
     contact = tripod_contact()
     height = np.where(contact, 0.0, 0.04)
@@ -93,6 +130,12 @@ def test_gait_quality_bundle() -> None:
     with_cot = gait_quality(contact, height, np.zeros(40), np.zeros(40), power=np.ones(40), mass=1.0,
                             speed=np.ones(40))
     assert with_cot["cost_of_transport"] == pytest.approx(1 / 9.81)
+    assert YAW_RATE_ERROR not in with_cot and PATH_PROGRESS not in with_cot
+    following = gait_quality(contact, height, np.zeros(40), np.zeros(40), yaw_rate=np.full(40, 0.3),
+                             yaw_rate_command=np.zeros(40), base_xy=arc(1.0, 0.0, 39 * 0.01, 0.01),
+                             commanded_speed=np.full(40, 1.0), dt=0.01)
+    assert following[YAW_RATE_ERROR] == pytest.approx(0.3)
+    assert following[PATH_PROGRESS] == pytest.approx(1.0)
 
 
 def test_gait_figures(tmp_path: Path) -> None:
@@ -107,3 +150,6 @@ def test_gait_figures(tmp_path: Path) -> None:
         for i, method in enumerate(("foot_rl", "cpg", "cpg_rl"))
     }
     assert_real_png(plot_gait_quality(metrics, tmp_path / "quality.png", scale_note="1 rollout each"))
+    for i, m in enumerate(metrics.values()):  # the fourth panel, command following
+        m.update({YAW_RATE_ERROR: 0.1 * (i + 1), PATH_PROGRESS: 0.9 - 0.3 * i})
+    assert_real_png(plot_gait_quality(metrics, tmp_path / "following.png", scale_note="1 rollout each"))
