@@ -7,6 +7,7 @@
 #   scripts/reproduce_paper.sh --seeds 2 --iterations 300      # reduced scale (logs/ and figures/ per scale)
 #   scripts/reproduce_paper.sh --stage figures                 # only the figure commands (runs exist)
 #   scripts/reproduce_paper.sh --skip_finished                 # after a crash: skip finished trainings, resume the others
+#   scripts/reproduce_paper.sh --rough_physics_hz 1000         # rough ground at the tasks' 1 kHz (default 2 kHz)
 #
 # All options: python -m hexwarp.experiments.protocol --help. The protocol itself (which runs feed
 # which figure) is data in hexwarp/experiments/protocol.py.

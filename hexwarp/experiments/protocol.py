@@ -5,7 +5,10 @@
     scripts/reproduce_paper.sh ...                                          # the same, from the shell
 
 Training: every trained method (cpg_rl, foot_rl) x reward set (reward1, reward2) x ground (flat,
-rough) x seed runs ``train.py --task T --seed k --run_name seed<k>``. Then one command per figure:
+rough) x seed runs ``train.py --task T --seed k --run_name seed<k>``. Rough-ground trainings and
+the Fig. 7 evaluation run the physics at 2 kHz by default (``--rough_physics_hz``; the policy stays
+at 200 Hz): at the tasks' 1 kHz the heightfield contact throws the foot_rl baseline's fast feet, and
+CPG + RL's curves are the same at both rates (docs/results.md, Fig. 6). Flat ground stays at 1 kHz. Then one command per figure:
 learning curves for Figs. 4, 6 and 8 (``curves``), the per-terrain success rate for Fig. 7
 (``success-eval``) and the gait quality for Fig. 8 (``gait-eval``).
 
@@ -22,15 +25,29 @@ import shlex
 import subprocess
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from hexwarp.checkpoints import checkpoint_iteration
+from hexwarp.envs.config import SimCfg
 from hexwarp.experiments.curves import DEFAULT_TAGS, TAG_MEAN_EPISODE_LENGTH, TAG_TERRAIN_LEVEL
 
 TRAINED_METHODS: tuple[str, ...] = ("cpg_rl", "foot_rl")
 REWARD_SETS: tuple[str, ...] = ("reward1", "reward2")
 GROUNDS: tuple[str, ...] = ("flat", "rough")
+DEFAULT_ROUGH_PHYSICS_HZ = 2000  # our choice, from the measurements in docs/results.md, Fig. 6
+
+
+def physics_overrides(hz: int) -> tuple[str, ...]:
+    """``--env`` pairs that run the inner loop (CPG, mapping, IK, PD, MuJoCo step) at ``hz`` while the
+    policy keeps its rate; none at the tasks' own rate."""
+    sim = SimCfg()
+    policy_hz, own_hz = round(1.0 / sim.policy_dt), round(1.0 / sim.dt)
+    if hz == own_hz:
+        return ()
+    if hz <= 0 or hz % policy_hz:
+        raise ValueError(f"the physics rate must be a positive multiple of the {policy_hz} Hz policy rate, got {hz}")
+    return (f"sim.dt={1.0 / hz!r}", f"sim.substeps={hz // policy_hz}")
 
 
 def task_name(method: str, ground: str, reward: str = "reward1") -> str:
@@ -61,6 +78,11 @@ class Scale:
     robots_per_cell: int = 32  # success-eval robots per (terrain, level) per seed (our choice)
     gait_robots: int = 64
     gait_seconds: float = 10.0
+    rough_physics_hz: int = DEFAULT_ROUGH_PHYSICS_HZ
+
+    def env(self, ground: str) -> tuple[str, ...]:
+        """The ``--env`` pairs of a ground's trainings and evaluations."""
+        return physics_overrides(self.rough_physics_hz) if ground == "rough" else ()
 
     def iterations(self, ground: str) -> int:
         return self.flat_iterations if ground == "flat" else self.rough_iterations
@@ -70,11 +92,18 @@ PAPER_SCALE = Scale("paper", seeds=(1, 2, 3, 4), flat_iterations=1000, rough_ite
 
 
 def make_scale(seeds: int | None = None, iterations: int | None = None, *, num_envs: int | None = None,
-               robots_per_cell: int | None = None) -> Scale:
-    """The paper's scale, or a reduced one: ``seeds`` seeds (1..seeds), ``iterations`` for both grounds."""
+               robots_per_cell: int | None = None, rough_physics_hz: int | None = None) -> Scale:
+    """The paper's scale, or a reduced one: ``seeds`` seeds (1..seeds), ``iterations`` for both grounds.
+
+    A rough physics rate other than the default gets its own scale name, so its logs and figures
+    never mix with the default's.
+    """
     scale = PAPER_SCALE
+    hz = DEFAULT_ROUGH_PHYSICS_HZ if rough_physics_hz is None else rough_physics_hz
+    physics_overrides(hz)  # fails early on a rate the policy step cannot hold
+    suffix = "" if hz == DEFAULT_ROUGH_PHYSICS_HZ else f"_rough{hz}hz"
     if seeds is None and iterations is None and num_envs is None and robots_per_cell is None:
-        return scale
+        return scale if not suffix else replace(scale, name=scale.name + suffix, rough_physics_hz=hz)
     if seeds is not None and seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds}")
     if iterations is not None and iterations < 1:
@@ -85,9 +114,9 @@ def make_scale(seeds: int | None = None, iterations: int | None = None, *, num_e
     name = f"s{len(seed_list)}_flat{flat}_rough{rough}" + (f"_n{num_envs}" if num_envs else "")
     if (seed_list, flat, rough, num_envs) == (scale.seeds, scale.flat_iterations, scale.rough_iterations, None):
         name = scale.name  # only robots_per_cell differs: still the paper's training runs
-    return Scale(name, seed_list, flat, rough, num_envs,
+    return Scale(name + suffix, seed_list, flat, rough, num_envs,
                  scale.robots_per_cell if robots_per_cell is None else robots_per_cell,
-                 scale.gait_robots, scale.gait_seconds)
+                 scale.gait_robots, scale.gait_seconds, hz)
 
 
 @dataclass(frozen=True)
@@ -99,6 +128,7 @@ class TrainingRun:
     ground: str
     seed: int
     iterations: int
+    env: tuple[str, ...] = ()  # train.py --env KEY=VALUE pairs (the rough ground's physics rate)
 
     @property
     def task(self) -> str:
@@ -115,6 +145,8 @@ class TrainingRun:
             cmd += ["--num_envs", str(num_envs)]
         if device is not None:
             cmd += ["--device", device]
+        for pair in self.env:
+            cmd += ["--env", pair]
         return cmd
 
 
@@ -148,7 +180,7 @@ class Protocol:
 def training_runs(scale: Scale, methods: Sequence[str] = TRAINED_METHODS, rewards: Sequence[str] = REWARD_SETS,
                   grounds: Sequence[str] = GROUNDS) -> list[TrainingRun]:
     """The cross product methods x reward sets x grounds x seeds, grouped by task."""
-    return [TrainingRun(method, reward, ground, seed, scale.iterations(ground))
+    return [TrainingRun(method, reward, ground, seed, scale.iterations(ground), scale.env(ground))
             for ground in grounds for reward in rewards for method in methods for seed in scale.seeds]
 
 
@@ -191,7 +223,8 @@ def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, l
         steps.append(Step("figure", "fig7_success", tuple(
             cli + ["success-eval", "--methods", *specs, "--robots_per_cell", str(scale.robots_per_cell),
                    "--out", f"{out_dir}/fig7_success", "--log_root", log_root,
-                   "--note", f"{note}; last checkpoint of every seed", *dev])))
+                   "--note", f"{note}; last checkpoint of every seed; {scale.rough_physics_hz} Hz physics", *dev,
+                   *[arg for pair in scale.env("rough") for arg in ("--env", pair)]])))
 
     gait_series = [(m, r) for r in REWARD_SETS for m in TRAINED_METHODS if (m, r, "flat") in have]
     if gait_series:
@@ -271,6 +304,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--num_envs", type=int, default=None, help="training envs (default: train.py's)")
     parser.add_argument("--robots_per_cell", type=int, default=None,
                         help=f"success-eval robots per cell and seed (default {PAPER_SCALE.robots_per_cell})")
+    parser.add_argument("--rough_physics_hz", type=int, default=None,
+                        help=f"physics rate of the rough trainings and of Fig. 7 (default {DEFAULT_ROUGH_PHYSICS_HZ}; "
+                             f"the tasks' own is {round(1.0 / SimCfg().dt)}); another rate logs under its own scale name")
     parser.add_argument("--methods", nargs="+", default=list(TRAINED_METHODS), choices=TRAINED_METHODS)
     parser.add_argument("--rewards", nargs="+", default=list(REWARD_SETS), choices=REWARD_SETS)
     parser.add_argument("--grounds", nargs="+", default=list(GROUNDS), choices=GROUNDS)
@@ -290,7 +326,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Print (``--dry_run``) or run the protocol's commands in order; stops at the first failure."""
     args = parse_args(argv)
     try:
-        scale = make_scale(args.seeds, args.iterations, num_envs=args.num_envs, robots_per_cell=args.robots_per_cell)
+        scale = make_scale(args.seeds, args.iterations, num_envs=args.num_envs, robots_per_cell=args.robots_per_cell,
+                           rough_physics_hz=args.rough_physics_hz)
         protocol = build_protocol(scale, methods=args.methods, rewards=args.rewards, grounds=args.grounds,
                                   log_root=args.log_root, out_dir=args.out_dir, python=args.python,
                                   device=args.device)
@@ -299,7 +336,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     steps = [s for s in protocol.steps() if args.stage == "all" or (s.kind == "train") == (args.stage == "train")]
     print(f"# scale {scale.name}: {len(protocol.training)} trainings (seeds {list(scale.seeds)}, "
-          f"{scale.flat_iterations} flat / {scale.rough_iterations} rough iterations), "
+          f"{scale.flat_iterations} flat / {scale.rough_iterations} rough iterations, rough physics at "
+          f"{scale.rough_physics_hz} Hz), "
           f"{len(protocol.figures)} figure commands; logs {protocol.log_root}, figures {protocol.out_dir}")
     for index, step in enumerate(steps, 1):
         command = format_command(step.argv)

@@ -63,6 +63,37 @@ def test_reduced_scale(capsys: pytest.CaptureFixture[str]) -> None:
     assert success.count("cpg=hexapod_rough_cpg") == 2 and success.count("cpg_rl=hexapod_rough:") == 2
 
 
+def test_rough_ground_runs_at_2khz_physics_flat_at_the_tasks_rate(capsys: pytest.CaptureFixture[str]) -> None:
+    commands = dry_run_commands(capsys, "--seeds", "1", "--iterations", "5")
+    rough = [c for c in commands if " train.py " in c and "--task hexapod_rough" in c]
+    flat = [c for c in commands if " train.py " in c and "--task hexapod_flat" in c]
+    assert len(rough) == len(flat) == 4
+    assert all(c.endswith("--env sim.dt=0.0005 --env sim.substeps=10") for c in rough)
+    assert not any("--env" in c for c in flat)
+    success = next(c for c in commands if "success-eval" in c)
+    gait = next(c for c in commands if "gait-eval" in c)
+    assert "--env sim.dt=0.0005 --env sim.substeps=10" in success and "--env" not in gait
+    # the tasks' own 1 kHz: no overrides, and a scale name of its own so logs never mix
+    commands = dry_run_commands(capsys, "--seeds", "1", "--iterations", "5", "--rough_physics_hz", "1000")
+    assert not any("--env" in c for c in commands)
+    assert all("--log_root logs/s1_flat5_rough5_rough1000hz" in c for c in commands if " train.py " in c)
+    assert make_scale(rough_physics_hz=1000).name == "paper_rough1000hz"
+    assert protocol.physics_overrides(4000) == ("sim.dt=0.00025", "sim.substeps=20")
+    with pytest.raises(ValueError, match="multiple of the 200 Hz policy rate"):
+        make_scale(rough_physics_hz=1500)
+    assert protocol.main(["--dry_run", "--rough_physics_hz", "0"]) == 2
+
+
+def test_an_interrupted_rough_training_resumes_at_its_physics_rate(tmp_path: Path) -> None:
+    run = protocol.training_runs(make_scale(1, 10), ["foot_rl"], ["reward1"], ["rough"])[0]
+    folder = tmp_path / run.task / "2026-01-01_00-00-00_seed1"
+    folder.mkdir(parents=True)
+    (folder / "model_4_interrupted.pt").write_bytes(b"")
+    argv = resume_argv(run.argv("python", str(tmp_path), None, None), str(tmp_path), run)
+    assert argv is not None and "--resume" in argv and "--env" in argv
+    assert argv[argv.index("--max_iterations") + 1] == "5" and "sim.substeps=10" in argv
+
+
 def test_subsets_drop_the_figures_they_cannot_draw() -> None:
     plan = build_protocol(make_scale(seeds=1, iterations=5), grounds=["flat"], rewards=["reward1"])
     assert [r.task for r in plan.training] == ["hexapod_flat", "hexapod_flat_foot_rl"]
