@@ -622,6 +622,7 @@ def gait_metrics(rollout: GaitRollout) -> dict[str, Any]:
     path progress) sits beside the gait metrics because a policy can trade one for the other.
     """
     from hexwarp.experiments.gait import (
+        BASE_SPEED,
         COST_OF_TRANSPORT,
         DUTY_FACTOR,
         FOOT_CLEARANCE,
@@ -637,7 +638,7 @@ def gait_metrics(rollout: GaitRollout) -> dict[str, Any]:
     if kept.size == 0:
         nan_legs = np.full(legs, np.nan)
         return {DUTY_FACTOR: nan_legs, FOOT_CLEARANCE: nan_legs.copy(), ROLL_RMS: math.nan, PITCH_RMS: math.nan,
-                COST_OF_TRANSPORT: math.nan, YAW_RATE_ERROR: math.nan, PATH_PROGRESS: math.nan,
+                COST_OF_TRANSPORT: math.nan, BASE_SPEED: math.nan, YAW_RATE_ERROR: math.nan, PATH_PROGRESS: math.nan,
                 "robots": 0, "fallen": int(rollout.fell.sum())}
     commanded_speed = np.linalg.norm(rollout.command[..., :2], axis=-1)
     per_robot = [
@@ -658,6 +659,7 @@ def gait_metrics(rollout: GaitRollout) -> dict[str, Any]:
         ROLL_RMS: float(np.mean([m[ROLL_RMS] for m in per_robot])),
         PITCH_RMS: float(np.mean([m[PITCH_RMS] for m in per_robot])),
         COST_OF_TRANSPORT: cot,
+        BASE_SPEED: float(np.mean([m[BASE_SPEED] for m in per_robot])),
         YAW_RATE_ERROR: float(np.mean([m[YAW_RATE_ERROR] for m in per_robot])),
         PATH_PROGRESS: progress,
         "robots": int(kept.size),

@@ -21,6 +21,7 @@ PITCH_RMS = "pitch_rms"
 COST_OF_TRANSPORT = "cost_of_transport"
 YAW_RATE_ERROR = "yaw_rate_error"
 PATH_PROGRESS = "path_progress"
+BASE_SPEED = "base_speed"
 
 
 @dataclass(frozen=True)
@@ -179,8 +180,10 @@ def gait_quality(
 ) -> dict[str, Any]:
     """All metrics of one rollout in the dict layout that plot_gait_quality() expects.
 
-    Cost of transport is included only when power, mass and speed are all given; the yaw-rate
-    error when yaw_rate and yaw_rate_command are; path progress when base_xy, commanded_speed and dt are.
+    Cost of transport is included only when power, mass and speed are all given; the mean base
+    speed when speed is (with path progress it tells walking in circles from standing still); the
+    yaw-rate error when yaw_rate and yaw_rate_command are; path progress when base_xy,
+    commanded_speed and dt are.
     """
     roll_rms, pitch_rms = rms_roll_pitch(roll, pitch)
     metrics: dict[str, Any] = {
@@ -191,6 +194,8 @@ def gait_quality(
     }
     if power is not None and mass is not None and speed is not None:
         metrics[COST_OF_TRANSPORT] = cost_of_transport(power, mass, g, speed)
+    if speed is not None:
+        metrics[BASE_SPEED] = float(np.mean(np.asarray(speed, dtype=np.float64)))
     if yaw_rate is not None and yaw_rate_command is not None:
         metrics[YAW_RATE_ERROR] = yaw_rate_error(yaw_rate, yaw_rate_command)
     if base_xy is not None and commanded_speed is not None and dt is not None:

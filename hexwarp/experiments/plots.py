@@ -19,6 +19,7 @@ from matplotlib.ticker import MaxNLocator
 
 from hexwarp.experiments.curves import AggregatedCurve
 from hexwarp.experiments.gait import (
+    BASE_SPEED,
     DUTY_FACTOR,
     FOOT_CLEARANCE,
     LEG_NAMES,
@@ -212,7 +213,8 @@ def plot_gait_quality(
     scale_note: str = "",
 ) -> Path:
     """Bar charts comparing methods: duty factor and clearance per leg, roll/pitch RMS, and a
-    command-following panel (yaw-rate error, path progress) when every method has both.
+    command-following panel (yaw-rate error, path progress, and the mean base speed where every
+    method has it) when every method has the first two.
 
     Each method's metrics use the keys of :func:`hexwarp.experiments.gait.gait_quality`.
     """
@@ -223,8 +225,10 @@ def plot_gait_quality(
     figure, axes = _new_figure(4 if following else 3, panel_size=(4.5, 3.2), ncols=4 if following else 3)
     duty_axis, clearance_axis, tilt_axis = axes[:3]
     if following:
-        _grouped_bars(axes[3], ("yaw-rate error [rad/s]", "path progress"),
-                      {m: (metrics_by_method[m][YAW_RATE_ERROR], metrics_by_method[m][PATH_PROGRESS]) for m in methods})
+        keys = [YAW_RATE_ERROR, PATH_PROGRESS] + ([BASE_SPEED] if all(BASE_SPEED in metrics_by_method[m] for m in methods)
+                                                  else [])
+        labels = {YAW_RATE_ERROR: "yaw-rate error [rad/s]", PATH_PROGRESS: "path progress", BASE_SPEED: "speed [m/s]"}
+        _grouped_bars(axes[3], [labels[k] for k in keys], {m: [metrics_by_method[m][k] for k in keys] for m in methods})
         axes[3].set_title("command following", fontsize=10)
     _grouped_bars(duty_axis, leg_names, {m: metrics_by_method[m][DUTY_FACTOR] for m in methods})
     duty_axis.set_title("duty factor", fontsize=10)

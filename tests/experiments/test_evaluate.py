@@ -327,6 +327,7 @@ def test_gait_eval_plain_cpg_on_flat_ground(tmp_path: Path) -> None:
     # the plain CPG walks straight ahead at about the commanded 0.8-1.0 m/s, turning little
     assert rollout.command.shape == (200, 2, 3) and rollout.base_xy.shape == (200, 2, 2)
     assert 0.5 < metrics["path_progress"] < 1.5 and 0.0 <= metrics["yaw_rate_error"] < 0.5
+    assert 0.5 < metrics["base_speed"] < 1.5
 
     prefix = tmp_path / "fig8_gait"
     argv = ["gait-eval", "--methods", "cpg=hexapod_flat_cpg", "--num_envs", "2", "--seconds", "0.5",

@@ -130,6 +130,7 @@ def test_gait_quality_bundle() -> None:
     with_cot = gait_quality(contact, height, np.zeros(40), np.zeros(40), power=np.ones(40), mass=1.0,
                             speed=np.ones(40))
     assert with_cot["cost_of_transport"] == pytest.approx(1 / 9.81)
+    assert with_cot["base_speed"] == pytest.approx(1.0)
     assert YAW_RATE_ERROR not in with_cot and PATH_PROGRESS not in with_cot
     following = gait_quality(contact, height, np.zeros(40), np.zeros(40), yaw_rate=np.full(40, 0.3),
                              yaw_rate_command=np.zeros(40), base_xy=arc(1.0, 0.0, 39 * 0.01, 0.01),
