@@ -37,6 +37,8 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--num_envs", type=int, default=128)
     p.add_argument("--steps", type=int, default=400)
     p.add_argument("--seed", type=int, default=3)
+    p.add_argument("--action_seed", type=int, default=0,
+                   help="torch seed of the sampled actions (before 2026-12-14 they were unseeded, so runs differed)")
     p.add_argument("--device", default=None)
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args(argv)
@@ -45,6 +47,7 @@ def main(argv: list[str] | None = None) -> dict:
     device = args.device or default_device()
     if device == "cpu":
         configure_cpu_threads()
+    torch.manual_seed(args.action_seed)
     task = resolve_task(args.task, num_envs=args.num_envs, seed=args.seed, env_overrides=parse_overrides(args.env))
     env = HexapodEnv(task.env, device=device)
     policy, ckpt = None, None

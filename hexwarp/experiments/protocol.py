@@ -10,9 +10,10 @@ learning curves for Figs. 4, 6 and 8 (``curves``), the per-terrain success rate 
 (``success-eval``) and the gait quality for Fig. 8 (``gait-eval``).
 
 Rough-ground trainings and the Fig. 7 evaluation run the physics at 2 kHz by default
-(``--rough_physics_hz``; the policy stays at 200 Hz): at the tasks' 1 kHz the heightfield contact
-throws the foot_rl baseline's fast feet, and CPG + RL's curves are the same at both rates
-(docs/results.md, Fig. 6). Flat ground stays at the tasks' 1 kHz.
+(``--rough_physics_hz``; the policy stays at 200 Hz): trained at the tasks' 1 kHz the foot_rl
+baseline collapsed with 67 diverged worlds, at 2 kHz it trained through with none, and CPG + RL's
+curves are the same at both rates (docs/results.md, Fig. 6; one seed each). Flat ground stays at
+the tasks' 1 kHz.
 
 Which runs each figure draws is our reading of the paper (Fig. 4 flat curves, Fig. 6 rough
 curves, Fig. 7 success on rough terrain, Fig. 8 the simplified reward2 against reward1); it is
