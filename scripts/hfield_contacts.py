@@ -92,6 +92,7 @@ def main(argv: list[str] | None = None) -> dict:
         "downward_share_of_penetrating": float((nz[penetrating] < 0).mean()),
         "tilted_share_of_separated": float((nz[~penetrating] < TILTED_NZ).mean()),
         "world_steps": int(vz.size), "thrown_world_steps": int(thrown.sum()),
+        "thrown_worlds": int(thrown.any(axis=0).sum()),  # robots thrown at least once
         "deep_tilted_world_steps": int(flagged.sum()),
         "thrown_near_deep_tilted": int((thrown & near).sum()),
         "p_thrown_near_deep_tilted": float(thrown[near].mean()) if near.any() else None,

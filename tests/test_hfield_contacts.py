@@ -33,7 +33,7 @@ def test_hfield_contacts_reads_the_feet_on_the_heightfield(tmp_path: Path) -> No
     assert 0.0 < result["penetration_median_mm"] < 20.0  # less than a foot radius
     for share in ("tilted_share_of_penetrating", "downward_share_of_penetrating", "p_thrown_otherwise"):
         assert 0.0 <= result[share] <= 1.0
-    assert result["thrown_world_steps"] == 0  # 0.3 s of a fresh policy throws nothing
+    assert result["thrown_world_steps"] == 0 and result["thrown_worlds"] == 0  # 0.3 s of a fresh policy throws nothing
 
 
 def test_hfield_contacts_refuses_flat_ground() -> None:
