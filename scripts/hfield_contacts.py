@@ -1,7 +1,7 @@
 """Foot-heightfield contacts of a policy: how deep, how tilted, and do they come with the throws?
 
-The rough foot_rl baseline gets its body thrown on a perfectly flat heightfield at 1 kHz physics,
-never on the plane, and not at 2 kHz (docs/results.md, Fig. 6). MuJoCo-Warp collides a sphere with
+The rough foot_rl baseline gets its body thrown on a perfectly flat heightfield, at 1 kHz and at
+2 kHz physics, never on the plane (docs/results.md, Fig. 6, correction). MuJoCo-Warp collides a sphere with
 a heightfield prism by prism (GJK/EPA), so a contact normal can come out of a prism's side instead
 of its top. This walks a checkpoint on its task's map and reads, after every policy step (the last
 substep's contacts), each foot-heightfield contact's normal and distance, and the base's vertical
@@ -21,11 +21,11 @@ import sys
 import numpy as np
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from hexwarp.tasks import resolve_task  # noqa: E402
+from policy_walk import add_walk_args, walk_task  # noqa: E402  (puts the repository on the path)
 from play import load_runner  # noqa: E402
-from train import configure_cpu_threads, default_device, find_checkpoint, parse_overrides  # noqa: E402
+from train import find_checkpoint  # noqa: E402
 
 MJ_GEOM_HFIELD, MJ_GEOM_SPHERE = 1, 2  # mjtGeom
 TILTED_NZ = 0.7  # a normal more than ~45 degrees off the vertical
@@ -35,25 +35,11 @@ THROWN_VZ = 5.0  # m/s of vertical base speed, as in scripts/reward_sign.py
 
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--task", default="hexapod_rough_foot_rl")
-    p.add_argument("--log_root", default="logs")
-    p.add_argument("--load_run", default="-1")
-    p.add_argument("--checkpoint", type=int, default=-1)
-    p.add_argument("--num_envs", type=int, default=96)
-    p.add_argument("--steps", type=int, default=400)
-    p.add_argument("--seed", type=int, default=3)
-    p.add_argument("--action_seed", type=int, default=0,
-                   help="torch seed of the sampled actions (before 2026-12-14 they were unseeded, so runs differed)")
-    p.add_argument("--device", default=None)
-    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE")
+    add_walk_args(p, task="hexapod_rough_foot_rl", num_envs=96)
     args = p.parse_args(argv)
     from hexwarp.envs.hexapod_env import HexapodEnv
 
-    device = args.device or default_device()
-    if device == "cpu":
-        configure_cpu_threads()
-    torch.manual_seed(args.action_seed)
-    task = resolve_task(args.task, num_envs=args.num_envs, seed=args.seed, env_overrides=parse_overrides(args.env))
+    task, device = walk_task(args)
     if task.env.terrain is None:
         raise SystemExit(f"{task.name} has no heightfield (flat ground); pick a rough task")
     env = HexapodEnv(task.env, device=device)

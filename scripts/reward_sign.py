@@ -18,37 +18,23 @@ import sys
 import numpy as np
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from hexwarp.tasks import resolve_task  # noqa: E402
+from policy_walk import add_walk_args, walk_task  # noqa: E402  (puts the repository on the path)
 from play import load_runner  # noqa: E402
-from train import configure_cpu_threads, default_device, find_checkpoint, parse_overrides  # noqa: E402
+from train import find_checkpoint  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--task", required=True)
-    p.add_argument("--log_root", default="logs")
-    p.add_argument("--load_run", default="-1")
-    p.add_argument("--checkpoint", type=int, default=-1)
+    add_walk_args(p)
     p.add_argument("--zero_actions", action="store_true", help="no policy: zero actions (the nominal gait/stance)")
     p.add_argument("--stochastic", action="store_true",
                    help="sample actions from the policy's distribution, as training does (default: its mean)")
-    p.add_argument("--num_envs", type=int, default=128)
-    p.add_argument("--steps", type=int, default=400)
-    p.add_argument("--seed", type=int, default=3)
-    p.add_argument("--action_seed", type=int, default=0,
-                   help="torch seed of the sampled actions (before 2026-12-14 they were unseeded, so runs differed)")
-    p.add_argument("--device", default=None)
-    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE")
     args = p.parse_args(argv)
     from hexwarp.envs.hexapod_env import HexapodEnv
 
-    device = args.device or default_device()
-    if device == "cpu":
-        configure_cpu_threads()
-    torch.manual_seed(args.action_seed)
-    task = resolve_task(args.task, num_envs=args.num_envs, seed=args.seed, env_overrides=parse_overrides(args.env))
+    task, device = walk_task(args)
     env = HexapodEnv(task.env, device=device)
     policy, ckpt = None, None
     if not args.zero_actions and task.trainable:

@@ -618,8 +618,8 @@ def gait_metrics(rollout: GaitRollout) -> dict[str, Any]:
     """Per-robot :func:`hexwarp.experiments.gait.gait_quality`, averaged over robots that did not fall.
 
     Adds ``robots`` (robots averaged) and ``fallen``. Clearance is a nan-mean: a leg that never
-    completed a swing in the window has no clearance. The command-following pair (yaw-rate error,
-    path progress) sits beside the gait metrics because a policy can trade one for the other.
+    completed a swing in the window has no clearance. The command following (yaw-rate error, path
+    progress, base speed) sits beside the gait metrics because a policy can trade heading for speed.
     """
     from hexwarp.experiments.gait import (
         BASE_SPEED,
