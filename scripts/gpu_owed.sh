@@ -89,7 +89,8 @@ p = train.find_checkpoint('$dir', '-1', -1); print(p, checkpoint_iteration(p))" 
     ls -la "$out" ;;
   stress)  # issues 4/5: the hardest level alone on whole-episode blocks, at the training range (x1) and beyond it
     # STRESS_SCALES multiplies hexapod_rough's wave amplitude, slope angle and random height range;
-    # STRESS_METHODS defaults to the plain CPG and the newest hexapod_rough checkpoint
+    # STRESS_METHODS defaults to the plain CPG and the newest hexapod_rough checkpoint; STRESS_ARGS is added to
+    # every success-eval, e.g. STRESS_ARGS="--log_root logs/khz2 --env sim.dt=0.0005 --env sim.substeps=10"
     mkdir -p "$out/stress"
     for k in ${STRESS_SCALES:-1 1.5 2 2.5}; do
       read -r amp slope rnd <<< "$(python -c "from hexwarp.tasks import resolve_task; t = resolve_task('hexapod_rough').env.terrain
@@ -98,7 +99,8 @@ print(t.wave_amplitude_max * $k, t.slope_angle_max_deg * $k, max(map(abs, t.rand
         --methods ${STRESS_METHODS:-cpg=hexapod_rough_cpg cpg_rl=hexapod_rough:-1:-1} --robots_per_cell "${STRESS_ROBOTS:-32}" \
         --whole_episode_blocks --env terrain.num_levels=2 --levels 1 --env "terrain.wave_amplitude_max=$amp" \
         --env "terrain.slope_angle_max_deg=$slope" --env "terrain.random_height_range=[-$rnd,$rnd]" \
-        --note "hardest level alone x$k: waves $amp m, slopes $slope deg, random +-$rnd m" --out "$out/stress/x$k"
+        --note "hardest level alone x$k: waves $amp m, slopes $slope deg, random +-$rnd m" --out "$out/stress/x$k" \
+        ${STRESS_ARGS:-}
     done
     tar -C "$out" -czf "$out/stress.tar.gz" stress && rm -rf "$out/stress" ;;
   longrun)  # issue 7 item 10: 10k steps, memory flat, no kernel compiled after warm-up

@@ -67,26 +67,56 @@ def describe_scale(series: dict[str, dict[str, AggregatedCurve]], card: str, ext
     return "; ".join(parts) + "; band = ±1 std over seeds"
 
 
+def split_table_source(pattern: str) -> tuple[Path, str] | None:
+    """``TABLE.csv[.gz]#METHOD`` -> (table, method); None for a glob of run folders."""
+    from hexwarp.experiments.curves import TABLE_SUFFIXES
+
+    table, sep, method = pattern.rpartition("#")
+    if not sep or not table.endswith(TABLE_SUFFIXES):
+        return None
+    if not method:
+        raise CliError(f"--runs source {pattern!r} names no method: TABLE.csv.gz#METHOD")
+    if not Path(table).is_file():
+        raise CliError(f"table {table} does not exist")
+    return Path(table), method
+
+
+def load_source_runs(pattern: str, tags: Sequence[str]) -> tuple[list, str]:
+    """The runs (one scalar set per seed) of one --runs source, and what they came from, for messages."""
+    from hexwarp.experiments.curves import load_runs, table_run
+
+    table = split_table_source(pattern)
+    if table is not None:
+        return [table_run(*table, tags)], f"1 seed from {table[0].name}"
+    run_dirs = resolve_run_dirs(pattern)
+    return load_runs(run_dirs, tags), f"{len(run_dirs)} run folders"
+
+
 def run_curves(args: argparse.Namespace) -> None:
-    from hexwarp.experiments.curves import aggregate_runs, write_curves_csv
+    from hexwarp.experiments.curves import aggregate_seeds, write_curves_csv
     from hexwarp.experiments.plots import plot_curves
 
-    series: dict[str, dict[str, AggregatedCurve]] = {}
+    sources: dict[str, list[str]] = {}  # a method given several times pools its sources' seeds
     for spec in args.runs:
         method, pattern = parse_method_glob(spec)
-        if method in series:
-            raise CliError(f"method {method!r} given twice in --runs")
-        run_dirs = resolve_run_dirs(pattern)
+        sources.setdefault(method, []).append(pattern)
+    series: dict[str, dict[str, AggregatedCurve]] = {}
+    for method, patterns in sources.items():
+        runs, origins = [], []
         try:
+            for pattern in patterns:
+                source_runs, origin = load_source_runs(pattern, args.tags)
+                runs += source_runs
+                origins.append(origin)
             with warnings.catch_warnings(record=True) as dropped:
                 warnings.simplefilter("always")
-                series[method] = aggregate_runs(run_dirs, args.tags, ddof=args.ddof)
+                series[method] = aggregate_seeds(runs, args.tags, ddof=args.ddof)
         except MissingTagError as error:
             raise CliError(f"{method}: {error}") from None
-        except ValueError as error:  # e.g. two runs resumed from one folder
+        except ValueError as error:  # e.g. two runs resumed from one folder, a table row of several seeds
             raise CliError(f"{method}: {error}") from None
         for warning in dropped:  # name the method, which the library warning cannot know
-            print(f"note: {method} ({len(run_dirs)} run folders): {warning.message}", file=sys.stderr)
+            print(f"note: {method} ({', '.join(origins)}): {warning.message}", file=sys.stderr)
     prefix = Path(args.out)
     csv_path = prefix.with_name(prefix.name + (".csv.gz" if args.gzip_csv else ".csv"))
     write_curves_csv(csv_path, series)
@@ -186,7 +216,9 @@ def run_stress(args: argparse.Namespace) -> None:
 def add_curves_command(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("curves", help="learning curves (mean ± std over seeds) from TensorBoard runs")
     parser.add_argument("--runs", nargs="+", required=True, metavar="METHOD=GLOB",
-                        help="one entry per method; GLOB matches its run folders, one per seed (quote it)")
+                        help="GLOB matches a method's run folders, one per seed (quote it); TABLE.csv[.gz]#NAME "
+                             "instead takes one seed's curve from a table written earlier (rows of n = 1), for runs "
+                             "whose logs are gone; a method given several entries pools their seeds")
     parser.add_argument("--tags", nargs="+", default=list(DEFAULT_TAGS), metavar="TAG",
                         help=f"TensorBoard scalar tags, one panel each (default: {' '.join(DEFAULT_TAGS)})")
     parser.add_argument("--out", required=True, metavar="PREFIX", help="writes PREFIX.png and PREFIX.csv")

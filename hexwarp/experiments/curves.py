@@ -229,6 +229,32 @@ def read_curves_csv(path: str | Path) -> dict[str, dict[str, AggregatedCurve]]:
     return series
 
 
+TABLE_SUFFIXES = (".csv", ".csv.gz")
+
+
+def table_run(path: str | Path, method: str, tags: Sequence[str] = DEFAULT_TAGS) -> dict[str, Scalars]:
+    """One seed's curves read back from a table that :func:`write_curves_csv` wrote.
+
+    A method's rows with ``n = 1`` are that one run's logged values (9 significant digits give
+    TensorBoard's float32 back exactly), so a figure can pool a run whose logs are gone with new
+    runs' logs. Rows averaged over several seeds are refused: their seeds cannot be recovered.
+    """
+    series = read_curves_csv(path)
+    if method not in series:
+        raise MissingTagError(f"method {method!r} not in table {path}; it has: {', '.join(sorted(series))}")
+    result: dict[str, Scalars] = {}
+    for tag in tags:
+        curve = series[method].get(tag)
+        if curve is None:
+            raise MissingTagError(f"tag {tag!r} not found for {method!r} in table {path}; "
+                                  f"it has: {', '.join(sorted(series[method]))}")
+        if curve.n != 1:
+            raise ValueError(f"{path}#{method}: {tag} is a mean over {curve.n} seeds, not one run; "
+                             f"pool the seeds' own logs instead")
+        result[tag] = (curve.iterations, curve.mean)
+    return result
+
+
 def resumed_from_run(run_dir: str | Path) -> Path | None:
     """The run folder whose checkpoint ``run_dir`` was resumed from (train.py's params/train.json), if any."""
     params = Path(run_dir) / "params" / "train.json"
@@ -289,9 +315,20 @@ def load_chain_scalars(chain: Sequence[str | Path], tags: Sequence[str] = DEFAUL
     return joined
 
 
+def load_runs(run_dirs: Sequence[str | Path], tags: Sequence[str] = DEFAULT_TAGS) -> list[dict[str, Scalars]]:
+    """One scalar set per training among ``run_dirs`` (resumed folders joined to their run)."""
+    return [load_chain_scalars(chain, tags) for chain in chain_resumed_runs(run_dirs)]
+
+
+def aggregate_seeds(
+    runs: Sequence[Mapping[str, Scalars]], tags: Sequence[str] = DEFAULT_TAGS, *, ddof: int = 0
+) -> dict[str, AggregatedCurve]:
+    """Every tag of one method's runs (one per seed) aggregated by :func:`aggregate`."""
+    return {tag: aggregate(runs, tag, ddof=ddof) for tag in tags}
+
+
 def aggregate_runs(
     run_dirs: Sequence[str | Path], tags: Sequence[str] = DEFAULT_TAGS, *, ddof: int = 0
 ) -> dict[str, AggregatedCurve]:
     """Load every run of one method (resumed folders joined to their run) and aggregate each tag."""
-    runs = [load_chain_scalars(chain, tags) for chain in chain_resumed_runs(run_dirs)]
-    return {tag: aggregate(runs, tag, ddof=ddof) for tag in tags}
+    return aggregate_seeds(load_runs(run_dirs, tags), tags, ddof=ddof)

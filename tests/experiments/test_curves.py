@@ -312,3 +312,35 @@ def test_cli_curves_helpful_errors(log_root: Path, tmp_path: Path, capsys: pytes
     with pytest.raises(SystemExit):
         main(["curves", "--runs", f"cpg={log_root}/logs/hexapod_cpg_rl/*", "--tags", "Episode/rew_x", "--out", out])
     assert "Episode/rew_x" in capsys.readouterr().err
+
+
+def test_cli_curves_pools_a_table_seed_with_logged_seeds(log_root: Path, tmp_path: Path) -> None:
+    """A one-seed table row stands in for that seed's lost logs: pooled, it gives the all-logs aggregate."""
+    lost = run_dir(log_root, "foot_rl", 0)
+    table = tmp_path / "seed0.csv.gz"
+    main(["curves", "--runs", f"foot_rl={lost}", "--out", str(tmp_path / "seed0"), "--gzip_csv"])
+    kept = f"{log_root}/logs/hexapod_foot_rl/*_seed[12]"
+    main(["curves", "--runs", f"foot_rl={table}#foot_rl", f"foot_rl={kept}", "--out", str(tmp_path / "pooled")])
+    pooled = read_curves_csv(tmp_path / "pooled.csv")["foot_rl"]
+    for tag in DEFAULT_TAGS:
+        expected = aggregate(load_method(log_root, "foot_rl"), tag)
+        assert pooled[tag].n == len(SEEDS)
+        np.testing.assert_array_equal(pooled[tag].iterations, expected.iterations)
+        np.testing.assert_allclose(pooled[tag].mean, expected.mean, rtol=1e-8)
+        np.testing.assert_allclose(pooled[tag].std, expected.std, rtol=1e-6, atol=1e-9)
+
+
+def test_cli_curves_table_source_errors(log_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    main(["curves", "--runs", f"foot_rl={log_root}/logs/hexapod_foot_rl/*", "--out", str(tmp_path / "three")])
+    three = tmp_path / "three.csv"
+    cases = {
+        f"foot_rl={three}#foot_rl": "mean over 3 seeds",  # a mean of seeds is not a run
+        f"foot_rl={three}#cpg_rl": "it has: foot_rl",
+        f"foot_rl={tmp_path}/absent.csv#foot_rl": "does not exist",
+        f"foot_rl={three}#": "names no method",
+    }
+    for spec, message in cases.items():
+        with pytest.raises(SystemExit) as exit_info:
+            main(["curves", "--runs", spec, "--out", str(tmp_path / "x")])
+        assert exit_info.value.code == 2
+        assert message in capsys.readouterr().err, spec
