@@ -8,6 +8,8 @@
   newest checkpoint.
 - A crash or Ctrl-C inside `learn` saves an `model_<it>_interrupted.pt` before re-raising.
 - Distributed training also works on CPU (gloo), which rsl_rl alone restricts to CUDA + NCCL.
+- :func:`slim_checkpoint` keeps a checkpoint's actor only (~0.8 of ~10 MB): small enough to keep
+  in git, enough for play.py and the evaluations, refused (with a clear error) by ``--resume``.
 """
 
 from __future__ import annotations
@@ -36,6 +38,24 @@ def atomic_torch_save(obj: object, path: str) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+SLIM_MARK = "slim_from"
+
+
+def slim_checkpoint(source: str, target: str) -> dict:
+    """Write ``target`` with ``source``'s actor (weights and observation normaliser) and iteration only.
+
+    The critic, the optimiser and the env / RNG / logger state are what a resume needs and a replay
+    does not; they are ~90 % of a checkpoint. Returns what was written, less the weights.
+    """
+    full = torch.load(source, weights_only=False, map_location="cpu")
+    if SLIM_MARK in (full.get("infos") or {}):
+        raise ValueError(f"{source} is already a slim checkpoint")
+    slim = {"actor_state_dict": full["actor_state_dict"], "iter": full["iter"],
+            "infos": {SLIM_MARK: os.path.basename(source)}}
+    atomic_torch_save(slim, target)
+    return {"iter": slim["iter"], **slim["infos"]}
 
 
 def _rng_states() -> dict:
@@ -122,7 +142,14 @@ class HexwarpRunner(OnPolicyRunner):
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
              map_location: str | None = None) -> dict:
         # onto this runner's device by default: a checkpoint trained on a GPU resumes or plays on a CPU
-        infos = super().load(path, load_cfg=load_cfg, strict=strict, map_location=map_location or self.device)
+        try:
+            infos = super().load(path, load_cfg=load_cfg, strict=strict, map_location=map_location or self.device)
+        except KeyError as missing:
+            if load_cfg is None and SLIM_MARK in (torch.load(path, weights_only=False, map_location="cpu")
+                                                  .get("infos") or {}):
+                raise ValueError(f"{path} is a slim checkpoint (the actor only): it replays (play.py, the "
+                                 f"evaluations) but cannot resume training; resume from the full one") from None
+            raise missing
         # model_<it>.pt holds the result of iteration <it>: continue with the next one (rsl_rl would repeat it)
         if load_cfg is None or load_cfg.get("iteration", False):
             self.current_learning_iteration += 1

@@ -116,3 +116,36 @@ def test_resume_restores_env_and_curriculum_generators(tmp_path, device):
     resumed.load(str(tmp_path / "model_7.pt"))
     assert torch.equal(resumed.env.generator.get_state(), trained.env.generator.get_state())
     assert torch.equal(resumed.env.curriculum.generator.get_state(), trained.env.curriculum.generator.get_state())
+
+
+def test_slim_checkpoint_replays_the_same_actor_and_refuses_to_resume(tmp_path):
+    """The actor-only file acts exactly like the full checkpoint and is a fraction of its size."""
+    from hexwarp.envs.hexapod_env import HexapodEnv
+    from hexwarp.experiments.evaluate import checkpoint_policy
+    from hexwarp.tasks import resolve_task
+
+    task = resolve_task("hexapod_flat", num_envs=2)
+    env = HexapodEnv(task.env, device="cpu")
+    trained = runner.HexwarpRunner(env, task.train.rsl_rl_dict(), device="cpu")
+    generator = torch.Generator().manual_seed(0)
+    with torch.no_grad():  # move weights and normaliser statistics off their initial values
+        for tensor in [*trained.alg.actor.parameters(), *trained.alg.actor.buffers()]:
+            if tensor.is_floating_point():
+                tensor.add_(0.1 * torch.rand(tensor.shape, generator=generator))
+    full, slim = tmp_path / "model_0.pt", tmp_path / "slim" / "model_0.pt"
+    trained.save(str(full))
+    written = runner.slim_checkpoint(str(full), str(slim))
+    assert written == {"iter": 0, runner.SLIM_MARK: "model_0.pt"}
+    assert set(torch.load(slim, weights_only=False)) == {"actor_state_dict", "iter", "infos"}
+    assert slim.stat().st_size < 0.6 * full.stat().st_size  # no critic (nor, after training, optimiser and env state)
+
+    obs = env.get_observations()
+    actions = [checkpoint_policy(str(path))(task, env)(obs) for path in (full, slim)]
+    assert torch.equal(actions[0], actions[1])
+    fresh = runner.HexwarpRunner(env, task.train.rsl_rl_dict(), device="cpu")
+    assert not torch.equal(fresh.get_inference_policy(device="cpu")(obs), actions[0])
+
+    with pytest.raises(ValueError, match="slim checkpoint .* cannot resume"):
+        fresh.load(str(slim))
+    with pytest.raises(ValueError, match="already a slim checkpoint"):
+        runner.slim_checkpoint(str(slim), str(tmp_path / "again.pt"))

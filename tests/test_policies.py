@@ -1,0 +1,39 @@
+"""The policies kept in git (policies/) still load into their task's actor and act."""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from pathlib import Path
+
+import pytest
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+POLICY_FILES = sorted((REPO / "policies").glob("*/*/model_*.pt"))
+
+
+def test_every_policy_is_listed_with_its_digest() -> None:
+    readme = (REPO / "policies" / "README.md").read_text()
+    assert POLICY_FILES, "policies/ holds no model_<it>.pt"
+    for path in POLICY_FILES:
+        relative = path.relative_to(REPO / "policies").as_posix()
+        assert f"`{relative}`" in readme, f"{relative} is not described in policies/README.md"
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        assert re.search(rf"{re.escape(relative)}`:\s*`{digest}`", readme), f"{relative}: sha256 {digest} not in README"
+
+
+@pytest.mark.parametrize("path", POLICY_FILES, ids=lambda p: p.relative_to(REPO / "policies").as_posix())
+def test_policy_loads_strictly_and_acts(path: Path) -> None:
+    from hexwarp.envs.hexapod_env import HexapodEnv
+    from hexwarp.experiments.evaluate import checkpoint_policy
+    from hexwarp.tasks import resolve_task
+
+    task_name = path.parts[-3]
+    small = {"terrain.num_levels": 2, "terrain.num_cols": 3} if "rough" in task_name else {}
+    task = resolve_task(task_name, num_envs=2, env_overrides=small)
+    env = HexapodEnv(task.env, device="cpu")
+    policy = checkpoint_policy(str(path))(task, env)  # strict: every actor weight and normaliser buffer
+    with torch.no_grad():
+        actions = policy(env.get_observations())
+    assert actions.shape == (2, env.num_actions) and torch.isfinite(actions).all()
