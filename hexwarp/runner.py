@@ -144,12 +144,12 @@ class HexwarpRunner(OnPolicyRunner):
         # onto this runner's device by default: a checkpoint trained on a GPU resumes or plays on a CPU
         try:
             infos = super().load(path, load_cfg=load_cfg, strict=strict, map_location=map_location or self.device)
-        except KeyError as missing:
+        except KeyError:  # only on this failure path is the file read a second time, to say why
             if load_cfg is None and SLIM_MARK in (torch.load(path, weights_only=False, map_location="cpu")
                                                   .get("infos") or {}):
                 raise ValueError(f"{path} is a slim checkpoint (the actor only): it replays (play.py, the "
                                  f"evaluations) but cannot resume training; resume from the full one") from None
-            raise missing
+            raise
         # model_<it>.pt holds the result of iteration <it>: continue with the next one (rsl_rl would repeat it)
         if load_cfg is None or load_cfg.get("iteration", False):
             self.current_learning_iteration += 1

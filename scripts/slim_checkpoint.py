@@ -13,6 +13,7 @@ import argparse
 import hashlib
 import os
 import sys
+from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -27,7 +28,7 @@ def main(argv: list[str] | None = None) -> None:
     if os.path.basename(args.target) != os.path.basename(args.source):
         parser.error("keep the checkpoint's name (model_<it>.pt): it tells the iteration to find_checkpoint")
     written = slim_checkpoint(args.source, args.target)
-    digest = hashlib.sha256(open(args.target, "rb").read()).hexdigest()
+    digest = hashlib.sha256(Path(args.target).read_bytes()).hexdigest()
     print(f"wrote {args.target}: {os.path.getsize(args.target):,} of {os.path.getsize(args.source):,} bytes, "
           f"iteration {written['iter']}, sha256 {digest}")
 

@@ -25,7 +25,7 @@ import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from hexwarp.experiments.curves import DEFAULT_TAGS, AggregatedCurve, MissingTagError, has_event_files
+from hexwarp.experiments.curves import DEFAULT_TAGS, AggregatedCurve, MissingTagError, Scalars, has_event_files
 from hexwarp.experiments.evaluate import EvalCliError, add_gait_eval_command, add_success_eval_command
 from hexwarp.experiments.stats import SuccessRecord
 
@@ -81,7 +81,7 @@ def split_table_source(pattern: str) -> tuple[Path, str] | None:
     return Path(table), method
 
 
-def load_source_runs(pattern: str, tags: Sequence[str]) -> tuple[list, str]:
+def load_source_runs(pattern: str, tags: Sequence[str]) -> tuple[list[dict[str, Scalars]], str]:
     """The runs (one scalar set per seed) of one --runs source, and what they came from, for messages."""
     from hexwarp.experiments.curves import load_runs, table_run
 
