@@ -101,13 +101,15 @@ print(t.wave_amplitude_max * $k, t.slope_angle_max_deg * $k, max(map(abs, t.rand
         --env "terrain.slope_angle_max_deg=$slope" --env "terrain.random_height_range=[-$rnd,$rnd]" \
         --note "hardest level alone x$k: waves $amp m, slopes $slope deg, random +-$rnd m" --out "$out/stress/x$k" \
         ${STRESS_ARGS:-}
+      # pack each scale as it ends: a command cut short keeps the scales done, and few loose files come back
+      (cd "$out" && tar -czf "stress_x$k.tar.gz" stress/x"$k".* stress/x"$k"_* && rm -f stress/x"$k".* stress/x"$k"_*)
     done
-    tar -C "$out" -czf "$out/stress.tar.gz" stress && rm -rf "$out/stress" ;;
+    rmdir "$out/stress" 2>/dev/null; ls "$out"/stress_x*.tar.gz ;;
   longrun)  # issue 7 item 10: 10k steps, memory flat, no kernel compiled after warm-up
     quiet longrun.log 320 python -m hexwarp.longrun --task hexapod_rough --num_envs 4096 --steps 10000 \
       --out "$out/longrun.json" ;;
-  bench)  # issue 6 on the card its targets name (H100): the full table (BENCH_ENVS narrows it)
-    quiet bench.log "${BENCH_TIMEOUT_S:-420}" python -m hexwarp.bench --task hexapod_rough hexapod_flat --num_envs ${BENCH_ENVS:-4096 1024 16384} \
+  bench)  # issue 6 on the card its targets name (H100): the full table (BENCH_TASKS and BENCH_ENVS narrow it)
+    quiet bench.log "${BENCH_TIMEOUT_S:-420}" python -m hexwarp.bench --task ${BENCH_TASKS:-hexapod_rough hexapod_flat} --num_envs ${BENCH_ENVS:-4096 1024 16384} \
       --steps 25 --repeats 3 --train_iterations 2 --out "$out/bench.json" ;;
   foot_rl)  # issue 5 claim 1: the RL baseline on flat ground, beside the cpg_rl flat run
     bash scripts/gpu_session.sh hexapod_flat_foot_rl 1000 520 ;;

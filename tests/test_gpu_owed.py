@@ -45,3 +45,25 @@ def test_batch_job_overrides_reach_fresh_and_resumed_runs(tmp_path: Path) -> Non
     resumed = sorted(clipped.iterdir())[-1]
     assert resumed != first and (resumed / "model_1.pt").is_file()
     assert _rewards_and_guard(resumed) == (True, 10.0)
+
+
+def test_stress_packs_each_scale_as_it_ends(tmp_path: Path) -> None:
+    """Each scale comes back in its own archive, so a command cut short keeps the scales it finished."""
+    import csv
+    import io
+    import tarfile
+
+    out = tmp_path / "out"
+    env = dict(os.environ, OUT=str(out), STRESS_SCALES="2", STRESS_ROBOTS="1", STRESS_METHODS="cpg=hexapod_rough_cpg",
+               STRESS_ARGS="--device cpu --env sim.episode_length_s=0.2")
+    result = subprocess.run(["bash", str(REPO / "scripts" / "gpu_owed.sh"), "stress"], cwd=REPO, env=env,
+                            capture_output=True, text=True, timeout=400)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    assert not (out / "stress").exists(), "loose files were left next to the archives"
+    with tarfile.open(out / "stress_x2.tar.gz") as archive:
+        names = set(archive.getnames())
+        assert {"stress/x2.csv", "stress/x2.log", "stress/x2_episodes.csv"} <= names
+        episodes = archive.extractfile("stress/x2_episodes.csv").read().decode()
+    rows = list(csv.DictReader(io.StringIO(episodes)))
+    assert {row["terrain_type"] for row in rows} == {"random_uniform", "slopes", "waves"}
+    assert {row["method"] for row in rows} == {"cpg"}
