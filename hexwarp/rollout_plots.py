@@ -347,10 +347,9 @@ def plot_gait(s: RolloutSeries, path: str | Path, summary: dict | None = None) -
 
 
 def _save(fig, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    return path
+    from hexwarp.experiments.plots import save_png
+
+    return save_png(fig, path, dpi=110)
 
 
 def write_plots(s: RolloutSeries, out_dir: str | Path, summary: dict | None = None) -> dict[str, str]:

@@ -6,6 +6,7 @@ GUI backend is ever selected and no global figure state is kept between calls.
 
 from __future__ import annotations
 
+import io
 import textwrap
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -67,11 +68,27 @@ def _add_note(figure: Figure, note: str | None) -> None:
     figure.text(0.01, 0.01, text, fontsize=NOTE_FONT_SIZE, ha="left", va="bottom")
 
 
-def _save(figure: Figure, path: str | Path) -> Path:
+def save_png(figure: Any, path: str | Path, dpi: int = 120) -> Path:
+    """Write ``figure`` as a 256-colour palette PNG.
+
+    Figures are kept in git, and the tracked tree travels with every GPU command under a size cap;
+    line plots use a few dozen colours, so a palette keeps them pixel-faithful at ~1/3 of the bytes.
+    """
+    from PIL import Image  # matplotlib's own dependency
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, dpi=120)
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=dpi)
+    buffer.seek(0)
+    with Image.open(buffer) as image:
+        palette = image.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    palette.save(path, format="PNG", optimize=True)
     return path
+
+
+def _save(figure: Figure, path: str | Path) -> Path:
+    return save_png(figure, path, dpi=120)
 
 
 def _ordered_methods(present: Iterable[str]) -> list[str]:
