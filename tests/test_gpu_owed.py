@@ -6,9 +6,12 @@ and every job's run comes back packed under its own name.
 """
 from __future__ import annotations
 
+import csv
+import io
 import json
 import os
 import subprocess
+import tarfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -49,10 +52,6 @@ def test_batch_job_overrides_reach_fresh_and_resumed_runs(tmp_path: Path) -> Non
 
 def test_stress_packs_each_scale_as_it_ends(tmp_path: Path) -> None:
     """Each scale comes back in its own archive, so a command cut short keeps the scales it finished."""
-    import csv
-    import io
-    import tarfile
-
     out = tmp_path / "out"
     env = dict(os.environ, OUT=str(out), STRESS_SCALES="2", STRESS_ROBOTS="1", STRESS_METHODS="cpg=hexapod_rough_cpg",
                STRESS_ARGS="--device cpu --env sim.episode_length_s=0.2")

@@ -170,16 +170,40 @@ def run_success(args: argparse.Namespace) -> None:
     print(f"wrote {png}, {csv_path} and {summary_path} ({len(records)} episodes, {len(table)} cells)")
 
 
-def parse_scaled_records(spec: str) -> tuple[float, Path]:
-    """Split ``SCALE=RECORDS_CSV`` (the scale of the terrain ranges the records were evaluated at)."""
-    scale, sep, path = spec.partition("=")
+def parse_scaled_records(spec: str) -> tuple[float, Path, dict[str, str] | None]:
+    """Split ``SCALE=RECORDS_CSV[#METHOD[=NAME],...]``: the scale of the terrain ranges the records were
+    evaluated at, the CSV, and which of its methods to keep under which name (None: all, as named).
+
+    The selection lets one figure compare evaluations whose method names collide (every stress run
+    calls its policy ``cpg_rl``) without copying their rows into new files.
+    """
+    scale, sep, source = spec.partition("=")
+    path, hash_sign, selection = source.partition("#")
     try:
         value = float(scale)
     except ValueError:
         value = float("nan")
-    if not sep or not path or not value > 0:
-        raise CliError(f"--records entry {spec!r} must look like SCALE=RECORDS_CSV with SCALE > 0, e.g. 1.5=x1.5_records.csv")
-    return value, Path(path)
+    if not sep or not path or not value > 0 or (hash_sign and not selection):
+        raise CliError(f"--records entry {spec!r} must look like SCALE=RECORDS_CSV[#METHOD[=NAME],...] with SCALE > 0, "
+                       f"e.g. 1.5=x1.5_records.csv or 2=x2_episodes.csv#cpg_rl=cpg_rl_seed2,cpg")
+    if not hash_sign:
+        return value, Path(path), None
+    renames = {}
+    for item in selection.split(","):
+        method, _, name = item.partition("=")
+        renames[method] = name or method
+    return value, Path(path), renames
+
+
+def select_methods(records: list[SuccessRecord], renames: dict[str, str] | None, path: Path) -> list[SuccessRecord]:
+    """The records of the selected methods under their new names; a method the CSV lacks is an error."""
+    if renames is None:
+        return records
+    present = {r.method for r in records}
+    missing = sorted(set(renames) - present)
+    if missing:
+        raise CliError(f"{path} has no method {', '.join(missing)}; it has: {', '.join(sorted(present))}")
+    return [SuccessRecord(renames[r.method], r.terrain_type, r.level, r.success) for r in records if r.method in renames]
 
 
 def run_stress(args: argparse.Namespace) -> None:
@@ -188,12 +212,12 @@ def run_stress(args: argparse.Namespace) -> None:
     from hexwarp.experiments.stats import TERRAIN_TYPES, success_table, write_csv
 
     entries = [parse_scaled_records(spec) for spec in args.records]
-    scales = sorted({scale for scale, _ in entries})
+    scales = sorted({scale for scale, _, _ in entries})
     records = []
-    for scale, path in entries:
+    for scale, path, renames in entries:
         index = scales.index(scale)  # the scale's position stands in for the level
         records += [SuccessRecord(r.method, r.terrain_type, index, r.success)
-                    for r in read_records_or_fail(path, args.min_distance_m)]
+                    for r in select_methods(read_records_or_fail(path, args.min_distance_m), renames, path)]
     if not records:
         raise CliError("the records CSVs hold no episodes")
     table = success_table(records, confidence=args.confidence)
@@ -255,8 +279,9 @@ def add_success_command(subparsers: argparse._SubParsersAction) -> None:
 
 def add_stress_command(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("stress", help="success rate vs the scale of the terrain ranges (records per scale)")
-    parser.add_argument("--records", nargs="+", required=True, metavar="SCALE=CSV",
-                        help="success-eval records CSV of each scale (e.g. 1.5=x1.5_records.csv); repeat a scale to pool")
+    parser.add_argument("--records", nargs="+", required=True, metavar="SCALE=CSV[#METHOD[=NAME],...]",
+                        help="success-eval records CSV of each scale (e.g. 1.5=x1.5_records.csv); repeat a scale to pool; "
+                             "#METHOD=NAME,... keeps only those methods, renamed (e.g. #cpg_rl=cpg_rl_seed2,cpg)")
     add_min_distance_option(parser)
     parser.add_argument("--out", required=True, metavar="PREFIX", help="writes PREFIX.png and PREFIX.csv")
     parser.add_argument("--confidence", type=float, default=0.95)

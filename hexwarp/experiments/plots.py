@@ -68,7 +68,7 @@ def _add_note(figure: Figure, note: str | None) -> None:
     figure.text(0.01, 0.01, text, fontsize=NOTE_FONT_SIZE, ha="left", va="bottom")
 
 
-def save_png(figure: Any, path: str | Path, dpi: int = 120) -> Path:
+def save_png(figure: Figure, path: str | Path, dpi: int = 120) -> Path:
     """Write ``figure`` as a 256-colour palette PNG.
 
     Figures are kept in git, and the tracked tree travels with every GPU command under a size cap;
@@ -85,10 +85,6 @@ def save_png(figure: Any, path: str | Path, dpi: int = 120) -> Path:
         palette = image.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
     palette.save(path, format="PNG", optimize=True)
     return path
-
-
-def _save(figure: Figure, path: str | Path) -> Path:
-    return save_png(figure, path, dpi=120)
 
 
 def _ordered_methods(present: Iterable[str]) -> list[str]:
@@ -138,7 +134,7 @@ def _finish(figure, title: str, scale_note: str, path: str | Path) -> Path:
     if title:
         figure.suptitle(title)
     _add_note(figure, scale_note)
-    return _save(figure, path)
+    return save_png(figure, path)
 
 
 def plot_success(
@@ -208,7 +204,7 @@ def plot_gait_diagram(
     axis.set_xlim(0.0, flags.shape[0] * dt)
     axis.set_xlabel("time [s]")
     axis.set_title(title, fontsize=10)
-    return _save(figure, path)
+    return save_png(figure, path)
 
 
 def _grouped_bars(axis: Axes, groups: Sequence[str], values_by_method: Mapping[str, Sequence[float]]) -> None:
@@ -259,7 +255,7 @@ def plot_gait_quality(
     handles, labels = duty_axis.get_legend_handles_labels()
     figure.legend(handles, labels, loc="outside upper center", ncols=len(methods), fontsize=8)
     _add_note(figure, scale_note)
-    return _save(figure, path)
+    return save_png(figure, path)
 
 
 def save_success_outputs(prefix: str | Path, table: Sequence[SuccessCell], scale_note: str, min_rate: float,

@@ -279,3 +279,25 @@ def test_a_long_scale_note_stays_below_the_panels(words: int) -> None:
     renderer = figure.canvas.get_renderer()
     note_top = figure.texts[-1].get_window_extent(renderer).y1
     assert all(note_top < ax.get_tightbbox(renderer).y0 for ax in axes)  # x labels and ticks included
+
+
+def test_cli_stress_selects_and_renames_methods_per_source(tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    """Two evaluations that both call their policy cpg_rl become two series, without copying rows."""
+    def evaluation(path: Path, cpg_rl_successes: int) -> Path:
+        write_success_records_csv(path, [SuccessRecord("cpg_rl", "waves", 1, i < cpg_rl_successes) for i in range(4)]
+                                  + [SuccessRecord("cpg", "waves", 1, True)])
+        return path
+
+    first, second = evaluation(tmp_path / "s1.csv", 1), evaluation(tmp_path / "s2.csv", 3)
+    prefix = tmp_path / "stress"
+    assert main(["stress", "--records", f"2={first}#cpg_rl=seed1,cpg", f"2={second}#cpg_rl=seed2",
+                 "--out", str(prefix)]) == 0
+    rows = {r["method"]: (r["successes"], r["n"]) for r in csv.DictReader(prefix.with_suffix(".csv").open())}
+    assert rows == {"seed1": ("1", "4"), "seed2": ("3", "4"), "cpg": ("1", "1")}  # second's cpg left out
+    for spec, message in ((f"2={first}#foot_rl", "has no method foot_rl; it has: cpg, cpg_rl"),
+                          (f"2={first}#", "SCALE=RECORDS_CSV[#METHOD[=NAME],...]")):
+        with pytest.raises(SystemExit) as exit_info:
+            main(["stress", "--records", spec, "--out", str(prefix)])
+        assert exit_info.value.code == 2
+        assert message in capsys.readouterr().err, spec
