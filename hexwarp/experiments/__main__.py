@@ -25,7 +25,8 @@ import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from hexwarp.experiments.curves import DEFAULT_TAGS, AggregatedCurve, MissingTagError, Scalars, has_event_files
+from hexwarp.experiments.curves import (DEFAULT_TAGS, TABLE_SUFFIXES, AggregatedCurve, MissingTagError, Scalars,
+                                        aggregate_seeds, has_event_files, load_runs, table_run, write_curves_csv)
 from hexwarp.experiments.evaluate import EvalCliError, add_gait_eval_command, add_success_eval_command
 from hexwarp.experiments.stats import SuccessRecord
 
@@ -69,8 +70,6 @@ def describe_scale(series: dict[str, dict[str, AggregatedCurve]], card: str, ext
 
 def split_table_source(pattern: str) -> tuple[Path, str] | None:
     """``TABLE.csv[.gz]#METHOD`` -> (table, method); None for a glob of run folders."""
-    from hexwarp.experiments.curves import TABLE_SUFFIXES
-
     table, sep, method = pattern.rpartition("#")
     if not sep or not table.endswith(TABLE_SUFFIXES):
         return None
@@ -83,8 +82,6 @@ def split_table_source(pattern: str) -> tuple[Path, str] | None:
 
 def load_source_runs(pattern: str, tags: Sequence[str]) -> tuple[list[dict[str, Scalars]], str]:
     """The runs (one scalar set per seed) of one --runs source, and what they came from, for messages."""
-    from hexwarp.experiments.curves import load_runs, table_run
-
     table = split_table_source(pattern)
     if table is not None:
         return [table_run(*table, tags)], f"1 seed from {table[0].name}"
@@ -93,7 +90,6 @@ def load_source_runs(pattern: str, tags: Sequence[str]) -> tuple[list[dict[str, 
 
 
 def run_curves(args: argparse.Namespace) -> None:
-    from hexwarp.experiments.curves import aggregate_seeds, write_curves_csv
     from hexwarp.experiments.plots import plot_curves
 
     sources: dict[str, list[str]] = {}  # a method given several times pools its sources' seeds
