@@ -28,6 +28,33 @@ def _check_range(name: str, r: tuple[float, float]) -> None:
 
 
 @dataclass(frozen=True)
+class ContactCfg:
+    """MuJoCo contact parameters given to every robot and terrain shape (robots/README.md says why).
+
+    solref = (time constant s, damping ratio) of the contact spring; solimp = MuJoCo's impedance
+    (d0, d_width, width m, midpoint, power); hfield_base = m of solid terrain below its lowest point
+    (MuJoCo collides a heightfield as prisms standing on that base).
+    """
+
+    # 5 ms (MuJoCo's default is 20 ms): at 20 ms the feet sink to the foot radius and the heightfield's
+    # prism sides take over the contact (tilted normals, thrown bodies); >= 2 sim.dt for stability
+    solref: tuple[float, float] = (0.005, 1.0)
+    solimp: tuple[float, float, float, float, float] = (0.9, 0.95, 0.001, 0.5, 2.0)
+    hfield_base: float = 1e-4
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "solref", tuple(float(x) for x in self.solref))
+        object.__setattr__(self, "solimp", tuple(float(x) for x in self.solimp))
+        _check(len(self.solref) == 2 and self.solref[0] > 0 and self.solref[1] > 0,
+               f"sim.contact.solref must be (time constant > 0, damping ratio > 0), got {self.solref}")
+        d0, d_width, width, mid, power = self.solimp if len(self.solimp) == 5 else (0, 0, 0, 0, 0)
+        _check(len(self.solimp) == 5 and 0 < d0 < 1 and 0 < d_width < 1 and width > 0 and 0 < mid < 1 and power >= 1,
+               f"sim.contact.solimp must be (d0, d_width in (0, 1), width > 0, midpoint in (0, 1), power >= 1), "
+               f"got {self.solimp}")
+        _check(self.hfield_base > 0, f"sim.contact.hfield_base must be > 0 m, got {self.hfield_base}")
+
+
+@dataclass(frozen=True)
 class SimCfg:
     """Physics timing and contact budget (paper: 1 kHz physics, 200 Hz policy, 20 s episodes)."""
 
@@ -52,8 +79,12 @@ class SimCfg:
     solver_iterations: int = 0
     ls_iterations: int = 0
     friction: float = 1.0
+    contact: ContactCfg = field(default_factory=ContactCfg)
 
     def __post_init__(self) -> None:
+        _check(self.contact.solref[0] >= 2 * self.dt,
+               f"sim.contact.solref[0] = {self.contact.solref[0]} s must be >= 2 x sim.dt = {2 * self.dt} s "
+               "(MuJoCo would silently stiffen it to that)")
         _check(self.dt > 0 and self.substeps >= 1, "sim.dt must be > 0 and sim.substeps >= 1")
         _check(self.episode_length_s > self.dt * self.substeps, "sim.episode_length_s must exceed one policy step")
         _check(self.njmax > 0 and self.nconmax > 0, "sim.njmax and sim.nconmax must be positive")

@@ -17,8 +17,9 @@ import warp as wp
 
 import newton
 from newton.sensors import SensorContact
+from newton._src.solvers.mujoco.constants import SOLREF_MODE_RAW
 
-from hexwarp.envs.config import EnvCfg
+from hexwarp.envs.config import ContactCfg, EnvCfg
 from hexwarp.kernels import cpg_reset, cpg_step, foot_mapping, inverse_kinematics, pd_torque
 from hexwarp.kernels.cpg import CPGParams
 from hexwarp.kernels.contacts import accumulate_overflow
@@ -29,6 +30,7 @@ from hexwarp.terrain import TerrainMap, add_terrain_to_builder, generate_terrain
 COORDS_PER_WORLD = 7 + NUM_JOINTS
 DOFS_PER_WORLD = 6 + NUM_JOINTS
 BODIES_PER_WORLD = 1 + NUM_JOINTS
+MJ_GEOM_PLANE, MJ_GEOM_HFIELD, MJ_GEOM_SPHERE = 0, 1, 2  # mjtGeom
 
 
 @dataclass
@@ -96,7 +98,19 @@ def build_world_model(cfg: EnvCfg, spec: RobotSpec, terrain: TerrainMap | None, 
         world.add_ground_plane()
     else:
         add_terrain_to_builder(world, terrain, cfg.terrain)
-    return world.finalize(device=device)
+    model = world.finalize(device=device)
+    apply_contact_cfg(model, cfg.sim.contact)
+    return model
+
+
+def apply_contact_cfg(model: newton.Model, contact: ContactCfg) -> None:
+    """Give every shape the same raw MuJoCo solref/solimp (so contacts mix to exactly these) and the
+    heightfield its base thickness; read when SolverMuJoCo converts the model."""
+    n = model.shape_count
+    model.mujoco.solref.assign(np.tile(np.asarray(contact.solref, np.float32), (n, 1)))
+    model.mujoco.solref_mode.assign(np.full(n, SOLREF_MODE_RAW, np.int32))
+    model.mujoco.geom_solimp.assign(np.tile(np.asarray(contact.solimp, np.float32), (n, 1)))
+    model.mujoco.hfield_base.assign(np.full(n, contact.hfield_base, np.float32))
 
 
 class HexapodSim:
@@ -239,3 +253,23 @@ class HexapodSim:
         self.solver.reset(self.state, world_mask=self.world_mask, flags=newton.StateFlags.NONE)
         if self.uses_cpg:
             cpg_reset(self.cpg_x, self.cpg_y, self.reset_mask_i32, self.phase0, self.phases, self.cfg.cpg.mu)
+
+    # ---------------------------------------------------------------- diagnostics
+    def foot_ground_contacts(self) -> dict[str, np.ndarray]:
+        """The last physics step's foot-ground contacts as host arrays (a diagnostic: it syncs).
+
+        normal_z: vertical part of the contact normal (ground -> foot; 1 = straight up), distance: signed
+        (< 0 = penetration, m), world: the world of each contact.
+        """
+        data, geom_type = self.solver.mjw_data, self._mj_geom_type()
+        count = int(data.nacon.numpy()[0])
+        pair = data.contact.geom.numpy()[:count]
+        foot = np.isin(geom_type[pair[:, 0]], (MJ_GEOM_PLANE, MJ_GEOM_HFIELD)) & (geom_type[pair[:, 1]] == MJ_GEOM_SPHERE)
+        return {"normal_z": data.contact.frame.numpy()[:count, 0, 2][foot],
+                "distance": data.contact.dist.numpy()[:count][foot],
+                "world": data.contact.worldid.numpy()[:count][foot]}
+
+    def _mj_geom_type(self) -> np.ndarray:
+        if getattr(self, "_geom_type", None) is None:
+            self._geom_type = self.solver.mjw_model.geom_type.numpy()
+        return self._geom_type

@@ -1,0 +1,128 @@
+"""Foot-ground contact statistics of a task: how deep the feet sink, how the normals point, who is thrown.
+
+    python -m hexwarp.contact_report --task hexapod_rough_foot_rl --ground flat_hfield --actions uniform
+    python -m hexwarp.contact_report --task hexapod_rough_foot_rl --ground plane \
+        --checkpoint policies/hexapod_rough_foot_rl/2026-12-16_09-03-26_seed2/model_1499.pt
+
+After every policy step it reads the last physics step's foot-ground contacts (normal and signed
+distance) and every base's speed. `--ground flat_hfield` keeps the task's heightfield map but makes
+every block flat, `plane` replaces it with a ground plane, `task` keeps the task's own terrain. It prints
+one JSON object (and writes it with `--out`); the thresholds are those of robots/README.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+TILTED_NZ = 0.7  # a normal more than ~45 degrees off the vertical
+THROWN_SPEED = 5.0  # m/s of base speed: no gait gets near it, only a contact that throws the body
+GROUNDS = ("task", "flat_hfield", "plane")
+ACTIONS = ("uniform", "zero", "policy")
+
+
+def ground_variant(env_cfg, ground: str):
+    """The task's env config on the requested ground (see the module docstring)."""
+    if ground not in GROUNDS:
+        raise ValueError(f"--ground must be one of {GROUNDS}, got {ground!r}")
+    if ground == "plane":
+        return dataclasses.replace(env_cfg, terrain=None, curriculum=False)
+    if ground == "flat_hfield":
+        if env_cfg.terrain is None:
+            raise ValueError("--ground flat_hfield needs a task with a terrain map (a rough task)")
+        return dataclasses.replace(env_cfg, terrain=dataclasses.replace(env_cfg.terrain, type_proportions=(("flat", 1.0),)))
+    return env_cfg
+
+
+def contact_statistics(env, act, steps: int) -> dict:
+    """Walk `steps` policy steps with `act(obs) -> actions` and summarise the foot-ground contacts."""
+    normal_z, distance, speeds = [], [], []
+    obs = env.get_observations()
+    with torch.inference_mode():
+        for _ in range(steps):
+            obs, *_ = env.step(act(obs))
+            contacts = env.sim.foot_ground_contacts()
+            normal_z.append(contacts["normal_z"])
+            distance.append(contacts["distance"])
+            speeds.append(torch.linalg.vector_norm(env.read_state()["lin_vel"], dim=1).cpu().numpy())
+    nz, d, speed = np.concatenate(normal_z), np.concatenate(distance), np.stack(speeds)
+    pen = d < 0
+    thrown = speed > THROWN_SPEED
+    depth_mm = -d[pen] * 1e3 if pen.any() else np.zeros(1)
+    return {
+        "world_steps": int(speed.size), "foot_contacts": int(d.size), "penetrating": int(pen.sum()),
+        "penetration_median_mm": float(np.median(depth_mm)), "penetration_p99_mm": float(np.percentile(depth_mm, 99)),
+        "penetration_max_mm": float(depth_mm.max()),
+        "tilted_share": float((nz[pen] < TILTED_NZ).mean()) if pen.any() else 0.0,
+        "downward_share": float((nz[pen] < 0).mean()) if pen.any() else 0.0,
+        "thrown_world_steps": int(thrown.sum()), "thrown_worlds": int(thrown.any(axis=0).sum()),
+        "max_base_speed": float(speed.max()),
+    }
+
+
+def make_actor(kind: str, env, checkpoint: str | None, device: str, seed: int, train_cfg: dict):
+    """The action source: uniform in [-1, 1], zeros, or a checkpoint's policy with sampled actions."""
+    if kind not in ACTIONS:
+        raise ValueError(f"--actions must be one of {ACTIONS}, got {kind!r}")
+    gen = torch.Generator(device=device).manual_seed(seed)
+    shape = (env.num_envs, env.num_actions)
+    if kind == "uniform":
+        return lambda obs: torch.rand(shape, generator=gen, device=device) * 2 - 1
+    if kind == "zero":
+        return lambda obs: torch.zeros(shape, device=device)
+    if checkpoint is None:
+        raise ValueError("--actions policy needs --checkpoint PATH")
+    from hexwarp.runner import HexwarpRunner
+
+    torch.manual_seed(seed)  # the policy samples its actions from torch's global generator
+    runner = HexwarpRunner(env, train_cfg, log_dir=None, device=device)
+    runner.load(checkpoint, load_cfg={"actor": True}, strict=True, map_location=device)
+    actor = runner.alg.actor
+    return lambda obs: actor(obs, stochastic_output=True)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    from hexwarp.envs.config import parse_override_pairs
+    from hexwarp.envs.hexapod_env import HexapodEnv
+    from hexwarp.tasks import resolve_task
+
+    p = argparse.ArgumentParser(prog="python -m hexwarp.contact_report", description=__doc__.splitlines()[0])
+    p.add_argument("--task", default="hexapod_rough_foot_rl")
+    p.add_argument("--ground", choices=GROUNDS, default="flat_hfield")
+    p.add_argument("--actions", choices=ACTIONS, default="uniform")
+    p.add_argument("--checkpoint", default=None, help="a checkpoint file (full or slim), for --actions policy")
+    p.add_argument("--num_envs", type=int, default=32)
+    p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--seed", type=int, default=3, help="env seed (spawn points, commands)")
+    p.add_argument("--action_seed", type=int, default=0)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--out", default=None, help="also write the JSON here")
+    args = p.parse_args(argv)
+    if args.num_envs < 1 or args.steps < 1:
+        p.error(f"--num_envs and --steps must be >= 1, got {args.num_envs} and {args.steps}")
+    try:
+        task = resolve_task(args.task, num_envs=args.num_envs, seed=args.seed,
+                            env_overrides=parse_override_pairs(args.env))
+        env_cfg = ground_variant(task.env, args.ground)
+    except (KeyError, ValueError) as e:
+        p.error(str(e.args[0]) if e.args else str(e))
+    env = HexapodEnv(env_cfg, device=args.device)
+    act = make_actor(args.actions, env, args.checkpoint, args.device, args.action_seed, task.train.rsl_rl_dict())
+    result = {"task": task.name, "ground": args.ground, "actions": args.actions, "checkpoint": args.checkpoint,
+              "num_envs": args.num_envs, "steps": args.steps, "dt": env_cfg.sim.dt,
+              "contact": dataclasses.asdict(env_cfg.sim.contact), **contact_statistics(env, act, args.steps)}
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    return result
+
+
+if __name__ == "__main__":
+    main()
