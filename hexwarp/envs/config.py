@@ -16,6 +16,7 @@ from typing import Any
 from hexwarp.terrain import TerrainCfg
 
 ACTION_MODES = ("cpg_rl", "foot_rl", "cpg")
+SIM_BACKENDS = ("mujoco_warp", "mujoco_c")
 
 
 def _check(cond: bool, msg: str) -> None:
@@ -80,8 +81,12 @@ class SimCfg:
     ls_iterations: int = 0
     friction: float = 1.0
     contact: ContactCfg = field(default_factory=ContactCfg)
+    # physics engine: "mujoco_warp" (batched, CPU or CUDA, graph replay) or "mujoco_c" (MuJoCo's C library
+    # on the CPU, all robots in one world, eager): the same model and controller kernels (python -m hexwarp.sim2sim)
+    backend: str = "mujoco_warp"
 
     def __post_init__(self) -> None:
+        _check(self.backend in SIM_BACKENDS, f"sim.backend = {self.backend!r}: must be one of {SIM_BACKENDS}")
         _check(self.contact.solref[0] >= 2 * self.dt,
                f"sim.contact.solref[0] = {self.contact.solref[0]} s must be >= 2 x sim.dt = {2 * self.dt} s "
                "(MuJoCo would silently stiffen it to that)")
