@@ -12,13 +12,30 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from hexwarp.config_check import checked, iv, one_of
 from hexwarp.envs.config import REWARD_SETS, ActionCfg, EnvCfg, RewardCfg, with_overrides
 from hexwarp.terrain import TerrainCfg
 
 
+# rsl-rl-lib 5.5.1's activation names (rsl_rl.utils.resolve_nn_activation) and PPO learning-rate schedules
+ACTIVATIONS = ("elu", "selu", "relu", "crelu", "lrelu", "tanh", "sigmoid", "softplus", "gelu", "swish", "mish",
+               "identity")
+SCHEDULES = ("adaptive", "fixed")
+
+
 @dataclass(frozen=True)
+@checked("train", max_iterations=iv("[1, 1000000]"), num_steps_per_env=iv("[1, 10000]"),
+         num_mini_batches=iv("[1, 10000]"), num_learning_epochs=iv("[1, 1000]"), clip_param=iv("(0, 1]"),
+         entropy_coef=iv("[0, 1]"), gamma=iv("[0, 1]"), lam=iv("[0, 1]"), desired_kl=iv("(0, 1]"),
+         learning_rate=iv("(0, 1]"), schedule=one_of(*SCHEDULES), value_loss_coef=iv("[0, 1000]"),
+         max_grad_norm=iv("(0, 1000]"), hidden_dims=iv("[1, 65536]"), activation=one_of(*ACTIVATIONS),
+         init_std=iv("(0, 100]"), save_interval=iv("[1, 1000000]"))
 class TrainCfg:
-    """PPO settings of the paper's Table II (rsl-rl-lib 5.5.1 schema is built by `rsl_rl_dict`)."""
+    """PPO settings of the paper's Table II (rsl-rl-lib 5.5.1 schema is built by `rsl_rl_dict`).
+
+    Every field is type- and range-checked at build (`hexwarp.config_check`): a zero or negative
+    iteration count or save interval is an error, never a silent default.
+    """
 
     max_iterations: int = 1000
     num_steps_per_env: int = 24

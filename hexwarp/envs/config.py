@@ -3,6 +3,12 @@
 Every field has the paper's value (or a documented choice) as its default. Configs are frozen
 dataclasses: a variant is made with `with_overrides(cfg, {"sim.dt": 0.002, ...})`, which
 rejects unknown keys by name, so a typo never silently trains the wrong thing.
+
+Every field is type- and range-checked when a config is built (`hexwarp.config_check`): the
+annotation gives the type, the `@checked(...)` table above each class gives the valid range, and
+an error names the dotted key, the value and what is valid (`sim.dt = 0.5: must be a float in
+(0, 0.01]`). The ranges are sanity bounds (units mistakes, signs, a JSON `true` read as 1 s), not
+tuning advice; `__post_init__` keeps the checks that relate several fields.
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from hexwarp.config_check import checked, iv, one_of
 from hexwarp.terrain import TerrainCfg
 
 ACTION_MODES = ("cpg_rl", "foot_rl", "cpg")
@@ -25,10 +32,18 @@ def _check(cond: bool, msg: str) -> None:
 
 
 def _check_range(name: str, r: tuple[float, float]) -> None:
-    _check(len(r) == 2 and r[0] <= r[1], f"{name} must be a (low, high) pair with low <= high, got {r}")
+    _check(r[0] <= r[1], f"{name} = {r}: must be a (low, high) pair with low <= high")
+
+
+UNIT = iv("[0, 1]")
+OPEN_UNIT = iv("(0, 1)")
+ANGLE = iv(f"[{-math.pi}, {math.pi}]")  # rad
+PHASE = iv(f"[{-2 * math.pi}, {2 * math.pi}]")  # rad
 
 
 @dataclass(frozen=True)
+@checked("sim.contact", solref=(iv("(0, 1]"), iv("(0, 10]")), solimp=(OPEN_UNIT, OPEN_UNIT, iv("(0, 1]"), OPEN_UNIT, iv("[1, 10]")),
+         hfield_base=iv("(0, 10]"))
 class ContactCfg:
     """MuJoCo contact parameters given to every robot and terrain shape (robots/README.md says why).
 
@@ -43,19 +58,11 @@ class ContactCfg:
     solimp: tuple[float, float, float, float, float] = (0.9, 0.95, 0.001, 0.5, 2.0)
     hfield_base: float = 1e-4
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "solref", tuple(float(x) for x in self.solref))
-        object.__setattr__(self, "solimp", tuple(float(x) for x in self.solimp))
-        _check(len(self.solref) == 2 and self.solref[0] > 0 and self.solref[1] > 0,
-               f"sim.contact.solref must be (time constant > 0, damping ratio > 0), got {self.solref}")
-        d0, d_width, width, mid, power = self.solimp if len(self.solimp) == 5 else (0, 0, 0, 0, 0)
-        _check(len(self.solimp) == 5 and 0 < d0 < 1 and 0 < d_width < 1 and width > 0 and 0 < mid < 1 and power >= 1,
-               f"sim.contact.solimp must be (d0, d_width in (0, 1), width > 0, midpoint in (0, 1), power >= 1), "
-               f"got {self.solimp}")
-        _check(self.hfield_base > 0, f"sim.contact.hfield_base must be > 0 m, got {self.hfield_base}")
-
 
 @dataclass(frozen=True)
+@checked("sim", dt=iv("(0, 0.01]"), substeps=iv("[1, 100]"), episode_length_s=iv("(0, 3600]"), rigid_gap=iv("[0, 1]"),
+         njmax=iv("[1, 10000]"), nconmax=iv("[1, 10000]"), solver_iterations=iv("[0, 1000]"),
+         ls_iterations=iv("[0, 1000]"), friction=iv("[0, 10]"))
 class SimCfg:
     """Physics timing and contact budget (paper: 1 kHz physics, 200 Hz policy, 20 s episodes)."""
 
@@ -90,11 +97,9 @@ class SimCfg:
         _check(self.contact.solref[0] >= 2 * self.dt,
                f"sim.contact.solref[0] = {self.contact.solref[0]} s must be >= 2 x sim.dt = {2 * self.dt} s "
                "(MuJoCo would silently stiffen it to that)")
-        _check(self.dt > 0 and self.substeps >= 1, "sim.dt must be > 0 and sim.substeps >= 1")
-        _check(self.episode_length_s > self.dt * self.substeps, "sim.episode_length_s must exceed one policy step")
-        _check(self.njmax > 0 and self.nconmax > 0, "sim.njmax and sim.nconmax must be positive")
-        _check(self.solver_iterations >= 0 and self.ls_iterations >= 0,
-               "sim.solver_iterations and sim.ls_iterations must be >= 0 (0: MuJoCo's default)")
+        _check(self.episode_length_s > self.policy_dt,
+               f"sim.episode_length_s = {self.episode_length_s}: must exceed one policy step "
+               f"(sim.dt x sim.substeps = {self.policy_dt} s)")
 
     @property
     def policy_dt(self) -> float:
@@ -102,6 +107,8 @@ class SimCfg:
 
 
 @dataclass(frozen=True)
+@checked("robot", stance_radius=iv("(0, 2]"), stance_height=iv("(0, 2]"), kp=iv("[0, 10000]"), kd=iv("[0, 1000]"),
+         armature=iv("[0, 1]"), spawn_clearance=iv("[-1, 1]"))  # m; a negative clearance sinks the feet
 class RobotCfg:
     """The robot file, its nominal stance and the PD law (torques computed every physics step)."""
 
@@ -113,12 +120,10 @@ class RobotCfg:
     armature: float = 0.01
     spawn_clearance: float = 0.01  # feet start this far above the ground
 
-    def __post_init__(self) -> None:
-        _check(self.kp >= 0 and self.kd >= 0, "robot.kp and robot.kd must be >= 0")
-        _check(self.stance_height > 0 and self.stance_radius > 0, "robot stance radius/height must be > 0")
-
 
 @dataclass(frozen=True)
+@checked("cpg", alpha=iv("(0, 1000]"), beta=iv("(0, 1000]"), mu=iv("(0, 100]"), omega=iv("[0, 100]"),
+         coupling=iv("[0, 100]"), phases=PHASE)
 class CPGCfg:
     """Hopf oscillator network (paper eqs. 2-3); phases are data: tripod by default."""
 
@@ -127,15 +132,13 @@ class CPGCfg:
     mu: float = 1.0
     omega: float = 3.0 * math.pi  # with coupling 2 the locked tripod runs at ~2.0 Hz (measured)
     coupling: float = 2.0
-    phases: tuple[float, ...] = (math.pi, 0.0, math.pi, 0.0, math.pi, 0.0)  # RF RM RB LB LM LF
+    phases: tuple[float, float, float, float, float, float] = (math.pi, 0.0, math.pi, 0.0, math.pi, 0.0)  # RF RM RB LB LM LF
     random_initial_phase: bool = True
-
-    def __post_init__(self) -> None:
-        _check(len(self.phases) == 6, f"cpg.phases needs 6 entries (RF RM RB LB LM LF), got {len(self.phases)}")
-        _check(self.mu > 0, "cpg.mu must be > 0")
 
 
 @dataclass(frozen=True)
+@checked("action", mode=one_of(*ACTION_MODES), clip=iv("(0, 10]"), k1_range=UNIT, d_step_range=iv("[-1, 1]"),
+         phi_range=ANGLE, k2=UNIT, foot_offset_scale=UNIT, fixed_k1=UNIT, fixed_d_step=iv("[-1, 1]"), fixed_phi=ANGLE)
 class ActionCfg:
     """How policy outputs become controller inputs. Outputs are clipped to [-1, 1] then mapped affinely."""
 
@@ -152,14 +155,10 @@ class ActionCfg:
     fixed_phi: float = 0.0
 
     def __post_init__(self) -> None:
-        _check(self.mode in ACTION_MODES, f"action.mode must be one of {ACTION_MODES}, got {self.mode!r}")
-        for name in ("k1_range", "d_step_range", "phi_range", "foot_offset_scale"):
-            # tuples of floats even when given as lists (Python callers, JSON): the config stays hashable,
-            # so per-config tensors can be cached on it
-            object.__setattr__(self, name, tuple(float(x) for x in getattr(self, name)))
+        # the checks store tuples of floats even when given lists (Python callers, JSON): the config stays
+        # hashable, so per-config tensors can be cached on it
         for name in ("k1_range", "d_step_range", "phi_range"):
             _check_range(f"action.{name}", getattr(self, name))
-        _check(self.clip > 0, "action.clip must be > 0")
 
     @property
     def num_actions(self) -> int:
@@ -167,6 +166,8 @@ class ActionCfg:
 
 
 @dataclass(frozen=True)
+@checked("commands", lin_vel_x=iv("[-10, 10]"), lin_vel_y=iv("[-10, 10]"), ang_vel_yaw=iv("[-10, 10]"),
+         resampling_time_s=iv("[0, 3600]"))  # m/s, m/s, rad/s, s
 class CommandCfg:
     """Velocity commands (paper: vx 0.8-1.0 m/s, vy 0, yaw rate +-0.1 rad/s), resampled at reset."""
 
@@ -196,6 +197,8 @@ REWARD_SETS = {"reward1": REWARD1, "reward2": REWARD2}
 
 
 @dataclass(frozen=True)
+@checked("rewards", terms=(None, iv("[-1000, 1000]")), tracking_sigma=iv("(0, 100]"), air_time_target=iv("[0, 10]"),
+         joint_sets=(None, one_of(*JOINT_SETS)), contact_threshold=iv("[0, 10000]"))
 class RewardCfg:
     """Reward terms and scales; `joint_sets` picks the joints of the joint terms (see docs)."""
 
@@ -214,16 +217,15 @@ class RewardCfg:
         from hexwarp.envs.rewards import REWARD_TERMS  # the registry validates names at build time
 
         unknown = [n for n, _ in self.terms if n not in REWARD_TERMS]
-        _check(not unknown, f"unknown reward terms {unknown}; valid: {sorted(REWARD_TERMS)}")
-        for term, js in self.joint_sets:
-            _check(js in JOINT_SETS, f"rewards.joint_sets[{term}] = {js!r}; valid: {JOINT_SETS}")
-        _check(self.tracking_sigma > 0, "rewards.tracking_sigma must be > 0")
+        _check(not unknown, f"rewards.terms: unknown reward terms {unknown}; valid: {sorted(REWARD_TERMS)}")
 
     def joint_set(self, term: str) -> str:
         return dict(self.joint_sets).get(term, "all")
 
 
 @dataclass(frozen=True)
+@checked("obs", lin_vel_scale=iv("[0, 1000]"), ang_vel_scale=iv("[0, 1000]"), joint_pos_scale=iv("[0, 1000]"),
+         joint_vel_scale=iv("[0, 1000]"), noise_std=iv("[0, 10]"), clip=iv("(0, 1e6]"))
 class ObsCfg:
     """Observation scales (the policy normalises observations itself; scales stay 1) and optional noise."""
 
@@ -236,6 +238,8 @@ class ObsCfg:
 
 
 @dataclass(frozen=True)
+@checked("", num_envs=iv("[1, 1000000]"), seed=iv(f"[0, {2**32 - 1}]"), env_spacing=iv("(0, 100]"),
+         max_base_speed=iv("[0, 1000]"))
 class EnvCfg:
     """The whole env: physics, robot, controller, actions, commands, rewards, terrain."""
 
@@ -259,8 +263,6 @@ class EnvCfg:
     max_base_speed: float = 0.0
 
     def __post_init__(self) -> None:
-        _check(self.num_envs >= 1, f"num_envs must be >= 1, got {self.num_envs}")
-        _check(self.max_base_speed >= 0.0, f"max_base_speed must be >= 0 (0 = off), got {self.max_base_speed}")
         _check(not (self.curriculum and self.terrain is None), "curriculum needs a terrain (terrain is None)")
 
 

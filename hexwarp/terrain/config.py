@@ -2,12 +2,18 @@
 
 Layout (legged_gym style): rows of blocks are difficulty levels along world x, columns are
 terrain types along world y. A flat border surrounds the blocks.
+
+Every field is type- and range-checked at build (`hexwarp.config_check`, the `@checked` table:
+sanity bounds in metres and degrees); `__post_init__` checks what relates several fields (grid
+multiples, spawn scatter within a block).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from hexwarp.config_check import checked, iv, one_of
 
 TERRAIN_TYPES: tuple[str, ...] = ("flat", "random_uniform", "wave", "slope")
 """Terrain types a column can have."""
@@ -33,6 +39,13 @@ def _is_multiple(length: float, step: float) -> bool:
 
 
 @dataclass(frozen=True)
+@checked("terrain", num_levels=iv("[2, 100]"), num_cols=iv("[1, 1000]"), block_size=iv("(0, 1000]"),
+         horizontal_scale=iv("(0, 10]"), border_size=iv("[0, 1000]"),
+         type_proportions=(one_of(*TERRAIN_TYPES), iv("[0, 1e6]")), random_height_range=iv("[-10, 10]"),
+         random_cell_size=iv("(0, 100]"), wave_amplitude_max=iv("[0, 10]"), wave_wavelength=iv("(0, 1000]"),
+         slope_angle_max_deg=iv("[0, 90)"), slope_direction=one_of(*SLOPE_DIRECTIONS),
+         slope_platform_size=iv("[0, 1000]"), friction=iv("[0, 10]"), spawn_scatter=iv("[0, 1000]"),
+         seed=iv(f"[0, {2**32 - 1}]"))
 class TerrainCfg:
     """Curriculum heightfield map. Lengths in metres, angles in degrees.
 
@@ -79,86 +92,51 @@ class TerrainCfg:
 
     # ----------------------------------------------------------------- validation helpers
     def _validate_grid(self) -> None:
-        for name in ("num_levels", "num_cols"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool):
-                raise ValueError(f"TerrainCfg.{name} must be an int, got {value!r}")
-        if self.num_levels < 2:
-            raise ValueError(f"TerrainCfg.num_levels must be >= 2 (level 0 is easy, the last is hardest), got {self.num_levels}")
-        if self.num_cols < 1:
-            raise ValueError(f"TerrainCfg.num_cols must be >= 1, got {self.num_cols}")
-        if len(self.block_size) != 2:
-            raise ValueError(f"TerrainCfg.block_size must be (size_x, size_y), got {self.block_size!r}")
-        if not self.horizontal_scale > 0.0:
-            raise ValueError(f"TerrainCfg.horizontal_scale must be > 0, got {self.horizontal_scale}")
         for axis, size in zip("xy", self.block_size):
-            if not size > 0.0:
-                raise ValueError(f"TerrainCfg.block_size[{axis}] must be > 0, got {size}")
             if not _is_multiple(size, self.horizontal_scale) or round(size / self.horizontal_scale) < 2:
                 raise ValueError(
-                    f"TerrainCfg.block_size[{axis}]={size} must be a whole number (>= 2) of "
+                    f"terrain.block_size[{axis}]={size} must be a whole number (>= 2) of "
                     f"horizontal_scale={self.horizontal_scale}"
                 )
-        if not self.border_size >= 0.0:
-            raise ValueError(f"TerrainCfg.border_size must be >= 0, got {self.border_size}")
         if not _is_multiple(self.border_size, self.horizontal_scale):
             raise ValueError(
-                f"TerrainCfg.border_size={self.border_size} must be a whole number of horizontal_scale={self.horizontal_scale}"
+                f"terrain.border_size={self.border_size} must be a whole number of horizontal_scale={self.horizontal_scale}"
             )
-        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
-            raise ValueError(f"TerrainCfg.seed must be a non-negative int, got {self.seed!r}")
-        if not self.friction >= 0.0:
-            raise ValueError(f"TerrainCfg.friction must be >= 0, got {self.friction}")
-        if not 0.0 <= self.spawn_scatter <= 0.5 * min(self.block_size):
-            raise ValueError(f"TerrainCfg.spawn_scatter must be in [0, half the block size = "
+        if not self.spawn_scatter <= 0.5 * min(self.block_size):
+            raise ValueError(f"terrain.spawn_scatter must be in [0, half the block size = "
                              f"{0.5 * min(self.block_size)}], got {self.spawn_scatter}")
 
     def _validate_proportions(self) -> None:
         seen: set[str] = set()
-        for pair in self.type_proportions:
-            if not isinstance(pair, tuple) or len(pair) != 2:
-                raise ValueError(f"TerrainCfg.type_proportions entries must be (name, weight) tuples, got {pair!r}")
-            name, weight = pair
-            if name not in TERRAIN_TYPES:
-                raise ValueError(f"TerrainCfg.type_proportions: unknown terrain type {name!r}; known: {TERRAIN_TYPES}")
+        for name, _ in self.type_proportions:
             if name in seen:
-                raise ValueError(f"TerrainCfg.type_proportions: terrain type {name!r} listed twice")
+                raise ValueError(f"terrain.type_proportions: terrain type {name!r} listed twice")
             seen.add(name)
-            if not (isinstance(weight, (int, float)) and math.isfinite(weight) and weight >= 0.0):
-                raise ValueError(f"TerrainCfg.type_proportions: weight of {name!r} must be finite and >= 0, got {weight!r}")
         if sum(weight for _, weight in self.type_proportions) <= 0.0:
-            raise ValueError("TerrainCfg.type_proportions: at least one terrain type needs a positive weight")
+            raise ValueError("terrain.type_proportions: at least one terrain type needs a positive weight")
 
     def _validate_terrain_parameters(self) -> None:
         low, high = self.random_height_range
         if not low <= high:
-            raise ValueError(f"TerrainCfg.random_height_range must be (low, high) with low <= high, got {self.random_height_range}")
-        if not self.random_cell_size > 0.0 or not _is_multiple(self.random_cell_size, self.horizontal_scale):
+            raise ValueError(f"terrain.random_height_range must be (low, high) with low <= high, got {self.random_height_range}")
+        if not _is_multiple(self.random_cell_size, self.horizontal_scale):
             raise ValueError(
-                f"TerrainCfg.random_cell_size={self.random_cell_size} must be a positive whole number of "
+                f"terrain.random_cell_size={self.random_cell_size} must be a positive whole number of "
                 f"horizontal_scale={self.horizontal_scale}"
             )
-        if not self.wave_amplitude_max >= 0.0:
-            raise ValueError(f"TerrainCfg.wave_amplitude_max must be >= 0, got {self.wave_amplitude_max}")
-        if not self.wave_wavelength > 0.0:
-            raise ValueError(f"TerrainCfg.wave_wavelength must be > 0, got {self.wave_wavelength}")
         for axis, size in zip("xy", self.block_size):
             if not _is_multiple(size, self.random_cell_size):
                 raise ValueError(
-                    f"TerrainCfg.block_size[{axis}]={size} must be a whole number of random_cell_size={self.random_cell_size}"
+                    f"terrain.block_size[{axis}]={size} must be a whole number of random_cell_size={self.random_cell_size}"
                 )
             if not _is_multiple(size, self.wave_wavelength):
                 raise ValueError(
-                    f"TerrainCfg.block_size[{axis}]={size} must hold whole wave periods "
+                    f"terrain.block_size[{axis}]={size} must hold whole wave periods "
                     f"(wave_wavelength={self.wave_wavelength}) so wave blocks meet their neighbours at z = 0"
                 )
-        if not 0.0 <= self.slope_angle_max_deg < 90.0:
-            raise ValueError(f"TerrainCfg.slope_angle_max_deg must be in [0, 90), got {self.slope_angle_max_deg}")
-        if self.slope_direction not in SLOPE_DIRECTIONS:
-            raise ValueError(f"TerrainCfg.slope_direction must be one of {SLOPE_DIRECTIONS}, got {self.slope_direction!r}")
-        if not 0.0 <= self.slope_platform_size < min(self.block_size):
+        if not self.slope_platform_size < min(self.block_size):
             raise ValueError(
-                f"TerrainCfg.slope_platform_size must be in [0, min(block_size)={min(self.block_size)}), "
+                f"terrain.slope_platform_size must be in [0, min(block_size)={min(self.block_size)}), "
                 f"got {self.slope_platform_size}"
             )
 
