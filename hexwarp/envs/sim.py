@@ -82,6 +82,10 @@ def build_world_model(cfg: EnvCfg, spec: RobotSpec, terrain: TerrainMap | None, 
     """N separate worlds of the hexapod on a ground plane or the terrain heightfield.
 
     A free function so that other users (the video renderer's CPU copy) build exactly the same scene.
+    With `sim.backend = "mujoco_c"` the N robots are N articulations of ONE world (MuJoCo C simulates a
+    single world), laid out one after another (the same 25 coords / 24 dofs / 19 bodies per robot the
+    views assume) and each in its own collision group, so robots that spawn close together on a shared
+    terrain block pass through each other as they do in separate worlds.
     """
     robot = newton.ModelBuilder()
     newton.solvers.SolverMuJoCo.register_custom_attributes(robot)
@@ -93,11 +97,18 @@ def build_world_model(cfg: EnvCfg, spec: RobotSpec, terrain: TerrainMap | None, 
     newton.solvers.SolverMuJoCo.register_custom_attributes(world)
     world.rigid_gap = cfg.sim.rigid_gap
     world.default_shape_cfg.mu = cfg.sim.friction
-    world.replicate(robot, num_worlds)
+    one_world = cfg.sim.backend == "mujoco_c"
+    world.replicate(robot, num_worlds, separate_worlds=not one_world)
+    if one_world:
+        shapes_per_robot = len(robot.shape_body)
+        world.shape_collision_group[:] = [1 + i // shapes_per_robot for i in range(len(world.shape_collision_group))]
     if terrain is None:
         world.add_ground_plane()
     else:
         add_terrain_to_builder(world, terrain, cfg.terrain)
+    if one_world:  # the ground collides with every robot group
+        world.shape_collision_group[num_worlds * shapes_per_robot:] = \
+            [-1] * (len(world.shape_collision_group) - num_worlds * shapes_per_robot)
     model = world.finalize(device=device)
     apply_contact_cfg(model, cfg.sim.contact)
     return model
@@ -122,22 +133,33 @@ class HexapodSim:
         self.num_envs = n = cfg.num_envs
         self.spec: RobotSpec = load_robot_spec(cfg.robot.urdf or DEFAULT_URDF)
         self.uses_cpg = cfg.action.mode in ("cpg_rl", "cpg")
+        self.mujoco_c = cfg.sim.backend == "mujoco_c"
+        if self.mujoco_c and self.device.is_cuda:
+            raise ValueError(f"sim.backend = 'mujoco_c' runs MuJoCo's C library on the CPU, got device {device!r}: "
+                             "use device 'cpu' (or sim.backend=mujoco_warp on a GPU)")
+        # MuJoCo C cannot be recorded: its step is host code, so a replayed graph would skip the physics
+        self.use_graph = cfg.sim.use_cuda_graph and not self.mujoco_c
         self.terrain: TerrainMap | None = generate_terrain(cfg.terrain) if cfg.terrain is not None else None
         if self.device.is_cuda:
             share_cuda_stream(self.device)
         self.model = build_world_model(cfg, self.spec, self.terrain, n, self.device)
+        # the contact and constraint budgets are per robot; MuJoCo C has one world holding all N robots
+        per_world = n if self.mujoco_c else 1
         self.solver = newton.solvers.SolverMuJoCo(
-            self.model, use_mujoco_contacts=True, njmax=cfg.sim.njmax, nconmax=cfg.sim.nconmax,
+            self.model, use_mujoco_contacts=True, use_mujoco_cpu=self.mujoco_c,
+            njmax=cfg.sim.njmax * per_world, nconmax=cfg.sim.nconmax * per_world,
             iterations=cfg.sim.solver_iterations or None, ls_iterations=cfg.sim.ls_iterations or None)
         self.state = self.model.state()
         self.control = self.model.control()
         self.sensor = SensorContact(self.model, sensing_bodies="*", request_contact_attributes=False)
         pipe = newton.CollisionPipeline(self.model, rigid_contact_max=self.solver.get_max_contact_count())
         self.contacts = pipe.contacts()
-        kinds = set(self.sensor.solver_observable_kinds) | {self.solver.ObservableKind.OVERFLOW}
-        self.observables = self.solver.observables(kinds=kinds, contacts=self.contacts)
+        # MuJoCo C reports no overflow bitmask (Newton warns when its contacts exceed the export capacity)
+        overflow = set() if self.mujoco_c else {self.solver.ObservableKind.OVERFLOW}
+        self.observables = self.solver.observables(kinds=set(self.sensor.solver_observable_kinds) | overflow,
+                                                   contacts=self.contacts)
         # the sensor reads contact forces once per policy step, so only the last substep exports them
-        self.overflow_observables = self.solver.observables(kinds={self.solver.ObservableKind.OVERFLOW})
+        self.overflow_observables = self.solver.observables(kinds=overflow)
         self._alloc_controller(n)
         self._graph = None
 
@@ -209,7 +231,8 @@ class HexapodSim:
             pd_torque(self.state.joint_q, self.state.joint_qd, self.q_target, self.kp, self.kd, self.effort,
                       self.control.joint_f, self.torque, COORDS_PER_WORLD, 7, DOFS_PER_WORLD, 6)
             self.solver.step(self.state, self.state, self.control, self.contacts, dt, observables=observables)
-            accumulate_overflow(observables.overflow, self.overflow)
+            if not self.mujoco_c:
+                accumulate_overflow(observables.overflow, self.overflow)
         self.sensor.update(self.state, self.contacts, observables=self.observables)
 
     def step(self, inline: bool = False) -> None:
@@ -223,7 +246,7 @@ class HexapodSim:
                       inline: bool) -> wp.Graph | None:
         """Run `launches` once: directly (inline, or graphs off), else as a graph recorded on the first
         call and replayed on later ones. Returns the graph for the caller to keep."""
-        if inline or not self.cfg.sim.use_cuda_graph:
+        if inline or not self.use_graph:
             launches()
             return graph
         if graph is None:
@@ -250,7 +273,12 @@ class HexapodSim:
 
     def _reset_launches(self) -> None:
         newton.eval_fk(self.model, self.state.joint_q, self.state.joint_qd, self.state, mask=self.fk_mask)
-        self.solver.reset(self.state, world_mask=self.world_mask, flags=newton.StateFlags.NONE)
+        if self.mujoco_c:  # one MjData for all robots: clear the reset robots' rows only, as the per-world reset does
+            rows = self._mask_views["fk"].cpu().numpy()
+            for buffer in (self.solver.mj_data.qacc_warmstart, self.solver.mj_data.qfrc_applied):
+                buffer.reshape(self.num_envs, DOFS_PER_WORLD)[rows] = 0.0
+        else:
+            self.solver.reset(self.state, world_mask=self.world_mask, flags=newton.StateFlags.NONE)
         if self.uses_cpg:
             cpg_reset(self.cpg_x, self.cpg_y, self.reset_mask_i32, self.phase0, self.phases, self.cfg.cpg.mu)
 
@@ -259,8 +287,10 @@ class HexapodSim:
         """The last physics step's foot-ground contacts as host arrays (a diagnostic: it syncs).
 
         normal_z: vertical part of the contact normal (ground -> foot; 1 = straight up), distance: signed
-        (< 0 = penetration, m), world: the world of each contact.
+        (< 0 = penetration, m), world: the world (on the mujoco_c backend: the robot) of each contact.
         """
+        if self.mujoco_c:
+            return self._foot_ground_contacts_c()
         data, geom_type = self.solver.mjw_data, self._mj_geom_type()
         count = int(data.nacon.numpy()[0])
         pair = data.contact.geom.numpy()[:count]
@@ -268,6 +298,16 @@ class HexapodSim:
         return {"normal_z": data.contact.frame.numpy()[:count, 0, 2][foot],
                 "distance": data.contact.dist.numpy()[:count][foot],
                 "world": data.contact.worldid.numpy()[:count][foot]}
+
+    def _foot_ground_contacts_c(self) -> dict[str, np.ndarray]:
+        """foot_ground_contacts from MuJoCo C's single MjData; the robot is read from the foot's body."""
+        model, contact = self.solver.mj_model, self.solver.mj_data.contact
+        pair = np.asarray(contact.geom).reshape(-1, 2)
+        geom_type = model.geom_type
+        foot = np.isin(geom_type[pair[:, 0]], (MJ_GEOM_PLANE, MJ_GEOM_HFIELD)) & (geom_type[pair[:, 1]] == MJ_GEOM_SPHERE)
+        return {"normal_z": np.asarray(contact.frame).reshape(-1, 9)[foot, 2].astype(np.float32),
+                "distance": np.asarray(contact.dist)[foot].astype(np.float32),
+                "world": ((model.geom_bodyid[pair[foot, 1]] - 1) // BODIES_PER_WORLD).astype(np.int32)}
 
     def _mj_geom_type(self) -> np.ndarray:
         if getattr(self, "_geom_type", None) is None:
