@@ -62,7 +62,7 @@ class ContactCfg:
 @dataclass(frozen=True)
 @checked("sim", dt=iv("(0, 0.01]"), substeps=iv("[1, 100]"), episode_length_s=iv("(0, 3600]"), rigid_gap=iv("[0, 1]"),
          njmax=iv("[1, 10000]"), nconmax=iv("[1, 10000]"), solver_iterations=iv("[0, 1000]"),
-         ls_iterations=iv("[0, 1000]"), friction=iv("[0, 10]"))
+         ls_iterations=iv("[0, 1000]"), friction=iv("[0, 10]"), backend=one_of(*SIM_BACKENDS))
 class SimCfg:
     """Physics timing and contact budget (paper: 1 kHz physics, 200 Hz policy, 20 s episodes)."""
 
@@ -93,7 +93,6 @@ class SimCfg:
     backend: str = "mujoco_warp"
 
     def __post_init__(self) -> None:
-        _check(self.backend in SIM_BACKENDS, f"sim.backend = {self.backend!r}: must be one of {SIM_BACKENDS}")
         _check(self.contact.solref[0] >= 2 * self.dt,
                f"sim.contact.solref[0] = {self.contact.solref[0]} s must be >= 2 x sim.dt = {2 * self.dt} s "
                "(MuJoCo would silently stiffen it to that)")
@@ -218,6 +217,8 @@ class RewardCfg:
 
         unknown = [n for n, _ in self.terms if n not in REWARD_TERMS]
         _check(not unknown, f"rewards.terms: unknown reward terms {unknown}; valid: {sorted(REWARD_TERMS)}")
+        unknown = [n for n, _ in self.joint_sets if n not in REWARD_TERMS]  # a typo would silently use "all"
+        _check(not unknown, f"rewards.joint_sets: unknown reward terms {unknown}; valid: {sorted(REWARD_TERMS)}")
 
     def joint_set(self, term: str) -> str:
         return dict(self.joint_sets).get(term, "all")
