@@ -71,7 +71,7 @@ def _add_note(figure: Figure, note: str | None) -> None:
 def save_png(figure: Figure, path: str | Path, dpi: int = 120) -> Path:
     """Write ``figure`` as a 256-colour palette PNG.
 
-    Figures are kept in git, and the tracked tree travels with every GPU command under a size cap;
+    Figures are kept in git, where every byte stays in the history for good;
     line plots use a few dozen colours, so a palette keeps them pixel-faithful at ~1/3 of the bytes.
     """
     from PIL import Image  # matplotlib's own dependency
