@@ -129,14 +129,14 @@ class HexapodSim:
 
     def __init__(self, cfg: EnvCfg, device: str) -> None:
         self.cfg = cfg
+        self.mujoco_c = cfg.sim.backend == "mujoco_c"
+        if self.mujoco_c and str(device).startswith("cuda"):
+            raise ValueError(f"sim.backend = 'mujoco_c' runs MuJoCo's C library on the CPU, got device {device!r}: "
+                             "use device 'cpu' (or sim.backend=mujoco_warp on a GPU)")
         self.device = wp.get_device(device)
         self.num_envs = n = cfg.num_envs
         self.spec: RobotSpec = load_robot_spec(cfg.robot.urdf or DEFAULT_URDF)
         self.uses_cpg = cfg.action.mode in ("cpg_rl", "cpg")
-        self.mujoco_c = cfg.sim.backend == "mujoco_c"
-        if self.mujoco_c and self.device.is_cuda:
-            raise ValueError(f"sim.backend = 'mujoco_c' runs MuJoCo's C library on the CPU, got device {device!r}: "
-                             "use device 'cpu' (or sim.backend=mujoco_warp on a GPU)")
         # MuJoCo C cannot be recorded: its step is host code, so a replayed graph would skip the physics
         self.use_graph = cfg.sim.use_cuda_graph and not self.mujoco_c
         self.terrain: TerrainMap | None = generate_terrain(cfg.terrain) if cfg.terrain is not None else None

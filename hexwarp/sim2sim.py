@@ -1,0 +1,234 @@
+"""Sim-to-sim: one policy and one controller in MuJoCo-Warp and in MuJoCo C, side by side.
+
+    python -m hexwarp.sim2sim --task hexapod_flat_cpg --num_envs 16 --steps 400
+    python -m hexwarp.sim2sim --task hexapod_rough \\
+        --checkpoint policies/hexapod_rough/2026-12-16_05-39-57_seed1/model_1499.pt \\
+        --env sim.dt=0.0005 --env sim.substeps=10
+
+Two envs are built from one task config that differs only in `sim.backend`: the same Newton model,
+the same Warp controller kernels (CPG -> foot mapping -> IK -> PD at the physics rate) and the same
+policy; only the engine that integrates the contacts and the dynamics changes (MuJoCo-Warp, batched,
+float32; MuJoCo's C library, one world holding all robots, float64). Both use the same seed, so robot i
+gets the same command, heading, spawn point (its own curriculum origin on a terrain map) and CPG phase
+in both: the robots are paired, and the difference column is the mean of the per-robot differences
+(MuJoCo C - MuJoCo-Warp) with its 95 % interval (1.96 standard errors), so a gap wider than the
+interval is the engines', not sampling. The plain CPG tasks (`*_cpg`) need no checkpoint.
+
+What is compared, per robot over the rollout: velocity tracking error (body-frame planar velocity vs
+the command, yaw rate vs the commanded yaw rate), falls (episodes ended by a base contact or a
+non-finite state), mean forward and planar base speed, distance walked (path length, resets not
+counted), duty factor (share of foot-steps in contact, force > rewards.contact_threshold), robot-steps
+with the base thrown (> 5 m/s) and the foot penetration of the ground (pooled p99 of the penetrating
+foot contacts, no interval).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hexwarp.contact_report import THROWN_SPEED
+from hexwarp.envs.config import SIM_BACKENDS, parse_override_pairs
+from hexwarp.envs.hexapod_env import FOOT_BODIES, HexapodEnv
+from hexwarp.tasks import TASKS, Task, resolve_task
+
+Z95 = 1.96
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One row of the table: `key` in the per-robot results, how it is shown and pooled."""
+
+    key: str
+    label: str
+    fmt: str
+    total: bool = False  # summed over robots (counts) instead of averaged
+    pooled: bool = False  # one pooled number per backend, not per robot: no interval
+
+
+METRICS: tuple[Metric, ...] = (
+    Metric("lin_vel_error", "lin-vel xy tracking error (m/s)", "{:.3f}"),
+    Metric("yaw_rate_error", "yaw-rate tracking error (rad/s)", "{:.3f}"),
+    Metric("falls", "falls (base contact), all robots", "{:.0f}", total=True),
+    Metric("forward_speed", "forward speed (m/s)", "{:.3f}"),
+    Metric("base_speed", "planar base speed (m/s)", "{:.3f}"),
+    Metric("distance", "distance walked (m)", "{:.3f}"),
+    Metric("duty_factor", "duty factor (foot contact share)", "{:.3f}"),
+    Metric("thrown_steps", f"robot-steps thrown (> {THROWN_SPEED:g} m/s), all robots", "{:.0f}", total=True),
+    Metric("penetration_p99_mm", "foot penetration p99 (mm)", "{:.2f}", pooled=True),
+)
+
+
+@torch.inference_mode()
+def rollout(env: HexapodEnv, policy, steps: int) -> dict[str, np.ndarray | float]:
+    """Walk `steps` policy steps; per-robot metrics (arrays over robots) and the pooled penetration.
+
+    Only the env's public API is used: step, get_observations, read_state, commands and the sim's
+    foot contacts, so any backend the env supports is measured the same way.
+    """
+    n, dev = env.num_envs, env.device
+    zeros = torch.zeros(n, device=dev)
+    lin_err, yaw_err, fwd, speed, dist, falls, contact, thrown = (zeros.clone() for _ in range(8))
+    foot_idx = torch.tensor(FOOT_BODIES, device=dev)
+    threshold = env.cfg.rewards.contact_threshold
+    penetration: list[np.ndarray] = []
+    obs = env.get_observations()
+    last_xy = env.read_state()["base_pos"][:, :2].clone()
+    for _ in range(steps):
+        actions = policy(obs) if policy is not None else torch.zeros(n, env.num_actions, device=dev)
+        obs, _, dones, extras = env.step(actions)
+        s = env.read_state()
+        v_xy, cmd = s["lin_vel"][:, :2], env.commands
+        lin_err += torch.linalg.vector_norm(v_xy - cmd[:, :2], dim=1)
+        yaw_err += (s["ang_vel"][:, 2] - cmd[:, 2]).abs()
+        fwd += s["lin_vel"][:, 0]
+        speed += torch.linalg.vector_norm(v_xy, dim=1)
+        thrown += (torch.linalg.vector_norm(s["lin_vel"], dim=1) > THROWN_SPEED).float()
+        contact += (s["contact_norm"][:, foot_idx] > threshold).float().mean(dim=1)
+        xy = s["base_pos"][:, :2]
+        dist += torch.where(dones, zeros, torch.linalg.vector_norm(xy - last_xy, dim=1))  # a reset is no walk
+        last_xy = xy.clone()
+        falls += (dones & ~extras["time_outs"]).float()
+        d = env.sim.foot_ground_contacts()["distance"]
+        penetration.append(-d[d < 0])
+    depth_mm = np.concatenate(penetration) * 1e3
+    per_robot = {"lin_vel_error": lin_err / steps, "yaw_rate_error": yaw_err / steps, "falls": falls,
+                 "forward_speed": fwd / steps, "base_speed": speed / steps, "distance": dist,
+                 "duty_factor": contact / steps, "thrown_steps": thrown}
+    out: dict[str, np.ndarray | float] = {k: v.double().cpu().numpy() for k, v in per_robot.items()}
+    out["penetration_p99_mm"] = float(np.percentile(depth_mm, 99)) if depth_mm.size else 0.0
+    return out
+
+
+def summarise(results: dict[str, dict], backends: tuple[str, str] = SIM_BACKENDS) -> list[dict]:
+    """Table rows: each backend's value and the paired difference (second - first) with its 95 % half-width."""
+    a, b = (results[k] for k in backends)
+    rows = []
+    for m in METRICS:
+        if m.pooled:
+            va, vb = float(a[m.key]), float(b[m.key])
+            rows.append({"metric": m.key, "label": m.label, backends[0]: va, backends[1]: vb,
+                         "difference": vb - va, "ci95": None})
+            continue
+        xa, xb = np.asarray(a[m.key]), np.asarray(b[m.key])
+        n = xa.size
+        scale = n if m.total else 1
+        diff = xb - xa
+        half = Z95 * diff.std(ddof=1) / math.sqrt(n) * scale if n > 1 else float("nan")
+        rows.append({"metric": m.key, "label": m.label, backends[0]: float(xa.mean() * scale),
+                     backends[1]: float(xb.mean() * scale), "difference": float(diff.mean() * scale),
+                     "ci95": float(half)})
+    return rows
+
+
+def format_table(rows: list[dict], header: str, backends: tuple[str, str] = SIM_BACKENDS) -> str:
+    """A plain-text table (also valid Markdown) of `summarise`'s rows."""
+    fmt = {m.key: m.fmt for m in METRICS}
+    lines = [header, "", f"| metric | {backends[0]} | {backends[1]} | difference (C - Warp), 95 % CI |",
+             "| --- | ---: | ---: | ---: |"]
+    for r in rows:
+        f = fmt[r["metric"]]
+        diff = ("+" if r["difference"] >= 0 else "") + f.format(r["difference"])
+        if r["ci95"] is not None:
+            diff += " ± " + (f.format(r["ci95"]) if math.isfinite(r["ci95"]) else "n/a")
+        lines.append(f"| {r['label']} | {f.format(r[backends[0]])} | {f.format(r[backends[1]])} | {diff} |")
+    return "\n".join(lines)
+
+
+def make_policy(task: Task, env: HexapodEnv, checkpoint: str | None):
+    """The checkpoint's actor on `env`'s device (None for the plain CPG: it ignores its actions)."""
+    if not task.trainable:
+        return None
+    from hexwarp.experiments.evaluate import checkpoint_policy
+
+    with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints both networks on every load
+        return checkpoint_policy(checkpoint)(task, env)
+
+
+def compare(task_name: str, checkpoint: str | None = None, num_envs: int = 16, steps: int = 400,
+            env_overrides: dict | None = None, seed: int | None = None, device: str = "cpu") -> dict:
+    """Run the rollout on both backends; returns the per-backend results, the rows and the set-up."""
+    overrides = dict(env_overrides or {})
+    if "sim.backend" in overrides:
+        raise ValueError("sim2sim sets sim.backend itself (it runs both); drop --env sim.backend=...")
+    if steps < 1 or num_envs < 1:
+        raise ValueError(f"--steps and --num_envs must be >= 1, got steps={steps}, num_envs={num_envs}")
+    base = resolve_task(task_name, num_envs=num_envs, seed=seed, env_overrides=overrides)
+    if base.trainable and not checkpoint:
+        raise ValueError(f"task {task_name} runs a trained policy: pass --checkpoint PATH (a model_<it>.pt)")
+    if not base.trainable and checkpoint:
+        raise ValueError(f"task {task_name} is the plain CPG with fixed parameters: it takes no --checkpoint")
+    if checkpoint and not Path(checkpoint).is_file():
+        raise FileNotFoundError(f"--checkpoint {checkpoint}: no such file")
+    results, seconds = {}, {}
+    for backend in SIM_BACKENDS:
+        task = resolve_task(task_name, num_envs=num_envs, seed=seed,
+                            env_overrides={**overrides, "sim.backend": backend})
+        env = HexapodEnv(task.env, device=device if backend == "mujoco_warp" else "cpu")
+        policy = make_policy(task, env, checkpoint)
+        start = time.perf_counter()
+        results[backend] = rollout(env, policy, steps)
+        seconds[backend] = time.perf_counter() - start
+        del env
+    cfg = base.env
+    setup = {"task": task_name, "checkpoint": checkpoint, "num_envs": num_envs, "steps": steps,
+             "seconds": steps * cfg.sim.policy_dt, "physics_hz": 1.0 / cfg.sim.dt,
+             "policy_hz": 1.0 / cfg.sim.policy_dt, "seed": cfg.seed, "env_overrides": overrides,
+             "mujoco_warp_device": device, "wall_s": seconds}
+    return {"setup": setup, "rows": summarise(results),
+            "per_robot": {b: {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
+                          for b, r in results.items()}}
+
+
+def header(setup: dict) -> str:
+    walls = ", ".join(f"{b} {s:.0f} s" for b, s in setup["wall_s"].items())
+    return (f"sim2sim {setup['task']}: {setup['num_envs']} robots x {setup['steps']} policy steps "
+            f"({setup['seconds']:.1f} s), physics {setup['physics_hz']:.0f} Hz, policy {setup['policy_hz']:.0f} Hz, "
+            f"seed {setup['seed']} (wall time: {walls})")
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m hexwarp.sim2sim", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", required=True, help=f"one of: {', '.join(sorted(TASKS))}")
+    p.add_argument("--checkpoint", default=None, help="model_<it>.pt of the task's policy (not for *_cpg tasks)")
+    p.add_argument("--num_envs", type=int, default=16)
+    p.add_argument("--steps", type=int, default=400, help="policy steps (400 = 2 s at 200 Hz)")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--device", default="cpu",
+                   help="device of the MuJoCo-Warp run (MuJoCo C always runs on the CPU); on another device "
+                        "than the CPU the commands are drawn from another random stream, so robots are not paired")
+    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="config override (both runs)")
+    p.add_argument("--out", default=None, help="also write the table's numbers and per-robot values as JSON")
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parse_args(argv)
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING  # per-module load lines would bury the table
+    try:
+        report = compare(args.task, args.checkpoint, args.num_envs, args.steps, parse_override_pairs(args.env),
+                         args.seed, args.device)
+    except (ValueError, KeyError, FileNotFoundError) as error:
+        raise SystemExit(f"sim2sim: {error.args[0] if error.args else error}") from None
+    print(format_table(report["rows"], header(report["setup"])))
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(report, indent=1))
+    return report
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
