@@ -26,7 +26,8 @@ import typing
 from dataclasses import dataclass
 from typing import Any, Callable, TypeVar
 
-__all__ = ["Choices", "Interval", "checked", "config_key", "field_ranges", "iv", "one_of"]
+__all__ = ["Choices", "Interval", "check_fields", "checked", "config_key", "describe", "field_ranges", "field_types",
+           "iv", "one_of"]
 
 T = TypeVar("T")
 
@@ -198,6 +199,8 @@ def _coerce(value: Any, tp: Any, spec: Spec, key: str) -> Any:
     """`value` checked against annotation `tp` and range `spec`, normalised; a ValueError naming `key`."""
     inner = _optional_of(tp)
     if inner is not None:
+        if value is not None and dataclasses.is_dataclass(inner) and type(value) is not inner:
+            raise ValueError(f"{key} = {value!r}: must be a {inner.__name__} or null")
         return None if value is None else _coerce(value, inner, spec, key)
     if tp is bool:
         if not isinstance(value, bool):

@@ -42,8 +42,8 @@ PHASE = iv(f"[{-2 * math.pi}, {2 * math.pi}]")  # rad
 
 
 @dataclass(frozen=True)
-@checked("sim.contact", solref=(iv("(0, 1]"), iv("(0, 10]")), solimp=(OPEN_UNIT, OPEN_UNIT, iv("(0, 1]"), OPEN_UNIT, iv("[1, 10]")),
-         hfield_base=iv("(0, 10]"))
+@checked("sim.contact", solref=(iv("(0, 1]"), iv("(0, 10]")),
+         solimp=(OPEN_UNIT, OPEN_UNIT, iv("(0, 1]"), OPEN_UNIT, iv("[1, 10]")), hfield_base=iv("(0, 10]"))
 class ContactCfg:
     """MuJoCo contact parameters given to every robot and terrain shape (robots/README.md says why).
 
@@ -131,7 +131,8 @@ class CPGCfg:
     mu: float = 1.0
     omega: float = 3.0 * math.pi  # with coupling 2 the locked tripod runs at ~2.0 Hz (measured)
     coupling: float = 2.0
-    phases: tuple[float, float, float, float, float, float] = (math.pi, 0.0, math.pi, 0.0, math.pi, 0.0)  # RF RM RB LB LM LF
+    # RF RM RB LB LM LF
+    phases: tuple[float, float, float, float, float, float] = (math.pi, 0.0, math.pi, 0.0, math.pi, 0.0)
     random_initial_phase: bool = True
 
 

@@ -167,7 +167,8 @@ def test_the_walk_reaches_every_config_class_and_tries_both_kinds_of_bad_value()
     assert {k for _, k, _, w in CASES if w == "type"} == keys  # every field gets a wrong type
     ranged = {k for _, k, _, w in CASES if w == "range"}
     unranged = {_key(cls, name) for _, cls, name, tp, _ in _leaves()
-                if tp is bool or dataclasses.is_dataclass(_optional_of(tp) or tp)} | {"robot.urdf", "train.experiment_name"}
+                if tp is bool or dataclasses.is_dataclass(_optional_of(tp) or tp)}
+    unranged |= {"robot.urdf", "train.experiment_name"}  # free-form strings
     assert ranged == keys - unranged  # and every field with a range an out-of-range value
     assert len(CASES) > 500
 
