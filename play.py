@@ -6,7 +6,9 @@
     python play.py --task hexapod_flat --video --camera follow --video_length 10
     python play.py --task hexapod_flat --export              # + exported/controller.onnx for a robot
 
-Prints commanded vs measured forward speed, tracking errors, distance walked and falls, writes
+The checkpoint is found (the newest run that holds one, unless named) and checked before the env is
+built, and the env config it was trained with is restored: its --env overrides need no retyping
+(an --env value that contradicts it is an error unless --allow_config_change). Prints commanded vs measured forward speed, tracking errors, distance walked and falls, writes
 play_summary.json into the run folder and exports the policy there (exported/policy.pt, .onnx).
 It also records one robot (--record_env) and writes gait_diagram.png, velocity_tracking.png,
 oscillator_phases.png, joint_torques.png and rollout_report.json (duty factors, cost of transport,
@@ -18,35 +20,46 @@ exported/controller.onnx + controller.json (see docs/deploy.md).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 
 import torch
 
-from hexwarp.tasks import TASKS, resolve_task
-from train import configure_cpu_threads, default_device, find_checkpoint, parse_overrides
+from hexwarp.checkpoints import find_checkpoint
+from hexwarp.cli import (CliError, checkpoint_number, choose_device, configure_cpu_threads, holds_tracked_files,
+                         nonnegative_int, parse_overrides, play_config, positive_float, positive_int, resolve_task,
+                         run_main)
+from hexwarp.tasks import TASKS
+
+DEFAULT_LOG_ROOT = "logs"
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="play.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="hexapod_flat", help=f"one of: {', '.join(sorted(TASKS))}")
-    p.add_argument("--load_run", default="-1")
-    p.add_argument("--checkpoint", type=int, default=-1)
-    p.add_argument("--num_envs", type=int, default=None)
+    p.add_argument("--load_run", default="-1", help="run folder under <log_root>/<task>/, -1: the newest with a checkpoint")
+    p.add_argument("--checkpoint", type=checkpoint_number, default=-1, help="iteration to load, -1 for the newest")
+    p.add_argument("--num_envs", type=positive_int, default=None, help="default: 16 on a CPU, 1024 on a GPU")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--device", default=None)
-    p.add_argument("--seconds", type=float, default=None, help="how long to play (default: one episode)")
-    p.add_argument("--log_root", default="logs")
-    p.add_argument("--out", default=None, help="folder for the summary (default: the run folder)")
+    p.add_argument("--seconds", type=positive_float, default=None, help="how long to play (default: one episode)")
+    p.add_argument("--log_root", default=DEFAULT_LOG_ROOT)
+    p.add_argument("--out", default=None, help="folder for the summary (default: the run folder; for a kept "
+                                                 "policy, logs/<task>/play/<run>)")
     p.add_argument("--no_export", action="store_true")
-    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
+                   help="env config override; a checkpoint's own env config is restored without them")
+    p.add_argument("--allow_config_change", action="store_true",
+                   help="replay with --env values (or a task) other than the checkpoint was trained with")
     p.add_argument("--video", action="store_true", help="film the rollout (headless) into an MP4 in the output folder")
-    p.add_argument("--video_length", type=float, default=10.0, help="seconds of video (capped at the rollout)")
+    p.add_argument("--video_length", type=positive_float, default=10.0, help="seconds of video (capped at the rollout)")
     p.add_argument("--camera", choices=("follow", "fixed"), default="follow")
-    p.add_argument("--video_robots", type=int, default=9, help="robots drawn in the video (nearest to the filmed one)")
+    p.add_argument("--video_robots", type=positive_int, default=9,
+                   help="robots drawn in the video (nearest to the filmed one)")
     p.add_argument("--export", action="store_true",
                    help="also write exported/controller.onnx (+ .json): obs -> joint targets, CPG state in/out")
-    p.add_argument("--record_env", type=int, default=0, help="env whose time series is plotted (and filmed)")
+    p.add_argument("--record_env", type=nonnegative_int, default=0, help="env whose time series is plotted (and filmed)")
     p.add_argument("--no_plots", action="store_true", help="skip the figures and rollout_report.json")
     return p.parse_args(argv)
 
@@ -99,19 +112,26 @@ def rollout(env, policy, steps: int, recorder=None, video=None) -> dict:
 
 
 def load_runner(task, env, checkpoint_path: str, device: str):
+    """A runner holding the checkpoint's actor (task, sizes and weights checked; strict)."""
     from hexwarp.runner import HexwarpRunner
 
     runner = HexwarpRunner(env, task.train.rsl_rl_dict(), log_dir=None, device=device)
+    runner.describe(task.name, env.cfg)
     runner.load(checkpoint_path, load_cfg={"actor": True}, strict=True, map_location=device)
     return runner
 
 
-def load_policy(task, env, checkpoint_path: str, device: str, export_dir: str | None):
-    runner = load_runner(task, env, checkpoint_path, device)
-    if export_dir:
-        runner.export_policy_to_jit(export_dir)
-        runner.export_policy_to_onnx(export_dir)
-    return runner.get_inference_policy(device=device)
+def output_folder(args: argparse.Namespace, task_name: str, checkpoint_path: str | None, slim: bool) -> str:
+    """Where play writes: --out, else the checkpoint's run folder; a kept policy's folder (slim, or
+    tracked in git) is never written to, its outputs go to logs/<task>/play/<run>."""
+    if args.out:
+        return args.out
+    if checkpoint_path is None:
+        return os.path.join(args.log_root, task_name, "play")
+    run_dir = os.path.dirname(checkpoint_path)
+    if slim or holds_tracked_files(run_dir):
+        return os.path.join(DEFAULT_LOG_ROOT, task_name, "play", os.path.basename(run_dir))
+    return run_dir
 
 
 def export_whole_controller(task, runner, export_dir: str, checkpoint: str | None) -> dict:
@@ -127,24 +147,37 @@ def export_whole_controller(task, runner, export_dir: str, checkpoint: str | Non
 
 def main(argv: list[str] | None = None) -> dict:
     args = parse_args(argv)
-    from hexwarp.envs.hexapod_env import HexapodEnv
-
-    device = args.device or default_device()
+    device = choose_device(args.device)
     if device == "cpu":
         configure_cpu_threads()
     num_envs = args.num_envs or (16 if device == "cpu" else 1024)
-    task = resolve_task(args.task, num_envs=num_envs, seed=args.seed, env_overrides=parse_overrides(args.env))
-    env = HexapodEnv(task.env, device=device)
-    policy, runner, out_dir, ckpt = None, None, args.out, None
-    if task.trainable:
+    if args.record_env >= num_envs:
+        raise CliError(f"--record_env {args.record_env}: there are {num_envs} envs (0..{num_envs - 1})")
+    overrides = parse_overrides(args.env)
+    task = resolve_task(args.task, num_envs=num_envs, seed=args.seed)
+    policy, runner, ckpt, slim = None, None, None, False
+    env_cfg = resolve_task(args.task, num_envs=num_envs, seed=args.seed, env_overrides=overrides).env
+    if task.trainable:  # the checkpoint is found and checked before any env is built
+        from hexwarp.runner import is_slim, read_checkpoint
+
         ckpt = find_checkpoint(os.path.join(args.log_root, task.name), args.load_run, args.checkpoint)
-        out_dir = out_dir or os.path.dirname(ckpt)
+        print(f"[hexwarp] playing run {os.path.basename(os.path.dirname(ckpt))}, checkpoint {os.path.basename(ckpt)}")
+        stored = read_checkpoint(ckpt)
+        slim = is_slim(stored)
+        env_cfg = play_config(stored, ckpt, task, overrides, args.allow_config_change)
+        del stored
+    task = dataclasses.replace(task, env=env_cfg)
+    out_dir = output_folder(args, task.name, ckpt, slim)
+
+    from hexwarp.envs.hexapod_env import HexapodEnv
+
+    env = HexapodEnv(task.env, device=device)
+    if ckpt is not None:
         runner = load_runner(task, env, ckpt, device)
         if not args.no_export:
             runner.export_policy_to_jit(os.path.join(out_dir, "exported"))
             runner.export_policy_to_onnx(os.path.join(out_dir, "exported"))
         policy = runner.get_inference_policy(device=device)
-    out_dir = out_dir or os.path.join(args.log_root, task.name, "play")
     os.makedirs(out_dir, exist_ok=True)
     files: dict[str, str] = {}
     if args.export:
@@ -184,4 +217,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main, prog="play.py")

@@ -3,116 +3,110 @@
     python train.py --task hexapod_rough
     python train.py --task hexapod_flat --num_envs 4096 --max_iterations 1000 --seed 1
     python train.py --task hexapod_flat --resume --load_run -1 --checkpoint -1
+    python train.py --task hexapod_rough --max_wall_time 3000 [--resume]   # a time-limited job, repeated
 
 Logs go to logs/<task>/<YYYY-mm-dd_HH-MM-SS>[_<run_name>]/ (TensorBoard events, model_<it>.pt,
-params/*.json). Without a GPU it runs on the CPU with small defaults that show progress in minutes.
+params/{env,train,provenance}.json), created with the first logged iteration. Without a GPU it runs
+on the CPU with small defaults that show progress in minutes.
+
+SIGTERM or Ctrl-C stops after the iteration in flight and saves model_<it>_interrupted.pt (exit
+status 128 + signal); --max_wall_time S does the same before S seconds have passed (exit status 0).
+--resume from an interrupted checkpoint carries on to the final iteration that the interrupted
+command was to reach (unless --max_iterations names another count: then that many more, as from a
+regular checkpoint). A resume checks the checkpoint's task and env config against this command.
 """
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
-import datetime
-import json
-import os
-import signal
-import sys
+import time
 
-import torch
+_STARTED = time.monotonic()  # --max_wall_time counts from here, before the slow imports
 
-from hexwarp.checkpoints import checkpoint_iteration
-from hexwarp.envs.config import parse_override_pairs, to_dict
-from hexwarp.tasks import TASKS, resolve_task
+import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import datetime  # noqa: E402
+import json  # noqa: E402
+import os  # noqa: E402
+import sys  # noqa: E402
+
+import torch  # noqa: E402
+
+from hexwarp.checkpoints import INTERRUPTED_SUFFIX, find_checkpoint, remove_orphan_temp_files  # noqa: E402,F401
+from hexwarp.cli import (  # noqa: E402,F401  (find_checkpoint & co. stay importable from here)
+    CliError, checked_resume, checkpoint_number, choose_device, configure_cpu_threads, holds_tracked_files,
+    parse_overrides, positive_float, positive_int, resolve_task, run_main)
+from hexwarp.envs.config import to_dict  # noqa: E402
+from hexwarp.tasks import TASKS  # noqa: E402
 
 CPU_DEFAULT_NUM_ENVS = 32
 CPU_DEFAULT_MAX_ITERATIONS = 50
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="hexapod_flat", help=f"one of: {', '.join(sorted(TASKS))}")
-    p.add_argument("--num_envs", type=int, default=None)
-    p.add_argument("--max_iterations", type=int, default=None)
+    p.add_argument("--num_envs", type=positive_int, default=None, help=f"default: the task's ({CPU_DEFAULT_NUM_ENVS} on a CPU)")
+    p.add_argument("--max_iterations", type=positive_int, default=None,
+                   help=f"default: the task's ({CPU_DEFAULT_MAX_ITERATIONS} on a CPU)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--device", default=None, help="cuda:0, cpu, ... (default: cuda if available)")
     p.add_argument("--headless", action="store_true", help="accepted for legged_gym compatibility (always headless)")
     p.add_argument("--resume", action="store_true", help="resume from --load_run/--checkpoint")
-    p.add_argument("--load_run", default="-1", help="run folder name under logs/<task>/, or -1 for the newest")
-    p.add_argument("--checkpoint", type=int, default=-1, help="iteration to load, -1 for the newest")
+    p.add_argument("--load_run", default="-1",
+                   help="run folder name under logs/<task>/, or -1 for the newest that holds a checkpoint")
+    p.add_argument("--checkpoint", type=checkpoint_number, default=-1, help="iteration to load, -1 for the newest")
+    p.add_argument("--allow_config_change", action="store_true",
+                   help="resume although the task or env config differs from the checkpoint's")
     p.add_argument("--run_name", default="")
     p.add_argument("--log_root", default="logs")
-    p.add_argument("--save_interval", type=int, default=None, help="checkpoint every N iterations")
+    p.add_argument("--save_interval", type=positive_int, default=None, help="checkpoint every N iterations")
+    p.add_argument("--max_wall_time", type=positive_float, default=None, metavar="S",
+                   help="checkpoint and exit (status 0) before S seconds of wall time; --resume continues")
     p.add_argument("--distributed", action="store_true", help="one process per GPU under torchrun")
     p.add_argument("--video", action="store_true", help="film the policy every --video_interval iterations")
-    p.add_argument("--video_interval", type=int, default=50, help="iterations between clips (videos/iter_<it>.mp4)")
-    p.add_argument("--video_length", type=float, default=4.0, help="seconds per clip")
+    p.add_argument("--video_interval", type=positive_int, default=50, help="iterations between clips (videos/iter_<it>.mp4)")
+    p.add_argument("--video_length", type=positive_float, default=4.0, help="seconds per clip")
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                    help="env config override, e.g. --env sim.dt=0.002 (repeatable; JSON values)")
     return p.parse_args(argv)
 
 
-def parse_overrides(pairs: list[str]) -> dict:
-    """--env KEY=VALUE pairs (see hexwarp.envs.config.parse_override_pairs); a bad pair exits with its message."""
-    try:
-        return parse_override_pairs(pairs)
-    except ValueError as e:
-        raise SystemExit(str(e)) from None
-
-
-def find_checkpoint(task_dir: str, load_run: str, checkpoint: int) -> str:
-    """legged_gym's resolution: newest run folder / newest model_<it>.pt unless named."""
-    if not os.path.isdir(task_dir):
-        raise FileNotFoundError(f"no runs under {task_dir}")
-    runs = sorted(d for d in os.listdir(task_dir) if os.path.isdir(os.path.join(task_dir, d)))
-    if not runs:
-        raise FileNotFoundError(f"no runs under {task_dir}")
-    run = runs[-1] if load_run in ("-1", "") else load_run
-    run_dir = os.path.join(task_dir, run)
-    if not os.path.isdir(run_dir):
-        raise FileNotFoundError(f"run {run!r} not found under {task_dir}; runs: {runs}")
-    models = [f for f in os.listdir(run_dir) if f.startswith("model_") and f.endswith(".pt")]
-    if not models:
-        raise FileNotFoundError(f"no model_*.pt in {run_dir}")
-    if checkpoint == -1:
-        return os.path.join(run_dir, max(models, key=checkpoint_iteration))
-    # iteration N is model_N.pt, or model_N_interrupted.pt when a SIGTERM / Ctrl-C saved it
-    for name in (f"model_{checkpoint}.pt", f"model_{checkpoint}_interrupted.pt"):
-        if os.path.isfile(os.path.join(run_dir, name)):
-            return os.path.join(run_dir, name)
-    raise FileNotFoundError(f"{os.path.join(run_dir, f'model_{checkpoint}.pt')} does not exist; "
-                            f"checkpoints: {sorted(models, key=checkpoint_iteration)}")
-
-
-def configure_cpu_threads() -> None:
-    """Leave half the cores to Warp's CPU kernels: MKL/OpenMP threads spinning against them made
-    PPO's small matrix products ~30x slower on a 2-core machine (measured)."""
-    torch.set_num_threads(max(1, (os.cpu_count() or 2) // 2))
-
-
 def default_device() -> str:
-    return "cuda:0" if torch.cuda.is_available() else "cpu"
+    return choose_device(None)
 
 
-def _raise_on_sigterm(signum, frame) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
+def main(argv: list[str] | None = None, started: float | None = None) -> str:
+    """Train as the command line says; returns the run's log folder. A signal's stop exits with
+    status 128 + signal number after its checkpoint is saved; the wall-time limit's returns."""
+    runner, log_dir = run(parse_args(argv), started=started)
+    if runner.stop_reason not in (None, "wall time"):
+        import signal
+
+        raise SystemExit(128 + int(getattr(signal, runner.stop_reason)))
+    return log_dir
 
 
-def main(argv: list[str] | None = None) -> str:
-    """Train as the command line says; returns the run's log folder."""
-    return run(parse_args(argv))[1]
+def _iterations(args: argparse.Namespace, default: int, checkpoint: dict | None,
+                path: str | None) -> tuple[int, int]:
+    """(iterations this command runs, the count its command asked for); see the module docstring."""
+    if checkpoint is None or not path.endswith(INTERRUPTED_SUFFIX):
+        return default, default
+    plan = ((checkpoint.get("infos") or {}).get("hexwarp") or {}).get("plan")
+    if not plan or (args.max_iterations is not None and args.max_iterations != plan["requested"]):
+        return default, default
+    left = plan["end"] - (checkpoint["iter"] + 1)
+    print(f"[hexwarp] continuing the interrupted command to its final iteration {plan['end'] - 1} ({left} left)")
+    return left, plan["requested"]
 
 
-def run(args: argparse.Namespace):
+def run(args: argparse.Namespace, started: float | None = None):
     """Build env + runner, train, and return (runner, log_dir) (tests and torchrun workers use this)."""
-    # a scheduler's SIGTERM becomes an exception, so the runner saves an _interrupted checkpoint
-    signal.signal(signal.SIGTERM, _raise_on_sigterm)
-    from hexwarp.runner import HexwarpRunner
-    from hexwarp.envs.hexapod_env import HexapodEnv
-
-    device = args.device or default_device()
+    started = time.monotonic() if started is None else started
+    deadline = started + args.max_wall_time if args.max_wall_time else None
+    device = choose_device(args.device)
     rank, world = int(os.getenv("RANK", "0")), int(os.getenv("WORLD_SIZE", "1"))
     if world > 1 and not args.distributed:
-        raise SystemExit("WORLD_SIZE > 1 (torchrun?) but --distributed was not given")
+        raise CliError("WORLD_SIZE > 1 (torchrun?) but --distributed was not given")
     if args.distributed and world > 1 and device.startswith("cuda"):
         device = f"cuda:{int(os.getenv('LOCAL_RANK', '0'))}"
     on_cpu = device == "cpu"
@@ -123,15 +117,32 @@ def run(args: argparse.Namespace):
     task = resolve_task(args.task, num_envs=num_envs, max_iterations=max_it, seed=args.seed,
                         env_overrides=parse_overrides(args.env))
     if not task.trainable:
-        raise SystemExit(f"task {task.name!r} is the plain CPG (nothing to train); evaluate it with play.py")
+        raise CliError(f"task {task.name!r} is the plain CPG (nothing to train); evaluate it with play.py")
+
+    task_dir = os.path.join(args.log_root, task.name)
+    if holds_tracked_files(args.log_root):
+        raise CliError(f"--log_root {args.log_root} holds files kept in git (kept policies?): "
+                       f"train into another folder, e.g. --log_root logs")
+    if rank == 0:
+        for path in remove_orphan_temp_files(task_dir):
+            print(f"[hexwarp] removed {path}, left by a save that did not finish")
+    resume_path = checkpoint = None
+    if args.resume:
+        resume_path = find_checkpoint(task_dir, args.load_run, args.checkpoint)
+        print(f"[hexwarp] resuming from run {os.path.basename(os.path.dirname(resume_path))}, "
+              f"checkpoint {os.path.basename(resume_path)}")
+        checkpoint = checked_resume(resume_path, task.name, task.env, args.allow_config_change)
+    iterations, requested = _iterations(args, task.train.max_iterations, checkpoint, resume_path)
+    del checkpoint  # the runner reads it again onto its device
+
+    from hexwarp.envs.hexapod_env import HexapodEnv
+    from hexwarp.runner import HexwarpRunner
+
     seed = task.env.seed + rank  # distinct per rank: different commands, spawn and terrain start
     torch.manual_seed(seed)
     env_cfg = dataclasses.replace(task.env, seed=seed)
-
-    task_dir = os.path.join(args.log_root, task.name)
     stamp = datetime.datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
     log_dir = os.path.join(task_dir, stamp + (f"_{args.run_name}" if args.run_name else ""))
-    resume_path = find_checkpoint(task_dir, args.load_run, args.checkpoint) if args.resume else None
 
     env = HexapodEnv(env_cfg, device=device)
     train_cfg = task.train.rsl_rl_dict()
@@ -139,16 +150,26 @@ def run(args: argparse.Namespace):
         train_cfg["save_interval"] = args.save_interval
     train_cfg["run_name"] = args.run_name
     runner = HexwarpRunner(env, train_cfg, log_dir=log_dir if rank == 0 else None, device=device)
-    if rank == 0:
-        os.makedirs(os.path.join(log_dir, "params"), exist_ok=True)
-        with open(os.path.join(log_dir, "params", "env.json"), "w") as f:
+    runner.describe(task.name, task.env)  # rank 0's config: every rank resumes from rank 0's checkpoints
+    runner.requested_iterations = requested
+
+    def write_params(folder: str) -> None:
+        from hexwarp.provenance import write_provenance
+
+        params = os.path.join(folder, "params")
+        os.makedirs(params, exist_ok=True)
+        with open(os.path.join(params, "env.json"), "w") as f:
             json.dump(to_dict(env_cfg), f, indent=2)
-        with open(os.path.join(log_dir, "params", "train.json"), "w") as f:
+        with open(os.path.join(params, "train.json"), "w") as f:
             json.dump({"task": task.name, "device": device, "world_size": world,
                        "total_envs": env_cfg.num_envs * world, "rsl_rl": train_cfg,
                        "resumed_from": resume_path, "argv": sys.argv}, f, indent=2)
+        write_provenance(params, device)
+
+    runner.run_folder_callbacks.append(write_params)
+    if rank == 0:
         print(f"[hexwarp] task {task.name}: {env_cfg.num_envs} envs x {world} process(es) on {device}, "
-              f"{task.train.max_iterations} iterations, logging to {log_dir}")
+              f"{iterations} iterations, logging to {log_dir}")
     if resume_path:
         runner.load(resume_path)
         print(f"[hexwarp] resumed from {resume_path} (iteration {runner.current_learning_iteration})")
@@ -156,9 +177,26 @@ def run(args: argparse.Namespace):
         from hexwarp.video import attach_training_video
 
         attach_training_video(runner, env_cfg, log_dir, args.video_interval, seconds=args.video_length, title=task.name)
-    runner.learn(num_learning_iterations=task.train.max_iterations, init_at_random_ep_len=not resume_path)
+    runner.learn(num_learning_iterations=iterations, init_at_random_ep_len=not resume_path, deadline=deadline)
+    _report_stop(runner, args, started)
     return runner, log_dir
 
 
+def _report_stop(runner, args: argparse.Namespace, started: float) -> None:
+    if runner.stop_reason is None:
+        return
+    saved = f"saved {runner.stopped_checkpoint}" if runner.stopped_checkpoint else "nothing saved on this rank"
+    if runner.stop_reason == "wall time":
+        elapsed = time.monotonic() - started
+        over = (f"; the limit was passed by {elapsed - args.max_wall_time:.0f} s (one iteration always runs): "
+                f"give more time" if elapsed > args.max_wall_time else "")
+        print(f"[hexwarp] stopped after iteration {runner.current_learning_iteration} before the wall-time limit "
+              f"of {args.max_wall_time:g} s ({elapsed:.0f} s used); {saved}; the same command with --resume "
+              f"continues{over}")
+    else:
+        print(f"[hexwarp] stopped by {runner.stop_reason} after iteration {runner.current_learning_iteration}; "
+              f"{saved}; --resume continues")
+
+
 if __name__ == "__main__":
-    main()
+    run_main(lambda: main(started=_STARTED), prog="train.py")

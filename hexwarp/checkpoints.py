@@ -1,16 +1,139 @@
-"""Checkpoint file names: rsl_rl's ``model_<it>.pt`` and the runner's ``model_<it>_interrupted.pt``.
+"""Checkpoint files by name: rsl_rl's ``model_<it>.pt``, the runner's ``model_<it>_interrupted.pt``,
+the run folders that hold them, and the temp files of an unfinished save.
 
 Kept free of torch and rsl_rl imports, so light tools (the experiment protocol) can read run folders.
 """
 
 from __future__ import annotations
 
+import os
+import time
 from pathlib import Path
+
+INTERRUPTED_SUFFIX = "_interrupted.pt"
+TEMP_PREFIX = ".tmp_"
+# a temp file without a live writer's pid in its name (the old naming) counts as orphaned after this long:
+# a checkpoint save takes well under a second
+ORPHAN_AGE_S = 600.0
+
+
+class CheckpointNotFoundError(FileNotFoundError):
+    """No run folder or checkpoint where the command looked (the message says where and what exists)."""
+
+
+def is_checkpoint_name(name: str) -> bool:
+    if not (name.startswith("model_") and name.endswith(".pt")):
+        return False
+    head = name[len("model_"):-len(".pt")]
+    number, _, rest = head.partition("_")
+    return number.isdigit() and rest in ("", "interrupted")
 
 
 def checkpoint_iteration(path: str | Path) -> int:
     """The iteration ``it`` of ``model_<it>.pt`` or ``model_<it>_interrupted.pt``: it holds iterations 0..it."""
     name = Path(path).name
-    if not (name.startswith("model_") and name.endswith(".pt")):
+    if not is_checkpoint_name(name):
         raise ValueError(f"{name!r} is not a checkpoint name (model_<it>.pt or model_<it>_interrupted.pt)")
     return int(name[len("model_"):-len(".pt")].split("_")[0])
+
+
+def _order(name: str) -> tuple[int, bool]:
+    # an interrupted and a regular checkpoint of one iteration hold the same state; the interrupted one
+    # also says that its command stopped early, which a resume uses to finish that command's plan
+    return checkpoint_iteration(name), name.endswith(INTERRUPTED_SUFFIX)
+
+
+def checkpoints_in(run_dir: str | Path) -> list[str]:
+    """Checkpoint file names in a run folder, oldest iteration first."""
+    try:
+        names = os.listdir(run_dir)
+    except (FileNotFoundError, NotADirectoryError):
+        return []
+    return sorted((n for n in names if is_checkpoint_name(n) and os.path.isfile(os.path.join(run_dir, n))), key=_order)
+
+
+def runs_with_checkpoints(task_dir: str | Path) -> list[str]:
+    """Run folder names under ``task_dir`` that hold at least one checkpoint, oldest (by name) first.
+
+    Folders without one (a start that failed before its first checkpoint) are skipped, so they never
+    shadow the newest real run.
+    """
+    if not os.path.isdir(task_dir):
+        return []
+    return sorted(d for d in os.listdir(task_dir) if os.path.isdir(os.path.join(task_dir, d))
+                  and checkpoints_in(os.path.join(task_dir, d)))
+
+
+def find_checkpoint(task_dir: str | Path, load_run: str = "-1", checkpoint: int = -1) -> str:
+    """legged_gym's resolution: the newest run folder that holds a checkpoint and its newest
+    ``model_<it>[_interrupted].pt``, unless named. Raises CheckpointNotFoundError saying what exists."""
+    task_dir = str(task_dir)
+    runs = runs_with_checkpoints(task_dir)
+    if load_run in ("-1", ""):
+        if not runs:
+            raise CheckpointNotFoundError(f"no run with a checkpoint under {task_dir}")
+        run = runs[-1]
+    else:
+        run = load_run
+    run_dir = os.path.join(task_dir, run)
+    if not os.path.isdir(run_dir):
+        raise CheckpointNotFoundError(f"run {run!r} not found under {task_dir}; runs with a checkpoint: {runs}")
+    models = checkpoints_in(run_dir)
+    if not models:
+        raise CheckpointNotFoundError(f"no model_*.pt in {run_dir}")
+    if checkpoint == -1:
+        return os.path.join(run_dir, models[-1])
+    for name in (f"model_{checkpoint}{INTERRUPTED_SUFFIX}", f"model_{checkpoint}.pt"):
+        if os.path.isfile(os.path.join(run_dir, name)):
+            return os.path.join(run_dir, name)
+    raise CheckpointNotFoundError(f"{os.path.join(run_dir, f'model_{checkpoint}.pt')} does not exist; "
+                                  f"checkpoints: {models}")
+
+
+def temp_name(pid: int | None = None) -> str:
+    """Prefix of a save's temp file: it names the writing process, so a later start can tell an
+    orphan (its writer is gone) from the temp file of a training saving next door."""
+    return f"{TEMP_PREFIX}{os.getpid() if pid is None else pid}_"
+
+
+def _writer_alive(name: str) -> bool | None:
+    pid_text = name[len(TEMP_PREFIX):].split("_", 1)[0]
+    if not pid_text.isdigit():
+        return None
+    pid = int(pid_text)
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
+
+
+def remove_orphan_temp_files(task_dir: str | Path, now: float | None = None) -> list[str]:
+    """Delete ``.tmp_*.pt`` files that a killed save left in the run folders of ``task_dir``; returns them.
+
+    A temp file whose writer is still running (a concurrent training of the same task) is kept.
+    """
+    removed: list[str] = []
+    if not os.path.isdir(task_dir):
+        return removed
+    now = time.time() if now is None else now
+    for run in sorted(os.listdir(task_dir)):
+        run_dir = os.path.join(task_dir, run)
+        if not os.path.isdir(run_dir):
+            continue
+        for name in sorted(os.listdir(run_dir)):
+            if not (name.startswith(TEMP_PREFIX) and name.endswith(".pt")):
+                continue
+            path = os.path.join(run_dir, name)
+            alive = _writer_alive(name)
+            try:
+                if alive is False or (alive is None and now - os.path.getmtime(path) > ORPHAN_AGE_S):
+                    os.unlink(path)
+                    removed.append(path)
+            except FileNotFoundError:  # its writer renamed it meanwhile
+                pass
+    return removed

@@ -6,7 +6,15 @@
   each resume would restart Train/mean_reward from partial episodes).
 - Checkpoints are written atomically (temp file + rename): a crash mid-save never corrupts the
   newest checkpoint.
-- A crash or Ctrl-C inside `learn` saves an `model_<it>_interrupted.pt` before re-raising.
+- A SIGTERM or Ctrl-C (or the wall-time limit of `learn(deadline=...)`) stops training at the next
+  iteration boundary: the iteration in flight finishes, and ``model_<it>_interrupted.pt`` holds exactly
+  the state after iteration <it>, so resuming from it is bit-exact. Only these write one: an
+  exception (a config bug) propagates without a checkpoint. A second signal stops at once, unsaved.
+- The run folder is created when there is something to keep (the first iteration's logs), so a start
+  that fails leaves no empty folder behind.
+- Checkpoints carry what the policy was trained with (task, env config, observation and action
+  sizes) under ``infos["hexwarp_meta"]``; :func:`read_checkpoint` refuses a foreign or corrupt file
+  with one clear line.
 - Distributed training also works on CPU (gloo), which rsl_rl alone restricts to CUDA + NCCL.
 - :func:`slim_checkpoint` keeps a checkpoint's actor only (~0.8 of ~10 MB): small enough to keep
   in git, enough for play.py and the evaluations, refused (with a clear error) by ``--resume``.
@@ -15,24 +23,47 @@
 from __future__ import annotations
 
 import os
+import signal
 import tempfile
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any
 
 import torch
 from rsl_rl.runners import OnPolicyRunner
+from rsl_rl.utils import check_nan
 
+from hexwarp.checkpoints import INTERRUPTED_SUFFIX, temp_name
+from hexwarp.envs.config import to_dict
 from hexwarp.envs.episode_stats import EpisodeStats
+
+META_KEY = "hexwarp_meta"
+META_FORMAT = 1
+
+
+def _file_mode() -> int:
+    """0666 less the umask (0644 under the usual 022), as open() gives the logs; mkstemp's is 0600."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
 
 
 def atomic_torch_save(obj: object, path: str) -> None:
-    """torch.save to a temp file in the same folder, fsync, then rename over `path`."""
+    """torch.save to a temp file in the same folder, fsync, then rename over `path`.
+
+    The temp file's name carries this process's id, so a later start removes it only once its
+    writer is gone (hexwarp.checkpoints.remove_orphan_temp_files)."""
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp_", suffix=".pt", dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=temp_name(), suffix=".pt", dir=folder)
     try:
         with os.fdopen(fd, "wb") as f:
             torch.save(obj, f)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, _file_mode())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -43,17 +74,60 @@ def atomic_torch_save(obj: object, path: str) -> None:
 SLIM_MARK = "slim_from"
 
 
+class CheckpointError(ValueError):
+    """A checkpoint that cannot serve the command: foreign, corrupt, slim where a full one is needed,
+    another task, other observation or action sizes, or another env config."""
+
+
+def read_checkpoint(path: str, map_location: str = "cpu") -> dict:
+    """torch.load a checkpoint, or one clear line saying that the file is not one of ours."""
+    try:
+        loaded = torch.load(path, weights_only=False, map_location=map_location)
+    except FileNotFoundError:
+        raise
+    except Exception:  # pickle, zip and torch errors of a truncated or foreign file
+        loaded = None
+    if not (isinstance(loaded, dict) and isinstance(loaded.get("actor_state_dict"), dict) and "iter" in loaded):
+        raise CheckpointError(f"not a hexwarp checkpoint (or corrupted): {path}")
+    return loaded
+
+
+def is_slim(checkpoint: dict) -> bool:
+    return SLIM_MARK in (checkpoint.get("infos") or {})
+
+
+def checkpoint_meta(checkpoint: dict) -> dict:
+    """What the policy was trained with: task (None if unknown), env_cfg (a to_dict, None if unknown),
+    num_obs (group -> size) and num_actions (None if unknown).
+
+    Checkpoints written before the meta was stored still carry the env config in their env state.
+    """
+    infos = checkpoint.get("infos") or {}
+    meta = dict(infos.get(META_KEY) or {})
+    if meta.get("env_cfg") is None:
+        env_state = (infos.get("hexwarp") or {}).get("env_state") or {}
+        meta["env_cfg"] = env_state.get("cfg")
+    meta.setdefault("task", None)
+    meta.setdefault("num_obs", None)
+    meta.setdefault("num_actions", None)
+    return meta
+
+
 def slim_checkpoint(source: str, target: str) -> dict:
-    """Write ``target`` with ``source``'s actor (weights and observation normaliser) and iteration only.
+    """Write ``target`` with ``source``'s actor (weights and observation normaliser), iteration and
+    meta (task, env config, sizes) only.
 
     The critic, the optimiser and the env / RNG / logger state are what a resume needs and a replay
     does not; they are ~90 % of a checkpoint. Returns what was written, less the weights.
     """
-    full = torch.load(source, weights_only=False, map_location="cpu")
-    if SLIM_MARK in (full.get("infos") or {}):
+    full = read_checkpoint(source)
+    if is_slim(full):
         raise ValueError(f"{source} is already a slim checkpoint")
-    slim = {"actor_state_dict": full["actor_state_dict"], "iter": full["iter"],
-            "infos": {SLIM_MARK: os.path.basename(source)}}
+    infos: dict[str, Any] = {SLIM_MARK: os.path.basename(source)}
+    meta = checkpoint_meta(full)
+    if meta["env_cfg"] is not None:
+        infos[META_KEY] = meta
+    slim = {"actor_state_dict": full["actor_state_dict"], "iter": full["iter"], "infos": infos}
     atomic_torch_save(slim, target)
     return {"iter": slim["iter"], **slim["infos"]}
 
@@ -69,6 +143,59 @@ def _set_rng_states(states: dict) -> None:
     torch.set_rng_state(states["torch"].cpu())  # map_location may have moved it to the GPU
     if "cuda" in states and torch.cuda.is_available():
         torch.cuda.set_rng_state_all([s.cpu() for s in states["cuda"]])
+
+
+class _LazyWriter:
+    """Stands in for the Logger's writer until something is logged, then opens the real one.
+
+    rsl_rl opens its writer (and so the run folder) before the first step, and its bookkeeping only
+    runs while a writer exists. This placeholder keeps the bookkeeping on and delays the folder to
+    the first logged iteration, so a start that fails leaves no folder behind.
+    """
+
+    def __init__(self, open_writer: Callable[[], Any]) -> None:
+        self._open_writer = open_writer
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._open_writer(), name)
+
+
+class _StopSignals:
+    """While active, SIGTERM / SIGINT ask the runner to stop at the next iteration boundary.
+
+    A second signal restores the previous handlers and raises KeyboardInterrupt at once (no checkpoint).
+    Signal handlers exist in the main thread only; elsewhere this does nothing.
+    """
+
+    SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._restore()
+
+    def _restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+
+    def _handle(self, signum: int, frame: object) -> None:
+        name = signal.Signals(signum).name
+        if self.received is not None:
+            self._restore()
+            raise KeyboardInterrupt(f"{name} again: stopped without a checkpoint")
+        self.received = signum
+        # os.write, not print: a handler may run in the middle of another print
+        os.write(2, f"\n[hexwarp] {name}: stopping after the iteration in flight "
+                    f"(send it again to stop at once, without a checkpoint)\n".encode())
 
 
 class DeviceEpisodeBook:
@@ -112,9 +239,11 @@ class DeviceEpisodeBook:
             self.logger.lenbuffer.extend(values[1].tolist())
         self.flushed = total
 
-
 class HexwarpRunner(OnPolicyRunner):
     DEVICE_EPISODE_LOG = True
+    # the wall-time limit stops when the next iteration (the longest of the last few, this much
+    # longer for jitter) plus a checkpoint would no longer fit
+    WALL_TIME_MARGIN = 1.5
 
     def __init__(self, env, train_cfg: dict, log_dir: str | None = None, device: str = "cpu") -> None:
         super().__init__(env, train_cfg, log_dir=log_dir, device=device)
@@ -128,32 +257,72 @@ class HexwarpRunner(OnPolicyRunner):
                 return log(*args, **kwargs)
 
             self.logger.log = flush_then_log
+        self.task_name: str | None = None
+        self.env_cfg_dict: dict | None = to_dict(getattr(env, "cfg", None)) if hasattr(env, "cfg") else None
+        self.num_obs = {k: int(v.shape[-1]) for k, v in env.get_observations().items()}
+        # called with the run folder once it exists (train.py writes params/ there)
+        self.run_folder_callbacks: list[Callable[[str], None]] = []
+        self.plan: dict | None = None  # {"start", "end", "requested"} of the current learn call, stored in checkpoints
+        # the iteration count the command asked for (a continued command keeps its original one)
+        self.requested_iterations: int | None = None
+        self.loaded_plan: dict | None = None  # the plan stored in the checkpoint last loaded for a resume
+        self.stop_reason: str | None = None  # after learn: None (all iterations ran), "SIGTERM", "SIGINT", "wall time"
+        self.stopped_checkpoint: str | None = None
+        self._last_save_s = 0.0
+
+    def describe(self, task: str, env_cfg: Any) -> None:
+        """Name the task and env config that checkpoints store (the env's own cfg by default)."""
+        self.task_name = task
+        self.env_cfg_dict = to_dict(env_cfg)
+
+    def meta(self) -> dict:
+        """What a checkpoint must say about the policy for play and resume to check and restore it."""
+        return {"format": META_FORMAT, "task": self.task_name, "env_cfg": self.env_cfg_dict,
+                "num_obs": dict(self.num_obs), "num_actions": int(self.env.num_actions)}
 
     def save(self, path: str, infos: dict | None = None) -> None:
+        started = time.monotonic()
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
         extra = dict(infos or {})
         extra["hexwarp"] = {"env_state": self.env.state_dict(), "learning_rate": self.alg.learning_rate,
-                            "rng": _rng_states(), "logger": self._logger_state()}
+                            "rng": _rng_states(), "logger": self._logger_state(), "plan": self.plan}
+        extra[META_KEY] = self.meta()
         saved["infos"] = extra
         atomic_torch_save(saved, path)
         self.logger.save_model(path, self.current_learning_iteration)
+        self._last_save_s = time.monotonic() - started
+
+    def check_sizes(self, checkpoint: dict, path: str) -> None:
+        """Another task's actor (other observation or action sizes) is refused, naming both."""
+        meta = checkpoint_meta(checkpoint)
+        ours = (dict(self.num_obs), int(self.env.num_actions))
+        if meta["num_obs"] is not None and (meta["num_obs"], meta["num_actions"]) != ours:
+            raise CheckpointError(
+                f"{path} is for task {meta['task']} with observations {meta['num_obs']} and {meta['num_actions']} "
+                f"actions; this env (task {self.task_name}) has observations {ours[0]} and {ours[1]} actions")
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True,
              map_location: str | None = None) -> dict:
         # onto this runner's device by default: a checkpoint trained on a GPU resumes or plays on a CPU
+        loaded = read_checkpoint(path, map_location=map_location or self.device)
+        if load_cfg is None and is_slim(loaded):
+            raise CheckpointError(f"{path} is a slim checkpoint (the actor only): it replays (play.py, the "
+                                  f"evaluations) but cannot resume training; resume from the full one")
+        self.check_sizes(loaded, path)
         try:
-            infos = super().load(path, load_cfg=load_cfg, strict=strict, map_location=map_location or self.device)
-        except KeyError:  # only on this failure path is the file read a second time, to say why
-            if load_cfg is None and SLIM_MARK in (torch.load(path, weights_only=False, map_location="cpu")
-                                                  .get("infos") or {}):
-                raise ValueError(f"{path} is a slim checkpoint (the actor only): it replays (play.py, the "
-                                 f"evaluations) but cannot resume training; resume from the full one") from None
-            raise
-        # model_<it>.pt holds the result of iteration <it>: continue with the next one (rsl_rl would repeat it)
-        if load_cfg is None or load_cfg.get("iteration", False):
-            self.current_learning_iteration += 1
-        state = (infos or {}).get("hexwarp")
+            load_iteration = self.alg.load(loaded, load_cfg, strict)
+        except RuntimeError as error:  # size mismatches of a checkpoint that predates the stored sizes
+            first = str(error).strip().splitlines()
+            raise CheckpointError(f"{path} does not fit this env (observations {self.num_obs}, "
+                                  f"{self.env.num_actions} actions): {first[0] if first else error}") from None
+        except KeyError as error:
+            raise CheckpointError(f"{path} lacks {error} (not a full hexwarp checkpoint)") from None
+        if load_iteration:
+            # model_<it>.pt holds the result of iteration <it>: continue with the next one (rsl_rl would repeat it)
+            self.current_learning_iteration = loaded["iter"] + 1
+        infos = loaded.get("infos") or {}
+        state = infos.get("hexwarp")
         if state is not None and load_cfg is None:  # a full resume; play.py loads the actor only
             self.env.load_state_dict(state["env_state"])
             self.alg.learning_rate = state["learning_rate"]
@@ -162,6 +331,7 @@ class HexwarpRunner(OnPolicyRunner):
             _set_rng_states(state["rng"])
             if "logger" in state:  # checkpoints from before it was saved resume without it
                 self._load_logger_state(state["logger"])
+            self.loaded_plan = state.get("plan")
         return infos
 
     def _logger_state(self) -> dict:
@@ -184,15 +354,116 @@ class HexwarpRunner(OnPolicyRunner):
         lg.lenbuffer.extend(state["lenbuffer"])
         lg.tot_timesteps, lg.tot_time = state["tot_timesteps"], state["tot_time"]
 
-    def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
-        try:
-            super().learn(num_learning_iterations, init_at_random_ep_len)
-        except BaseException:
-            if self.logger.writer is not None and self.logger.log_dir is not None:
-                path = os.path.join(self.logger.log_dir, f"model_{self.current_learning_iteration}_interrupted.pt")
-                self.save(path)
-                print(f"[hexwarp] training stopped by an exception; saved {path}")
-            raise
+    def _open_run_folder(self) -> Any:
+        """Open rsl_rl's writer (this creates the run folder), then let the callbacks fill it."""
+        self.logger.init_logging_writer()
+        git_dir = os.path.join(self.logger.log_dir, "git")
+        if os.path.isdir(git_dir) and not os.listdir(git_dir):
+            os.rmdir(git_dir)  # rsl_rl's code state of a pip-installed rsl_rl: nothing (params/ has ours)
+        for callback in self.run_folder_callbacks:
+            callback(self.logger.log_dir)
+        return self.logger.writer
+
+    def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False, *,
+              deadline: float | None = None) -> None:
+        """rsl_rl's learning loop, stopping only at iteration boundaries.
+
+        A SIGTERM / SIGINT, or ``deadline`` (a ``time.monotonic()`` value) coming closer than the next
+        iteration and a save, ends the loop after the iteration in flight: ``model_<it>_interrupted.pt``
+        then holds exactly the state after iteration <it> (``stop_reason`` and ``stopped_checkpoint``
+        say so). The first iteration always runs (its cost is unknown until then). An exception writes
+        no checkpoint.
+        """
+        self.stop_reason = self.stopped_checkpoint = None
+        with _StopSignals() as signals:
+            self._learn(num_learning_iterations, init_at_random_ep_len, deadline, signals)
+
+    def _learn(self, num_learning_iterations: int, init_at_random_ep_len: bool, deadline: float | None,
+               signals: _StopSignals) -> None:
+        if init_at_random_ep_len:
+            self.env.episode_length_buf = torch.randint_like(
+                self.env.episode_length_buf, high=int(self.env.max_episode_length))
+        obs = self.env.get_observations().to(self.device)
+        self.alg.train_mode()
+        if self.is_distributed:
+            print(f"Synchronizing parameters for rank {self.gpu_global_rank}...")
+            self.alg.broadcast_parameters()
+        lg = self.logger
+        if lg.log_dir is not None and not lg.disable_logs:
+            if lg.writer is None:
+                lg.writer = _LazyWriter(self._open_run_folder)
+        else:
+            lg.init_logging_writer()
+        writes = lg.writer is not None
+
+        start_it = self.current_learning_iteration
+        total_it = start_it + num_learning_iterations
+        self.plan = {"start": start_it, "end": total_it,
+                     "requested": self.requested_iterations or num_learning_iterations}
+        recent: deque[float] = deque(maxlen=5)
+        steps, rnd = self.cfg["num_steps_per_env"], bool(self.cfg["algorithm"].get("rnd_cfg"))
+        for it in range(start_it, total_it):
+            began = time.monotonic()
+            start = time.time()
+            with torch.inference_mode():
+                for _ in range(steps):
+                    actions = self.alg.act(obs)
+                    obs, rewards, dones, extras = self.env.step(actions.to(self.env.device))
+                    if self.cfg.get("check_for_nan", True):
+                        check_nan(obs, rewards, dones)
+                    obs, rewards, dones = (obs.to(self.device), rewards.to(self.device), dones.to(self.device))
+                    self.alg.process_env_step(obs, rewards, dones, extras)
+                    intrinsic_rewards = self.alg.intrinsic_rewards if rnd else None
+                    self.logger.process_env_step(rewards, dones, extras, intrinsic_rewards)
+                stop = time.time()
+                collect_time = stop - start
+                start = stop
+                self.alg.compute_returns(obs)
+            loss_dict = self.alg.update()
+            stop = time.time()
+            learn_time = stop - start
+            self.current_learning_iteration = it
+            self.logger.log(it=it, start_it=start_it, total_it=total_it, collect_time=collect_time,
+                            learn_time=learn_time, loss_dict=loss_dict, learning_rate=self.alg.learning_rate,
+                            action_std=self.alg.get_policy().output_std,
+                            rnd_weight=self.alg.rnd.weight if rnd else None)
+            if writes and it % self.cfg["save_interval"] == 0:
+                self.save(os.path.join(self.logger.log_dir, f"model_{it}.pt"))
+            if it == total_it - 1:
+                break
+            recent.append(time.monotonic() - began)
+            reason = self._stop_requested(signals, deadline, recent)
+            if reason is not None:
+                self.stop_reason = reason
+                if writes:
+                    path = os.path.join(self.logger.log_dir, f"model_{it}{INTERRUPTED_SUFFIX}")
+                    self.save(path)
+                    self.stopped_checkpoint = path
+                break
+        if writes:
+            if self.stop_reason is None:
+                self.save(os.path.join(self.logger.log_dir, f"model_{self.current_learning_iteration}.pt"))
+            self.logger.stop_logging_writer()
+            flush = getattr(self.logger.writer, "flush", None)
+            if callable(flush):
+                flush()
+
+    def _stop_requested(self, signals: _StopSignals, deadline: float | None, recent: deque) -> str | None:
+        """Why training stops after this iteration, if it does; every rank agrees (one all-reduce)."""
+        code = 0
+        if signals.received is not None:
+            code = 2 + int(signals.received)
+        elif deadline is not None:
+            next_cost = max(recent) + self._last_save_s
+            if time.monotonic() + self.WALL_TIME_MARGIN * next_cost + self._last_save_s > deadline:
+                code = 1
+        if self.is_distributed:
+            agreed = torch.tensor([code], device=self.device)
+            torch.distributed.all_reduce(agreed, op=torch.distributed.ReduceOp.MAX)
+            code = int(agreed.item())
+        if code == 0:
+            return None
+        return "wall time" if code == 1 else signal.Signals(code - 2).name
 
     def _configure_multi_gpu(self) -> None:
         """As rsl_rl's, but a CPU device uses the gloo backend (for tests and CPU clusters)."""

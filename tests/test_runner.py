@@ -1,4 +1,4 @@
-"""Checkpoint writes are atomic: a crash mid-save leaves the previous checkpoint whole."""
+"""The runner's checkpoints: atomic writes, device mapping, full resume state, slim actor-only copies."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from hexwarp import runner
+from hexwarp.envs.config import to_dict
 
 
 def test_crash_mid_save_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
@@ -26,30 +27,6 @@ def test_crash_mid_save_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
     loaded = torch.load(path, weights_only=False)
     assert loaded["iter"] == 10 and torch.equal(loaded["w"], torch.arange(4))
     assert os.listdir(tmp_path) == ["model_10.pt"], "the temp file must be cleaned up"
-
-
-def test_interrupted_training_saves_a_checkpoint(tmp_path, monkeypatch):
-    """Ctrl-C (or SIGTERM, which train.py turns into the same) during the 2nd PPO update."""
-    import train
-    from rsl_rl.algorithms import PPO
-
-    update, calls = PPO.update, {"n": 0}
-
-    def update_then_stop(self):
-        calls["n"] += 1
-        if calls["n"] == 2:
-            raise KeyboardInterrupt("test")
-        return update(self)
-
-    monkeypatch.setattr(PPO, "update", update_then_stop)
-    args = train.parse_args(["--task", "hexapod_flat", "--num_envs", "2", "--max_iterations", "50", "--device", "cpu",
-                             "--log_root", str(tmp_path)])
-    with pytest.raises(KeyboardInterrupt):
-        train.run(args)
-    run_dir = next((tmp_path / "hexapod_flat").iterdir())
-    # iteration 0 finished; the interrupted one had not updated the policy yet
-    assert "model_0_interrupted.pt" in os.listdir(run_dir)
-    assert torch.load(run_dir / "model_0_interrupted.pt", weights_only=False)["iter"] == 0
 
 
 def test_device_episode_book_logs_the_same_numbers_as_rsl_rl(tmp_path, monkeypatch):
@@ -135,7 +112,9 @@ def test_slim_checkpoint_replays_the_same_actor_and_refuses_to_resume(tmp_path):
     full, slim = tmp_path / "model_0.pt", tmp_path / "slim" / "model_0.pt"
     trained.save(str(full))
     written = runner.slim_checkpoint(str(full), str(slim))
-    assert written == {"iter": 0, runner.SLIM_MARK: "model_0.pt"}
+    assert {k: v for k, v in written.items() if k != runner.META_KEY} == {"iter": 0, runner.SLIM_MARK: "model_0.pt"}
+    assert written[runner.META_KEY]["env_cfg"] == to_dict(task.env)  # the policy keeps its config
+    assert written[runner.META_KEY]["num_actions"] == env.num_actions
     assert set(torch.load(slim, weights_only=False)) == {"actor_state_dict", "iter", "infos"}
     assert slim.stat().st_size < 0.6 * full.stat().st_size  # no critic (nor, after training, optimiser and env state)
 
@@ -145,7 +124,35 @@ def test_slim_checkpoint_replays_the_same_actor_and_refuses_to_resume(tmp_path):
     fresh = runner.HexwarpRunner(env, task.train.rsl_rl_dict(), device="cpu")
     assert not torch.equal(fresh.get_inference_policy(device="cpu")(obs), actions[0])
 
-    with pytest.raises(ValueError, match="slim checkpoint .* cannot resume"):
+    with pytest.raises(runner.CheckpointError, match="slim checkpoint .* cannot resume"):
         fresh.load(str(slim))
     with pytest.raises(ValueError, match="already a slim checkpoint"):
         runner.slim_checkpoint(str(slim), str(tmp_path / "again.pt"))
+
+
+def test_checkpoints_are_written_0644_and_orphan_temp_files_are_removed(tmp_path):
+    import stat
+    import subprocess
+    import sys
+
+    from hexwarp.checkpoints import ORPHAN_AGE_S, remove_orphan_temp_files
+
+    old_umask = os.umask(0o022)
+    try:
+        runner.atomic_torch_save({"iter": 1}, str(tmp_path / "model_1.pt"))
+    finally:
+        os.umask(old_umask)
+    assert stat.S_IMODE((tmp_path / "model_1.pt").stat().st_mode) == 0o644  # mkstemp alone gives 0600
+
+    run = tmp_path / "task" / "run"
+    run.mkdir(parents=True)
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    files = {"killed": f".tmp_{int(gone.stdout)}_a1.pt", "live": f".tmp_{os.getpid()}_b2.pt",
+             "old_unnamed": ".tmp_c3.pt", "new_unnamed": ".tmp_d4.pt", "checkpoint": "model_3.pt"}
+    for name in files.values():
+        (run / name).write_bytes(b"x")
+    long_ago = (run / files["old_unnamed"]).stat().st_mtime - 2 * ORPHAN_AGE_S
+    os.utime(run / files["old_unnamed"], (long_ago, long_ago))
+    removed = remove_orphan_temp_files(tmp_path / "task")
+    assert sorted(os.path.basename(p) for p in removed) == sorted([files["killed"], files["old_unnamed"]])
+    assert sorted(os.listdir(run)) == sorted([files["live"], files["new_unnamed"], files["checkpoint"]])

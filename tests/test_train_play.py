@@ -11,6 +11,8 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 import play
 import train
+from hexwarp.checkpoints import CheckpointNotFoundError
+from hexwarp.cli import CliError
 
 torch.set_num_threads(1)
 ARGS = ["--task", "hexapod_flat", "--num_envs", "4", "--device", "cpu"]
@@ -66,7 +68,7 @@ def test_same_seed_same_run_different_seed_different_run(tmp_path):
 
 
 def test_unknown_task_and_missing_checkpoint_are_clear_errors(tmp_path):
-    with pytest.raises(KeyError, match="valid tasks"):
+    with pytest.raises(CliError, match="valid tasks"):
         train.main(["--task", "hexapod_nope", "--log_root", str(tmp_path)])
-    with pytest.raises(FileNotFoundError, match="no runs under"):
+    with pytest.raises(CheckpointNotFoundError, match="no run with a checkpoint under"):
         play.main(["--task", "hexapod_flat", "--device", "cpu", "--num_envs", "1", "--log_root", str(tmp_path)])

@@ -1,0 +1,286 @@
+"""What every entry point (train.py, play.py, the evaluations) shares: argument checks, device and
+CPU-thread choice, ``--env`` overrides, and checking a checkpoint against the requested task and config.
+
+A user error is a :class:`CliError` (or a checkpoint error): :func:`run_main` prints it as one line,
+``PROG: error: MESSAGE``, and exits with status 2, as argparse does; anything else is a bug and keeps
+its traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from hexwarp.checkpoints import CheckpointNotFoundError
+
+
+class CliError(Exception):
+    """A mistake in the command line or its inputs, reported in one line without a traceback."""
+
+
+def user_errors() -> tuple[type[BaseException], ...]:
+    """The exception types that are the user's to fix (imported late: the runner pulls in torch)."""
+    from hexwarp.runner import CheckpointError
+
+    return CliError, CheckpointNotFoundError, CheckpointError
+
+
+def run_main(main: Callable[[], Any], prog: str) -> None:
+    """Run ``main``; a user error ends the process with one line on stderr and exit status 2."""
+    try:
+        main()
+    except user_errors() as error:
+        print(f"{prog}: error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+# ------------------------------------------------------------------------------ argparse types
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1 (0 and negatives are errors, never 'use the default')."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def nonnegative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def checkpoint_number(text: str) -> int:
+    """argparse type: an iteration >= 0, or -1 for the newest."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an iteration >= 0 or -1 (newest), got {text!r}") from None
+    if value < -1:
+        raise argparse.ArgumentTypeError(f"expected an iteration >= 0 or -1 (newest), got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+# ------------------------------------------------------------------------------ device and threads
+def choose_device(requested: str | None) -> str:
+    """``requested`` checked against this machine, or cuda:0 when there is a GPU, else cpu."""
+    import torch
+
+    if requested is None:
+        return "cuda:0" if torch.cuda.is_available() else "cpu"
+    try:
+        device = torch.device(requested)
+    except RuntimeError:
+        raise CliError(f"--device {requested!r}: expected cpu, cuda or cuda:N") from None
+    if device.type == "cpu":
+        return "cpu"
+    if device.type != "cuda":
+        raise CliError(f"--device {requested!r}: expected cpu, cuda or cuda:N")
+    if not torch.cuda.is_available():
+        raise CliError(f"no CUDA device: --device {requested} needs a GPU that torch can see "
+                       f"(torch {torch.__version__}, CUDA build {torch.version.cuda}); use --device cpu")
+    index = 0 if device.index is None else device.index
+    if index >= torch.cuda.device_count():
+        raise CliError(f"no CUDA device: --device {requested}, but this machine has {torch.cuda.device_count()} "
+                       f"(cuda:0..cuda:{torch.cuda.device_count() - 1})")
+    return f"cuda:{index}"
+
+
+def configure_cpu_threads() -> None:
+    """Leave half the cores to Warp's CPU kernels: MKL/OpenMP threads spinning against them made
+    PPO's small matrix products ~30x slower on a two-core CPU (measured)."""
+    import torch
+
+    torch.set_num_threads(max(1, (os.cpu_count() or 2) // 2))
+
+
+# ------------------------------------------------------------------------------ tasks and overrides
+def parse_overrides(pairs: list[str]) -> dict:
+    """--env KEY=VALUE pairs (see hexwarp.envs.config.parse_override_pairs); a bad pair is a CliError."""
+    from hexwarp.envs.config import parse_override_pairs
+
+    try:
+        return parse_override_pairs(pairs)
+    except (ValueError, KeyError, TypeError) as error:
+        raise CliError(_message(error)) from None
+
+
+def resolve_task(name: str, **kwargs: Any):
+    """hexwarp.tasks.resolve_task; an unknown task, key or invalid value is a CliError naming it."""
+    from hexwarp import tasks
+
+    try:
+        return tasks.resolve_task(name, **kwargs)
+    except (ValueError, KeyError, TypeError) as error:
+        raise CliError(_message(error)) from None
+
+
+def _message(error: BaseException) -> str:
+    # str(KeyError("x")) is "'x'": the message itself reads better
+    text = str(error.args[0]) if isinstance(error, KeyError) and error.args else str(error)
+    return " ".join(text.split()) or type(error).__name__
+
+
+# ------------------------------------------------------------------------------ configs in checkpoints
+def flatten_config(cfg: Any, prefix: str = "") -> dict[str, Any]:
+    """Dotted keys -> leaf values of a config dataclass or of its to_dict (nested dicts are sections)."""
+    if dataclasses.is_dataclass(cfg) and not isinstance(cfg, type):
+        cfg = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
+    out: dict[str, Any] = {}
+    for key, value in cfg.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, dict) or (dataclasses.is_dataclass(value) and not isinstance(value, type)):
+            out.update(flatten_config(value, dotted + "."))
+        else:
+            out[dotted] = value
+    return out
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return type(a) is type(b) and a == b or (isinstance(a, (int, float)) and isinstance(b, (int, float))
+                                              and not isinstance(a, bool) and not isinstance(b, bool) and a == b)
+
+
+def config_changes(stored: dict, requested: Any, keys: list[str] | None = None) -> list[tuple[str, Any, Any]]:
+    """(key, checkpoint value, requested value) for every key that differs (``keys``: only these);
+    a key only one side has shows ``<absent>`` on the other."""
+    a, b = flatten_config(stored), flatten_config(requested)
+    absent = "<absent>"
+    names = keys if keys is not None else sorted(set(a) | set(b))
+    return [(k, a.get(k, absent), b.get(k, absent)) for k in names if not _same(a.get(k, absent), b.get(k, absent))]
+
+
+def format_changes(changes: list[tuple[str, Any, Any]]) -> str:
+    return "; ".join(f"{key}: {old!r} in the checkpoint, {new!r} now" for key, old, new in changes)
+
+
+def restore_config(template: Any, stored: dict) -> Any:
+    """``template`` with every value ``stored`` (a to_dict of the same config class) holds; each
+    dataclass is rebuilt once, bottom-up, so its validation sees the stored values together.
+    Keys the stored config lacks (newer fields) keep the template's value."""
+    changes: dict[str, Any] = {}
+    for field in dataclasses.fields(template):
+        if field.name not in stored or not field.init:
+            continue
+        current, value = getattr(template, field.name), stored[field.name]
+        if dataclasses.is_dataclass(current) and isinstance(value, dict):
+            changes[field.name] = restore_config(current, value)
+        elif current is None and isinstance(value, dict):
+            raise CliError(f"the checkpoint's env config has a {field.name} section that this task has not "
+                           f"(a checkpoint of another task?)")
+        else:
+            changes[field.name] = value
+    return dataclasses.replace(template, **changes)
+
+
+def check_task(meta: dict, task_name: str, path: str, allow_change: bool) -> None:
+    """A checkpoint of another task is an error naming both (``--allow_config_change`` accepts it)."""
+    if meta.get("task") not in (None, task_name) and not allow_change:
+        raise CliError(f"{path} was trained on task {meta['task']}, not {task_name} "
+                       f"(use --task {meta['task']}, or --allow_config_change)")
+
+
+def checked_resume(path: str, task_name: str, env_cfg: Any, allow_change: bool) -> dict:
+    """Read a checkpoint for ``--resume`` and check it before any env is built: full (not slim), this
+    task, and the env config requested now (changed keys are an error naming them)."""
+    from hexwarp.runner import CheckpointError, checkpoint_meta, is_slim, read_checkpoint
+
+    checkpoint = read_checkpoint(path)
+    if is_slim(checkpoint):
+        raise CheckpointError(f"{path} is a slim checkpoint (the actor only): it replays (play.py, the "
+                              f"evaluations) but cannot resume training; resume from the full one")
+    meta = checkpoint_meta(checkpoint)
+    check_task(meta, task_name, path, allow_change)
+    if meta["env_cfg"] is not None:
+        changes = config_changes(meta["env_cfg"], env_cfg)
+        if changes and not allow_change:
+            raise CliError(f"{path} was trained with another env config: {format_changes(changes)} "
+                           f"(give the same --env/--num_envs/--seed, or --allow_config_change)")
+        if changes:
+            print(f"[hexwarp] resuming with a changed env config (--allow_config_change): {format_changes(changes)}")
+    return checkpoint
+
+
+def play_config(checkpoint: dict, path: str, task: Any, overrides: dict, allow_change: bool) -> Any:
+    """The env config to replay a checkpoint with: the one it was trained with (so nobody retypes
+    its ``--env`` overrides), with this command's num_envs and seed. An ``--env`` value that differs
+    from the stored one is an error naming it, unless ``allow_change`` (then it is applied)."""
+    from hexwarp.envs.config import with_overrides
+    from hexwarp.runner import checkpoint_meta
+
+    meta = checkpoint_meta(checkpoint)
+    check_task(meta, task.name, path, allow_change)
+    requested = _with_overrides(task.env, overrides)
+    if meta["env_cfg"] is None:
+        print(f"[hexwarp] {path} stores no env config: playing the task's config"
+              + (" with the given --env overrides" if overrides else ""))
+        return requested
+    stored = meta["env_cfg"]
+    conflicts = config_changes(stored, requested, keys=sorted(overrides))
+    if conflicts and not allow_change:
+        raise CliError(f"--env differs from the config {path} was trained with: {format_changes(conflicts)} "
+                       f"(leave these out to replay it as trained, or --allow_config_change)")
+    try:
+        cfg = restore_config(task.env, stored)
+    except (ValueError, TypeError, KeyError) as error:
+        raise CliError(f"{path}: its stored env config is not valid here: {_message(error)}") from None
+    cfg = dataclasses.replace(cfg, num_envs=task.env.num_envs, seed=task.env.seed)
+    if conflicts:
+        cfg = with_overrides(cfg, {k: overrides[k] for k, _, _ in conflicts})
+    restored = [(k, v, d) for k, v, d in config_changes(stored, task.env) if k not in ("num_envs", "seed")]
+    if restored:
+        print("[hexwarp] env config restored from the checkpoint: "
+              + ", ".join(f"{k}={v!r}" for k, v, _ in restored))
+    return cfg
+
+
+def _with_overrides(cfg: Any, overrides: dict) -> Any:
+    from hexwarp.envs.config import with_overrides
+
+    try:
+        return with_overrides(cfg, overrides)
+    except (ValueError, KeyError, TypeError) as error:
+        raise CliError(_message(error)) from None
+
+
+# ------------------------------------------------------------------------------ folders kept in git
+def holds_tracked_files(path: str | os.PathLike) -> bool:
+    """Whether ``path`` (a folder, existing or not) holds files tracked by git, like the policies/
+    folder of kept actors: commands never write there. False when git or a repository is missing."""
+    path = Path(path).resolve()
+    probe = path
+    while not probe.is_dir():
+        if probe.parent == probe:
+            return False
+        probe = probe.parent
+    try:
+        listed = subprocess.run(["git", "ls-files", "--", str(path)], cwd=probe, capture_output=True,
+                                text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return listed.returncode == 0 and bool(listed.stdout.strip())
