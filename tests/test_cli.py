@@ -1,0 +1,230 @@
+"""User errors of train.py / play.py are one clear line, found before any env is built; checkpoints
+are checked against the requested task and config; play replays with the config a policy was trained
+with; nothing is written into folders kept in git; a run records where it came from."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+import play
+import train
+from hexwarp import runner as hexwarp_runner
+from hexwarp.checkpoints import CheckpointNotFoundError, find_checkpoint
+from hexwarp.cli import CliError, config_changes, holds_tracked_files, restore_config
+from hexwarp.envs.config import to_dict, with_overrides
+from hexwarp.envs.hexapod_env import HexapodEnv
+from hexwarp.runner import CheckpointError
+from hexwarp.tasks import resolve_task
+
+REPO = Path(__file__).resolve().parents[1]
+TRAINED_WITH = {"sim.episode_length_s": 5.0, "commands.lin_vel_x": (0.5, 0.6)}
+TRAINED_ENV = ["--env", "sim.episode_length_s=5.0", "--env", "commands.lin_vel_x=[0.5, 0.6]"]
+
+
+class EnvBuilt(Exception):
+    """Raised instead of building an env: the command got past its checks."""
+
+
+@pytest.fixture
+def no_env(monkeypatch):
+    built: list = []
+
+    def refuse(self, cfg, *args, **kwargs):
+        built.append(cfg)
+        raise EnvBuilt(cfg)
+
+    monkeypatch.setattr(HexapodEnv, "__init__", refuse)
+    return built
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    """A full checkpoint of hexapod_flat (2 envs, seed 1) trained with TRAINED_WITH."""
+    task = resolve_task("hexapod_flat", num_envs=2, seed=1, env_overrides=TRAINED_WITH)
+    runner = hexwarp_runner.HexwarpRunner(HexapodEnv(task.env, device="cpu"), task.train.rsl_rl_dict(), device="cpu")
+    runner.describe(task.name, task.env)
+    path = tmp_path_factory.mktemp("logs") / "hexapod_flat" / "2026-01-01_00-00-00" / "model_3.pt"
+    runner.save(str(path))
+    return path
+
+
+def _log_root(path: Path) -> str:
+    return str(path.parents[2])
+
+
+@pytest.mark.parametrize("argv", [["--num_envs", "0"], ["--max_iterations", "0"], ["--max_iterations", "-1"],
+                                  ["--save_interval", "0"], ["--max_wall_time", "0"], ["--max_wall_time", "nan"],
+                                  ["--checkpoint", "-2"], ["--num_envs", "many"]])
+def test_train_numbers_out_of_range_are_errors(argv, capsys):
+    with pytest.raises(SystemExit) as stop:
+        train.parse_args(argv)
+    assert stop.value.code == 2
+    assert f"argument {argv[0]}" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [["--num_envs", "0"], ["--seconds", "0"], ["--video_robots", "0"],
+                                  ["--record_env", "-1"]])
+def test_play_numbers_out_of_range_are_errors(argv):
+    with pytest.raises(SystemExit):
+        play.parse_args(argv)
+
+
+def test_user_errors_end_in_one_line_and_exit_2(tmp_path):
+    """The real commands, as a user runs them: no traceback, one ``PROG: error: ...`` line."""
+    cases = [(["train.py", "--task", "hexapod_nope"], "unknown task 'hexapod_nope'"),
+             (["train.py", "--device", "cpu", "--env", "sim.nope=1"], "unknown config key 'sim.nope'"),
+             (["play.py", "--device", "cpu", "--log_root", str(tmp_path)], "no run with a checkpoint under")]
+    if not torch.cuda.is_available():
+        cases.append((["play.py", "--device", "cuda:0"], "no CUDA device: "))
+    for argv, expected in cases:
+        done = subprocess.run([sys.executable, *argv], cwd=REPO, capture_output=True, text=True, timeout=300)
+        lines = done.stderr.strip().splitlines()
+        assert done.returncode == 2, (argv, done.stderr)
+        assert "Traceback" not in done.stderr and lines[-1].startswith(f"{argv[0]}: error: "), (argv, done.stderr)
+        assert expected in lines[-1], (argv, lines[-1])
+    assert not list(tmp_path.iterdir())  # nothing created by failed starts
+
+
+def test_bad_env_values_and_devices_are_cli_errors(tmp_path, no_env):
+    for argv in (["--env", "sim.nope=1"], ["--env", "sim.dt"], ["--env", "sim.substeps=0"], ["--device", "tpu"]):
+        with pytest.raises(CliError):
+            train.main(["--device", "cpu", "--log_root", str(tmp_path), *argv] if argv[0] != "--device"
+                       else ["--log_root", str(tmp_path), *argv])
+    if not torch.cuda.is_available():
+        with pytest.raises(CliError, match="no CUDA device"):
+            train.main(["--device", "cuda:0", "--log_root", str(tmp_path)])
+    assert not no_env and not list(tmp_path.iterdir())
+
+
+def test_corrupt_and_foreign_files_are_named_before_an_env_is_built(tmp_path, no_env):
+    run = tmp_path / "hexapod_flat" / "2026-01-01_00-00-00"
+    run.mkdir(parents=True)
+    (run / "model_1.pt").write_bytes(b"\x80\x04 half a pickle")
+    torch.save({"weights": torch.zeros(3)}, run / "model_2.pt")  # a torch file, not ours
+    for ckpt in (1, 2):
+        expected = f"not a hexwarp checkpoint \\(or corrupted\\): .*model_{ckpt}.pt"
+        with pytest.raises(CheckpointError, match=expected):
+            play.main(["--device", "cpu", "--log_root", str(tmp_path), "--checkpoint", str(ckpt)])
+        with pytest.raises(CheckpointError, match=expected):
+            train.main(["--device", "cpu", "--log_root", str(tmp_path), "--resume", "--checkpoint", str(ckpt)])
+    assert not no_env
+    assert sorted(p.name for p in (tmp_path / "hexapod_flat").iterdir()) == [run.name]  # no new run folder
+
+
+def test_resume_refuses_another_config_or_task_naming_them(checkpoint, tmp_path, no_env):
+    root = _log_root(checkpoint)
+    base = ["--device", "cpu", "--num_envs", "2", "--seed", "1", "--log_root", root, "--resume"]
+    with pytest.raises(CliError, match=r"commands.lin_vel_x: \(0.5, 0.6\) in the checkpoint, \(0.8, 1.0\) now; "
+                                       r"sim.episode_length_s: 5.0 in the checkpoint, 20.0 now"):
+        train.main(base)
+    with pytest.raises(CliError, match=r"num_envs: 2 in the checkpoint, 3 now"):
+        train.main(base + TRAINED_ENV + ["--num_envs", "3"])
+    assert not no_env
+    moved = Path(tmp_path, "hexapod_flat_reward2", "2026-01-01_00-00-00", "model_3.pt")  # filed under another task
+    moved.parent.mkdir(parents=True)
+    shutil.copy(checkpoint, moved)
+    with pytest.raises(CliError, match="trained on task hexapod_flat, not hexapod_flat_reward2"):
+        train.main(base[:-2] + [str(tmp_path), "--task", "hexapod_flat_reward2", "--resume"] + TRAINED_ENV)
+    with pytest.raises(EnvBuilt):  # the same config passes the check
+        train.main(base + TRAINED_ENV)
+    with pytest.raises(EnvBuilt):  # an explicit override accepts the change
+        train.main(base + ["--allow_config_change"])
+    assert sorted(p.name for p in Path(root, "hexapod_flat").iterdir()) == [checkpoint.parent.name]
+
+
+def test_play_restores_the_trained_config_and_refuses_contradicting_overrides(checkpoint, tmp_path, no_env):
+    root = _log_root(checkpoint)
+    base = ["--device", "cpu", "--num_envs", "3", "--log_root", root]
+    with pytest.raises(EnvBuilt):
+        play.main(base)
+    cfg = no_env[-1]
+    assert cfg.sim.episode_length_s == 5.0 and cfg.commands.lin_vel_x == (0.5, 0.6)  # no --env retyped
+    assert cfg.num_envs == 3  # play's own
+    with pytest.raises(EnvBuilt):  # repeating the trained values is fine
+        play.main(base + TRAINED_ENV)
+    with pytest.raises(CliError, match=r"--env differs .*sim.episode_length_s: 5.0 in the checkpoint, 8.0 now"):
+        play.main(base + ["--env", "sim.episode_length_s=8.0"])
+    with pytest.raises(EnvBuilt):
+        play.main(base + ["--env", "sim.episode_length_s=8.0", "--allow_config_change"])
+    assert no_env[-1].sim.episode_length_s == 8.0 and no_env[-1].commands.lin_vel_x == (0.5, 0.6)
+    moved = Path(tmp_path, "hexapod_flat_reward2", "2026-01-01_00-00-00", "model_3.pt")  # filed under another task
+    moved.parent.mkdir(parents=True)
+    shutil.copy(checkpoint, moved)
+    with pytest.raises(CliError, match="trained on task hexapod_flat, not hexapod_flat_reward2"):
+        play.main(["--device", "cpu", "--log_root", str(tmp_path), "--task", "hexapod_flat_reward2"])
+
+
+def test_other_observation_or_action_sizes_are_refused_naming_both(checkpoint, tmp_path):
+    task = resolve_task("hexapod_flat_foot_rl", num_envs=2)
+    env = HexapodEnv(task.env, device="cpu")
+    runner = hexwarp_runner.HexwarpRunner(env, task.train.rsl_rl_dict(), device="cpu")
+    runner.describe(task.name, task.env)
+    sizes = rf"\{{'policy': {env.num_obs}, 'critic': {env.num_obs}\}}"
+    with pytest.raises(CheckpointError, match=r"task hexapod_flat with observations \{'policy': \d+, 'critic': \d+\} "
+                                              r"and 8 actions; this env \(task hexapod_flat_foot_rl\) has "
+                                              rf"observations {sizes} and 18 actions"):
+        runner.load(str(checkpoint), load_cfg={"actor": True})
+    legacy = torch.load(checkpoint, weights_only=False)  # as written before checkpoints stored their meta
+    del legacy["infos"][hexwarp_runner.META_KEY]
+    torch.save(legacy, tmp_path / "model_3.pt")
+    with pytest.raises(CheckpointError, match="does not fit this env"):
+        runner.load(str(tmp_path / "model_3.pt"), load_cfg={"actor": True})
+
+
+def test_slim_checkpoints_keep_their_config_and_kept_folders_stay_untouched(checkpoint, tmp_path, no_env):
+    store = tmp_path / "store" / "hexapod_flat" / checkpoint.parent.name
+    hexwarp_runner.slim_checkpoint(str(checkpoint), str(store / "model_3.pt"))
+    base = ["--device", "cpu", "--num_envs", "2", "--seed", "1", "--log_root", str(tmp_path / "store")]
+    with pytest.raises(CheckpointError, match="slim checkpoint .* cannot resume"):
+        train.main(base + TRAINED_ENV + ["--resume"])
+    assert [p.name for p in store.iterdir()] == ["model_3.pt"]
+    with pytest.raises(EnvBuilt):
+        play.main(base)
+    assert no_env[-1].sim.episode_length_s == 5.0  # a kept actor replays with its training config
+    args = play.parse_args(base)
+    assert play.output_folder(args, "hexapod_flat", str(store / "model_3.pt"), slim=True) == \
+        str(Path("logs") / "hexapod_flat" / "play" / store.name)
+    assert holds_tracked_files(REPO / "policies") and not holds_tracked_files(tmp_path)
+    with pytest.raises(CliError, match="holds files kept in git"):
+        train.main(["--device", "cpu", "--log_root", str(REPO / "policies")])
+
+
+def test_find_checkpoint_takes_the_newest_run_that_holds_one(tmp_path):
+    for run, names in {"2026-01-01_00-00-00": ["model_4.pt"], "2026-01-02_00-00-00": ["model_1.pt"],
+                       "2026-01-03_00-00-00": ["events.out.tfevents.1"], "2026-01-04_00-00-00": []}.items():
+        (tmp_path / run).mkdir()
+        for name in names:
+            (tmp_path / run / name).write_bytes(b"")
+    assert find_checkpoint(tmp_path) == str(tmp_path / "2026-01-02_00-00-00" / "model_1.pt")
+    with pytest.raises(CheckpointNotFoundError, match="no model_"):
+        find_checkpoint(tmp_path, "2026-01-04_00-00-00")
+    with pytest.raises(CheckpointNotFoundError, match="runs with a checkpoint: .*2026-01-01.*2026-01-02"):
+        find_checkpoint(tmp_path, "2027")
+
+
+def test_config_round_trip_and_changes():
+    cfg = resolve_task("hexapod_rough", num_envs=2, env_overrides={"sim.dt": 0.0005, "sim.substeps": 10}).env
+    stored = to_dict(cfg)
+    assert restore_config(resolve_task("hexapod_rough").env, stored) == cfg
+    assert config_changes(stored, cfg) == []
+    other = with_overrides(cfg, {"terrain.num_levels": 3})
+    assert config_changes(stored, other) == [("terrain.num_levels", cfg.terrain.num_levels, 3)]
+
+
+def test_run_folder_records_provenance(tmp_path):
+    from hexwarp.provenance import PACKAGES, write_provenance
+
+    record = write_provenance(tmp_path, "cpu")
+    assert set(record["packages"]) == set(PACKAGES) and record["packages"]["torch"] == torch.__version__
+    assert record["device_name"].startswith("CPU")
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True)
+    if head.returncode == 0:
+        assert record["git"]["commit"] == head.stdout.strip()
+        assert record["git"]["dirty"] == (tmp_path / "git.diff").is_file() or bool(record["git"]["untracked"])
+    assert (tmp_path / "provenance.json").is_file()
