@@ -166,13 +166,22 @@ def _same(a: Any, b: Any) -> bool:
                                               and not isinstance(a, bool) and not isinstance(b, bool) and a == b)
 
 
+ABSENT = "<absent>"
+
+
 def config_changes(stored: dict, requested: Any, keys: list[str] | None = None) -> list[tuple[str, Any, Any]]:
     """(key, checkpoint value, requested value) for every key that differs (``keys``: only these);
-    a key only one side has shows ``<absent>`` on the other."""
+    a key only one side has shows ABSENT on the other."""
     a, b = flatten_config(stored), flatten_config(requested)
-    absent = "<absent>"
     names = keys if keys is not None else sorted(set(a) | set(b))
-    return [(k, a.get(k, absent), b.get(k, absent)) for k in names if not _same(a.get(k, absent), b.get(k, absent))]
+    return [(k, a.get(k, ABSENT), b.get(k, ABSENT)) for k in names if not _same(a.get(k, ABSENT), b.get(k, ABSENT))]
+
+
+def _split_schema_changes(changes: list[tuple[str, Any, Any]]) -> tuple[list, list]:
+    """(changed values, keys only one side knows): a field added to (or removed from) the config
+    classes since the checkpoint was written is not a change the user made."""
+    schema = [c for c in changes if ABSENT in (c[1], c[2])]
+    return [c for c in changes if c not in schema], schema
 
 
 def format_changes(changes: list[tuple[str, Any, Any]]) -> str:
@@ -217,7 +226,9 @@ def checked_resume(path: str, task_name: str, env_cfg: Any, allow_change: bool) 
     meta = checkpoint_meta(checkpoint)
     check_task(meta, task_name, path, allow_change)
     if meta["env_cfg"] is not None:
-        changes = config_changes(meta["env_cfg"], env_cfg)
+        changes, schema = _split_schema_changes(config_changes(meta["env_cfg"], env_cfg))
+        if schema:
+            print(f"[hexwarp] config keys the checkpoint predates or no longer exist: {format_changes(schema)}")
         if changes and not allow_change:
             raise CliError(f"{path} was trained with another env config: {format_changes(changes)} "
                            f"(give the same --env/--num_envs/--seed, or --allow_config_change)")
@@ -252,7 +263,8 @@ def play_config(checkpoint: dict, path: str, task: Any, overrides: dict, allow_c
     cfg = dataclasses.replace(cfg, num_envs=task.env.num_envs, seed=task.env.seed)
     if conflicts:
         cfg = with_overrides(cfg, {k: overrides[k] for k, _, _ in conflicts})
-    restored = [(k, v, d) for k, v, d in config_changes(stored, task.env) if k not in ("num_envs", "seed")]
+    restored, _ = _split_schema_changes(config_changes(stored, task.env))
+    restored = [(k, v, d) for k, v, d in restored if k not in ("num_envs", "seed")]
     if restored:
         print("[hexwarp] env config restored from the checkpoint: "
               + ", ".join(f"{k}={v!r}" for k, v, _ in restored))

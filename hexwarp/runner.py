@@ -258,7 +258,7 @@ class HexwarpRunner(OnPolicyRunner):
 
             self.logger.log = flush_then_log
         self.task_name: str | None = None
-        self.env_cfg_dict: dict | None = to_dict(getattr(env, "cfg", None)) if hasattr(env, "cfg") else None
+        self.env_cfg_dict: dict | None = to_dict(getattr(env, "cfg", None))
         self.num_obs = {k: int(v.shape[-1]) for k, v in env.get_observations().items()}
         # called with the run folder once it exists (train.py writes params/ there)
         self.run_folder_callbacks: list[Callable[[str], None]] = []

@@ -228,3 +228,17 @@ def test_run_folder_records_provenance(tmp_path):
         assert record["git"]["commit"] == head.stdout.strip()
         assert record["git"]["dirty"] == (tmp_path / "git.diff").is_file() or bool(record["git"]["untracked"])
     assert (tmp_path / "provenance.json").is_file()
+
+
+def test_a_config_field_the_checkpoint_predates_is_not_a_change(checkpoint, tmp_path, no_env):
+    old = torch.load(checkpoint, weights_only=False)
+    del old["infos"][hexwarp_runner.META_KEY]["env_cfg"]["sim"]["friction"]  # as if the field came later
+    path = tmp_path / "hexapod_flat" / "2026-01-01_00-00-00" / "model_3.pt"
+    path.parent.mkdir(parents=True)
+    torch.save(old, path)
+    with pytest.raises(EnvBuilt):
+        train.main(["--device", "cpu", "--num_envs", "2", "--seed", "1", "--log_root", str(tmp_path), "--resume",
+                    *TRAINED_ENV])
+    with pytest.raises(EnvBuilt):
+        play.main(["--device", "cpu", "--log_root", str(tmp_path)])
+    assert no_env[-1].sim.friction == resolve_task("hexapod_flat").env.sim.friction
