@@ -98,6 +98,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--checkpoint", default=None, help="a checkpoint file (full or slim), for --actions policy")
     p.add_argument("--num_envs", type=int, default=32)
     p.add_argument("--steps", type=int, default=300)
+    p.add_argument("--level", type=int, default=None, help="start every robot on this terrain level (a map ground)")
     p.add_argument("--seed", type=int, default=3, help="env seed (spawn points, commands)")
     p.add_argument("--action_seed", type=int, default=0)
     p.add_argument("--device", default="cpu")
@@ -113,9 +114,14 @@ def main(argv: list[str] | None = None) -> dict:
     except (KeyError, ValueError) as e:
         p.error(str(e.args[0]) if e.args else str(e))
     env = HexapodEnv(env_cfg, device=args.device)
+    if args.level is not None:
+        try:
+            env.reset(levels=torch.tensor(args.level))
+        except ValueError as e:
+            p.error(f"--level {args.level}: {e}")
     act = make_actor(args.actions, env, args.checkpoint, args.device, args.action_seed, task.train.rsl_rl_dict())
     result = {"task": task.name, "ground": args.ground, "actions": args.actions, "checkpoint": args.checkpoint,
-              "num_envs": args.num_envs, "steps": args.steps, "dt": env_cfg.sim.dt,
+              "num_envs": args.num_envs, "steps": args.steps, "level": args.level, "dt": env_cfg.sim.dt,
               "contact": dataclasses.asdict(env_cfg.sim.contact), **contact_statistics(env, act, args.steps)}
     text = json.dumps(result, indent=2)
     print(text)

@@ -56,7 +56,9 @@ class ContactCfg:
     # prism sides take over the contact (tilted normals, thrown bodies); >= 2 sim.dt for stability
     solref: tuple[float, float] = (0.005, 1.0)
     solimp: tuple[float, float, float, float, float] = (0.9, 0.95, 0.001, 0.5, 2.0)
-    hfield_base: float = 1e-4
+    # Newton's own default is 1e-4 m: a flat field is then 0.2 mm thick prisms, against which a standing
+    # foot got a straight-down normal (-1.0) now and then; from 0.05 m on it never did
+    hfield_base: float = 1.0
 
 
 @dataclass(frozen=True)

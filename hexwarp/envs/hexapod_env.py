@@ -113,6 +113,33 @@ class HexapodEnv(VecEnv):
     def get_observations(self) -> TensorDict:
         return self.obs
 
+    def reset(self, mask: torch.Tensor | None = None, *, levels: torch.Tensor | None = None,
+              cols: torch.Tensor | None = None) -> TensorDict:
+        """Start new episodes in the masked worlds (all by default) and return the observations.
+
+        levels / cols (long, one per world) place those worlds on terrain blocks (difficulty level,
+        column) first, for evaluations; the curriculum moves them on from there as in training.
+        """
+        n, dev = self.num_envs, self.device
+        mask = torch.ones(n, dtype=torch.bool, device=dev) if mask is None else mask.to(dev, torch.bool)
+        if mask.shape != (n,):
+            raise ValueError(f"reset mask must have shape ({n},), got {tuple(mask.shape)}")
+        for name, value in (("levels", levels), ("cols", cols)):
+            if value is None:
+                continue
+            if self.curriculum is None:
+                raise ValueError(f"reset({name}=...) needs a terrain map; this env is on flat ground")
+            value = torch.as_tensor(value, device=dev).long().expand(n)
+            limit = self.curriculum.num_levels if name == "levels" else self.curriculum.num_cols
+            if bool(((value < 0) | (value >= limit)).any()):
+                raise ValueError(f"reset {name} must lie in [0, {limit - 1}], got {value.unique().tolist()}")
+            target = getattr(self.curriculum, name)
+            target.copy_(torch.where(mask, value, target))
+        self.episode_length_buf = torch.where(mask, torch.zeros_like(self.episode_length_buf), self.episode_length_buf)
+        self._reset(mask)
+        self.obs = self._observations()
+        return self.obs
+
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
         validate_actions(actions, self.num_envs, self.num_actions, self.device)
         if not self._capture_step:

@@ -1,0 +1,136 @@
+"""Foot contacts on the heightfield hold like on a plane, in MuJoCo-Warp (through Newton) and in MuJoCo C.
+
+The failure these guard against: with MuJoCo's default contact time constant (solref 20 ms) a pressed
+2 cm foot sinks as deep as its radius; MuJoCo collides a heightfield prism by prism, so a foot that
+deep meets the prisms' sides (tilted or downward normals) and at 300 N sinks through the terrain
+entirely, while a plane holds it. robots/README.md ("Contacts") has the measurements.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+import torch
+import warp as wp
+
+import newton
+from hexwarp.envs.config import ContactCfg, EnvCfg
+from hexwarp.envs.hexapod_env import HexapodEnv
+from hexwarp.envs.sim import apply_contact_cfg
+from hexwarp.tasks import get_task
+
+FOOT_RADIUS = 0.02
+FOOT_MASS = 0.22  # kg, the tibia link that carries the foot
+DT = 1e-3
+SOFT = ContactCfg(solref=(0.02, 1.0))  # MuJoCo's default, what the model had before
+
+
+def _foot_model(ground: str, contact: ContactCfg) -> newton.Model:
+    """One free 2 cm sphere just above a flat heightfield (6 m, 0.1 m cells) or a plane."""
+    b = newton.ModelBuilder()
+    newton.solvers.SolverMuJoCo.register_custom_attributes(b)
+    b.rigid_gap = 0.01
+    body = b.add_body(xform=wp.transform((0.013, 0.027, FOOT_RADIUS + 1e-3), wp.quat_identity()))
+    density = FOOT_MASS / (4.0 / 3.0 * np.pi * FOOT_RADIUS**3)
+    b.add_shape_sphere(body, radius=FOOT_RADIUS, cfg=newton.ModelBuilder.ShapeConfig(density=density))
+    if ground == "plane":
+        b.add_ground_plane()
+    else:
+        n = 61
+        b.add_shape_heightfield(heightfield=newton.Heightfield(data=np.zeros((n, n), np.float32), nrow=n, ncol=n,
+                                                               hx=3.0, hy=3.0))
+    model = b.finalize(device="cpu")
+    apply_contact_cfg(model, contact)
+    return model
+
+
+def _press(ground: str, contact: ContactCfg, force: float, backend: str, seconds: float = 0.5) -> dict:
+    """Push the sphere down with `force` N: deepest penetration, final height, and the lowest normal z of
+    the enforced (penetrating) contacts; contacts within the gap are listed but carry no force."""
+    model = _foot_model(ground, contact)
+    solver = newton.solvers.SolverMuJoCo(model, use_mujoco_contacts=True, njmax=64, nconmax=16)
+    deepest, normal_z = 0.0, 1.0
+    if backend == "mujoco_c":  # the very model MuJoCo-Warp runs, stepped by the C library
+        mj_model = solver.mj_model
+        mj_model.opt.timestep = DT
+        data = mujoco.MjData(mj_model)
+        for _ in range(int(seconds / DT)):
+            data.xfrc_applied[1, 2] = -force
+            mujoco.mj_step(mj_model, data)
+            deepest = max(deepest, FOOT_RADIUS - data.xpos[1, 2])
+            active = np.asarray(data.contact.dist)[: data.ncon] < 0  # within the gap: listed, not enforced
+            if active.any():
+                normal_z = min(normal_z, float(np.asarray(data.contact.frame)[: data.ncon, 2][active].min()))
+        return {"deepest": deepest, "z": float(data.xpos[1, 2]), "normal_z": normal_z}
+    state, control = model.state(), model.control()
+    push = np.array([[0.0, 0.0, -force, 0.0, 0.0, 0.0]], np.float32)
+    for _ in range(int(seconds / DT)):
+        state.body_f.assign(push)
+        solver.step(state, state, control, None, DT)
+        deepest = max(deepest, FOOT_RADIUS - float(state.body_q.numpy()[0, 2]))
+        count = int(solver.mjw_data.nacon.numpy()[0])
+        active = solver.mjw_data.contact.dist.numpy()[:count] < 0
+        if active.any():
+            normal_z = min(normal_z, float(solver.mjw_data.contact.frame.numpy()[:count, 0, 2][active].min()))
+    return {"deepest": deepest, "z": float(state.body_q.numpy()[0, 2]), "normal_z": normal_z}
+
+
+@pytest.mark.parametrize("backend", ["mujoco_warp", "mujoco_c"])
+def test_soft_contacts_let_a_pressed_foot_sink_through_the_heightfield(backend):
+    """The cause, reproduced: at solref 20 ms, 300 N takes the foot through the heightfield; the plane holds."""
+    hfield = _press("hfield", SOFT, 300.0, backend)
+    plane = _press("plane", SOFT, 300.0, backend)
+    assert hfield["z"] < -0.1, hfield
+    assert plane["z"] > -0.03 and plane["deepest"] > FOOT_RADIUS, plane  # deep, but held
+
+
+@pytest.mark.parametrize("backend", ["mujoco_warp", "mujoco_c"])
+@pytest.mark.parametrize("force", [300.0, 1000.0])
+def test_project_contacts_hold_a_pressed_foot_on_the_heightfield_like_the_plane(backend, force):
+    contact = EnvCfg().sim.contact
+    hfield = _press("hfield", contact, force, backend)
+    plane = _press("plane", contact, force, backend)
+    assert hfield["deepest"] < 0.5 * FOOT_RADIUS, hfield
+    assert abs(hfield["deepest"] - plane["deepest"]) < 5e-4, (hfield, plane)
+    # 300 N: only the prisms' top faces; 1000 N sinks 9.5 mm (as on the plane) and some normals tilt
+    # (measured 0.61) where the foot reaches the prisms' edges, but none points down
+    assert hfield["normal_z"] > (0.99 if force <= 300.0 else 0.0), hfield
+
+
+def _standing_env(ground: str, backend: str, contact: ContactCfg | None = None, n: int = 4) -> HexapodEnv:
+    """foot_rl with zero actions holds the nominal stance: the robot dropped from its spawn height stands."""
+    task = get_task("hexapod_rough_foot_rl" if ground == "hfield" else "hexapod_flat_foot_rl")
+    cfg = task.env
+    if ground == "hfield":
+        cfg = dataclasses.replace(cfg, terrain=dataclasses.replace(cfg.terrain, type_proportions=(("flat", 1.0),)))
+    sim = dataclasses.replace(cfg.sim, backend=backend, contact=contact or cfg.sim.contact)
+    cfg = dataclasses.replace(cfg, num_envs=n, sim=sim, commands=dataclasses.replace(cfg.commands, random_heading=False))
+    return HexapodEnv(cfg, device="cpu")
+
+
+def _stand(env: HexapodEnv, steps: int = 100) -> dict:
+    depth, normal_z = [], []
+    zeros = torch.zeros(env.num_envs, env.num_actions)
+    for _ in range(steps):
+        env.step(zeros)
+        contacts = env.sim.foot_ground_contacts()
+        active = contacts["distance"] < 0
+        depth.append(-contacts["distance"][active])
+        normal_z.append(contacts["normal_z"][active])
+    state = env.read_state()
+    ground_z = env.sampler.sample(state["base_pos"][:, :2]) if getattr(env, "sampler", None) is not None else 0.0
+    return {"height": (state["base_pos"][:, 2] - ground_z).numpy(), "depth": np.concatenate(depth),
+            "normal_z": np.concatenate(normal_z), "speed": torch.linalg.vector_norm(state["lin_vel"], dim=1).numpy()}
+
+
+@pytest.mark.parametrize("backend", ["mujoco_warp", "mujoco_c"])
+def test_robot_dropped_on_a_flat_heightfield_stands_as_on_the_plane(backend):
+    hfield = _stand(_standing_env("hfield", backend))
+    plane = _stand(_standing_env("plane", backend))
+    assert np.abs(hfield["height"] - plane["height"]).max() < 1e-3, (hfield["height"], plane["height"])
+    assert np.percentile(hfield["depth"], 99) < 5e-3
+    assert hfield["normal_z"].min() > 0.99
+    assert hfield["speed"].max() < 0.05 and plane["speed"].max() < 0.05  # at rest
