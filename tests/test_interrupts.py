@@ -7,6 +7,9 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -14,6 +17,7 @@ import torch
 from torch import nn
 
 import train
+from hexwarp.checkpoints import checkpoint_iteration
 from hexwarp.envs.hexapod_env import HexapodEnv
 
 torch.set_num_threads(1)
@@ -94,6 +98,14 @@ POINTS = {
     "update": (lambda mp: _on_call(mp, nn.utils, "clip_grad_norm_", 2 * 7 - 1, _sigterm), 0),
     # inside torch.save of iteration 1's periodic checkpoint (the 2nd save)
     "save": (lambda mp: _on_call(mp, torch, "save", 2, _sigterm), 1),
+    # the first step of all, before any iteration has ended
+    "rollout_first_step": (lambda mp: _on_call(mp, HexapodEnv, "step", 1, _sigterm), 0),
+    # the last step of iteration 2's rollout
+    "rollout_last_step": (lambda mp: _on_call(mp, HexapodEnv, "step", 3 * STEPS_PER_ITERATION, _sigterm), 2),
+    # the last mini-batch of iteration 2's update (20 mini-batch steps, 2 clips each, per update)
+    "update_last_mini_batch": (lambda mp: _on_call(mp, nn.utils, "clip_grad_norm_", 3 * 2 * 20, _sigterm), 2),
+    # inside torch.save of iteration 0's checkpoint
+    "first_save": (lambda mp: _on_call(mp, torch, "save", 1, _sigterm), 0),
 }
 
 
@@ -152,3 +164,25 @@ def test_a_second_signal_stops_at_once_without_a_checkpoint(tmp_path, monkeypatc
     (run,) = (tmp_path / "hexapod_flat").iterdir()
     assert not list(run.glob("*_interrupted.pt"))
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handlers are given back
+
+
+def test_sigterm_to_the_command_saves_and_exits_with_128_plus_the_signal(tmp_path):
+    """The real command line, signalled from outside while it trains."""
+    argv = [sys.executable, "train.py", "--task", "hexapod_flat", "--num_envs", "2", "--device", "cpu",
+            "--max_iterations", "500", "--save_interval", "1", "--log_root", str(tmp_path / "logs")]
+    with open(tmp_path / "out.txt", "w") as out:
+        proc = subprocess.Popen(argv, cwd=Path(train.__file__).parent, stdout=out, stderr=subprocess.STDOUT)
+        try:
+            give_up = time.monotonic() + 300
+            while not list(tmp_path.glob("logs/hexapod_flat/*/model_1.pt")):
+                assert proc.poll() is None and time.monotonic() < give_up, (tmp_path / "out.txt").read_text()[-2000:]
+                time.sleep(0.2)
+            proc.send_signal(signal.SIGTERM)
+            assert proc.wait(timeout=120) == 128 + signal.SIGTERM
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+    (interrupted,) = tmp_path.glob("logs/hexapod_flat/*/model_*_interrupted.pt")
+    it = checkpoint_iteration(interrupted)
+    assert it >= 1 and interrupted.with_name(f"model_{it}.pt").is_file()  # it finished iteration <it> first
+    assert f"stopped by SIGTERM after iteration {it}" in (tmp_path / "out.txt").read_text()
