@@ -19,7 +19,8 @@ the command, yaw rate vs the commanded yaw rate), falls (episodes ended by a bas
 non-finite state), mean forward and planar base speed, distance walked (path length, resets not
 counted), duty factor (share of foot-steps in contact, force > rewards.contact_threshold), robot-steps
 with the base thrown (> 5 m/s) and the foot penetration of the ground (pooled p99 of the penetrating
-foot contacts, no interval).
+foot contacts, no interval); below the table, how far apart each robot and its twin in the other
+engine end up (a fall resets a robot to its spawn point).
 """
 
 from __future__ import annotations
@@ -107,6 +108,7 @@ def rollout(env: HexapodEnv, policy, steps: int) -> dict[str, np.ndarray | float
                  "duty_factor": contact / steps, "thrown_steps": thrown}
     out: dict[str, np.ndarray | float] = {k: v.double().cpu().numpy() for k, v in per_robot.items()}
     out["penetration_p99_mm"] = float(np.percentile(depth_mm, 99)) if depth_mm.size else 0.0
+    out["final_xy"] = last_xy.double().cpu().numpy()
     return out
 
 
@@ -181,11 +183,12 @@ def compare(task_name: str, checkpoint: str | None = None, num_envs: int = 16, s
         seconds[backend] = time.perf_counter() - start
         del env
     cfg = base.env
+    gap = np.linalg.norm(results["mujoco_c"]["final_xy"] - results["mujoco_warp"]["final_xy"], axis=1)
     setup = {"task": task_name, "checkpoint": checkpoint, "num_envs": num_envs, "steps": steps,
              "seconds": steps * cfg.sim.policy_dt, "physics_hz": 1.0 / cfg.sim.dt,
              "policy_hz": 1.0 / cfg.sim.policy_dt, "seed": cfg.seed, "env_overrides": overrides,
              "mujoco_warp_device": device, "wall_s": seconds}
-    return {"setup": setup, "rows": summarise(results),
+    return {"setup": setup, "rows": summarise(results), "end_gap_m": gap.tolist(),
             "per_robot": {b: {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
                           for b, r in results.items()}}
 
@@ -195,6 +198,12 @@ def header(setup: dict) -> str:
     return (f"sim2sim {setup['task']}: {setup['num_envs']} robots x {setup['steps']} policy steps "
             f"({setup['seconds']:.1f} s), physics {setup['physics_hz']:.0f} Hz, policy {setup['policy_hz']:.0f} Hz, "
             f"seed {setup['seed']} (wall time: {walls})")
+
+
+def footer(end_gap_m: list[float]) -> str:
+    gap = np.asarray(end_gap_m)
+    return (f"\nthe paired robots (same command, spawn and phase) end {np.median(gap):.3f} m apart "
+            f"(median; max {gap.max():.3f} m)")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -224,6 +233,7 @@ def main(argv: list[str] | None = None) -> dict:
     except (ValueError, KeyError, FileNotFoundError) as error:
         raise SystemExit(f"sim2sim: {error.args[0] if error.args else error}") from None
     print(format_table(report["rows"], header(report["setup"])))
+    print(footer(report["end_gap_m"]))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(report, indent=1))

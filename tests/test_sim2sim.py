@@ -110,6 +110,7 @@ def _check_report(report: dict, printed: str, num_envs: int) -> None:
         assert r["difference"] == pytest.approx(r["mujoco_c"] - r["mujoco_warp"], abs=1e-9)
     for backend in ("mujoco_warp", "mujoco_c"):
         assert len(report["per_robot"][backend]["forward_speed"]) == num_envs
+    assert len(report["end_gap_m"]) == num_envs and "the paired robots" in printed
 
 
 def test_cli_flat_cpg(tmp_path, capsys):
