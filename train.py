@@ -42,6 +42,13 @@ CPU_DEFAULT_NUM_ENVS = 32
 CPU_DEFAULT_MAX_ITERATIONS = 50
 
 
+def exit_reserve_s(max_wall_time: float) -> float:
+    """Seconds of --max_wall_time kept for the interpreter's exit after the last checkpoint: tearing
+    down torch, Warp and Newton took 4-5 s on a busy 2-core CPU (measured), more than a tight limit
+    can lose; 2 % of long limits, at least 10 s and at most 60 s."""
+    return min(max(10.0, 0.02 * max_wall_time), 60.0)
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="hexapod_flat", help=f"one of: {', '.join(sorted(TASKS))}")
@@ -61,7 +68,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--log_root", default="logs")
     p.add_argument("--save_interval", type=positive_int, default=None, help="checkpoint every N iterations")
     p.add_argument("--max_wall_time", type=positive_float, default=None, metavar="S",
-                   help="checkpoint and exit (status 0) before S seconds of wall time; --resume continues")
+                   help="checkpoint and exit (status 0) before S seconds of wall time, counted from the start "
+                        "of train.py (min(60, max(10, S/50)) s are kept for the exit); --resume continues")
     p.add_argument("--distributed", action="store_true", help="one process per GPU under torchrun")
     p.add_argument("--video", action="store_true", help="film the policy every --video_interval iterations")
     p.add_argument("--video_interval", type=positive_int, default=50, help="iterations between clips (videos/iter_<it>.mp4)")
@@ -102,7 +110,7 @@ def _iterations(args: argparse.Namespace, default: int, checkpoint: dict | None,
 def run(args: argparse.Namespace, started: float | None = None):
     """Build env + runner, train, and return (runner, log_dir) (tests and torchrun workers use this)."""
     started = time.monotonic() if started is None else started
-    deadline = started + args.max_wall_time if args.max_wall_time else None
+    deadline = started + args.max_wall_time - exit_reserve_s(args.max_wall_time) if args.max_wall_time else None
     device = choose_device(args.device)
     rank, world = int(os.getenv("RANK", "0")), int(os.getenv("WORLD_SIZE", "1"))
     if world > 1 and not args.distributed:

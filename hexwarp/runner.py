@@ -444,9 +444,11 @@ class HexwarpRunner(OnPolicyRunner):
             if self.stop_reason is None:
                 self.save(os.path.join(self.logger.log_dir, f"model_{self.current_learning_iteration}.pt"))
             self.logger.stop_logging_writer()
-            flush = getattr(self.logger.writer, "flush", None)
-            if callable(flush):
-                flush()
+            # close, not just flush: TensorBoard's writer thread otherwise holds the exit for seconds
+            # (measured ~4.6 s), which a wall-time limit must not lose; it reopens if logged to again
+            close = getattr(self.logger.writer, "close", None)
+            if callable(close) and not isinstance(self.logger.writer, _LazyWriter):
+                close()
 
     def _stop_requested(self, signals: _StopSignals, deadline: float | None, recent: deque) -> str | None:
         """Why training stops after this iteration, if it does; every rank agrees (one all-reduce)."""
