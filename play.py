@@ -8,7 +8,9 @@
 
 The checkpoint is found (the newest run that holds one, unless named) and checked before the env is
 built, and the env config it was trained with is restored: its --env overrides need no retyping
-(an --env value that contradicts it is an error unless --allow_config_change). Prints commanded vs measured forward speed, tracking errors, distance walked and falls, writes
+(an --env value that contradicts it is an error unless --allow_config_change).
+
+Prints commanded vs measured forward speed, tracking errors, distance walked and falls, writes
 play_summary.json into the run folder and exports the policy there (exported/policy.pt, .onnx).
 It also records one robot (--record_env) and writes gait_diagram.png, velocity_tracking.png,
 oscillator_phases.png, joint_torques.png and rollout_report.json (duty factors, cost of transport,
@@ -36,9 +38,11 @@ DEFAULT_LOG_ROOT = "logs"
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="play.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="play.py", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="hexapod_flat", help=f"one of: {', '.join(sorted(TASKS))}")
-    p.add_argument("--load_run", default="-1", help="run folder under <log_root>/<task>/, -1: the newest with a checkpoint")
+    p.add_argument("--load_run", default="-1",
+                   help="run folder under <log_root>/<task>/, -1: the newest with a checkpoint")
     p.add_argument("--checkpoint", type=checkpoint_number, default=-1, help="iteration to load, -1 for the newest")
     p.add_argument("--num_envs", type=positive_int, default=None, help="default: 16 on a CPU, 1024 on a GPU")
     p.add_argument("--seed", type=int, default=None)
@@ -59,7 +63,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="robots drawn in the video (nearest to the filmed one)")
     p.add_argument("--export", action="store_true",
                    help="also write exported/controller.onnx (+ .json): obs -> joint targets, CPG state in/out")
-    p.add_argument("--record_env", type=nonnegative_int, default=0, help="env whose time series is plotted (and filmed)")
+    p.add_argument("--record_env", type=nonnegative_int, default=0,
+                   help="env whose time series is plotted (and filmed)")
     p.add_argument("--no_plots", action="store_true", help="skip the figures and rollout_report.json")
     return p.parse_args(argv)
 

@@ -50,9 +50,11 @@ def exit_reserve_s(max_wall_time: float) -> float:
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="train.py", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="hexapod_flat", help=f"one of: {', '.join(sorted(TASKS))}")
-    p.add_argument("--num_envs", type=positive_int, default=None, help=f"default: the task's ({CPU_DEFAULT_NUM_ENVS} on a CPU)")
+    p.add_argument("--num_envs", type=positive_int, default=None,
+                   help=f"default: the task's ({CPU_DEFAULT_NUM_ENVS} on a CPU)")
     p.add_argument("--max_iterations", type=positive_int, default=None,
                    help=f"default: the task's ({CPU_DEFAULT_MAX_ITERATIONS} on a CPU)")
     p.add_argument("--seed", type=int, default=None)
@@ -72,7 +74,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         "of train.py (min(60, max(10, S/50)) s are kept for the exit); --resume continues")
     p.add_argument("--distributed", action="store_true", help="one process per GPU under torchrun")
     p.add_argument("--video", action="store_true", help="film the policy every --video_interval iterations")
-    p.add_argument("--video_interval", type=positive_int, default=50, help="iterations between clips (videos/iter_<it>.mp4)")
+    p.add_argument("--video_interval", type=positive_int, default=50,
+                   help="iterations between clips (videos/iter_<it>.mp4)")
     p.add_argument("--video_length", type=positive_float, default=4.0, help="seconds per clip")
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                    help="env config override, e.g. --env sim.dt=0.002 (repeatable; JSON values)")

@@ -154,7 +154,7 @@ def test_an_exception_writes_no_checkpoint_and_a_failed_start_no_folder(tmp_path
     monkeypatch.setattr(HexapodEnv, "step", broken)
     with pytest.raises(RuntimeError, match="a bug in the step"):
         _run(tmp_path / "early")
-    assert not (tmp_path / "early" / "hexapod_flat").exists() or not any((tmp_path / "early" / "hexapod_flat").iterdir())
+    assert not (tmp_path / "early").exists()  # not even an empty run folder
 
 
 def test_a_second_signal_stops_at_once_without_a_checkpoint(tmp_path, monkeypatch):
