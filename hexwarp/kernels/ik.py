@@ -32,6 +32,11 @@ output is always finite and inside the joint limits:
   This makes a bad policy action visible as a stiff, extended leg instead of NaNs in
   the physics.
 * Finally every angle is clamped to q_lower/q_upper.
+
+Robots whose joints follow other conventions (negated axes, a tibia that points down at angle 0)
+give per-joint signs and offsets: the robot's angle q and the planar model's angle above relate as
+canonical = sign * q + offset (hexwarp.robot measures both from the URDF). The kernels take and
+return the robot's angles and limits; with signs 1 and offsets 0 (the default) nothing changes.
 """
 
 from __future__ import annotations
@@ -61,12 +66,14 @@ _TINY = 1.0e-9
 
 @wp.struct
 class LegGeometryWarp:
-    """Per-leg geometry on device: four float32 arrays of 6 (legs RF..LF)."""
+    """Per-leg geometry on device: four float32 arrays of 6 (legs RF..LF), sign and offset of 18."""
 
     mount_yaw: wp.array(dtype=wp.float32)
     coxa: wp.array(dtype=wp.float32)
     femur: wp.array(dtype=wp.float32)
     tibia: wp.array(dtype=wp.float32)
+    sign: wp.array(dtype=wp.float32)
+    offset: wp.array(dtype=wp.float32)
 
 
 @dataclass(frozen=True)
@@ -77,11 +84,19 @@ class LegGeometry:
     coxa: tuple[float, ...]
     femur: tuple[float, ...]
     tibia: tuple[float, ...]
+    # per joint (18, leg-major): canonical angle = sign * robot angle + offset (module docstring)
+    sign: tuple[float, ...] = (1.0,) * 18
+    offset: tuple[float, ...] = (0.0,) * 18
 
     def __post_init__(self) -> None:
         for name in ("mount_yaw", "coxa", "femur", "tibia"):
             if len(getattr(self, name)) != 6:
                 raise ValueError(f"LegGeometry.{name} needs 6 values (one per leg)")
+        for name in ("sign", "offset"):
+            if len(getattr(self, name)) != 18:
+                raise ValueError(f"LegGeometry.{name} needs 18 values (one per joint)")
+        if any(s not in (1.0, -1.0) for s in self.sign):
+            raise ValueError(f"LegGeometry.sign = {self.sign}: each must be 1 or -1")
 
     @classmethod
     def reference(cls) -> "LegGeometry":
@@ -101,6 +116,8 @@ class LegGeometry:
         g.coxa = wp.array(np.asarray(self.coxa, np.float32), dtype=wp.float32, device=device)
         g.femur = wp.array(np.asarray(self.femur, np.float32), dtype=wp.float32, device=device)
         g.tibia = wp.array(np.asarray(self.tibia, np.float32), dtype=wp.float32, device=device)
+        g.sign = wp.array(np.asarray(self.sign, np.float32), dtype=wp.float32, device=device)
+        g.offset = wp.array(np.asarray(self.offset, np.float32), dtype=wp.float32, device=device)
         return g
 
 
@@ -190,7 +207,10 @@ def leg_fk_kernel(
     e, leg = wp.tid()
     j = 3 * leg
     feet[e, leg] = leg_fk(
-        q[e, j], q[e, j + 1], q[e, j + 2], geom.mount_yaw[leg], geom.coxa[leg], geom.femur[leg], geom.tibia[leg]
+        geom.sign[j] * q[e, j] + geom.offset[j],
+        geom.sign[j + 1] * q[e, j + 1] + geom.offset[j + 1],
+        geom.sign[j + 2] * q[e, j + 2] + geom.offset[j + 2],
+        geom.mount_yaw[leg], geom.coxa[leg], geom.femur[leg], geom.tibia[leg],
     )
 
 
@@ -205,9 +225,15 @@ def leg_ik_kernel(
     """Hip-frame targets (N, 6) -> joint targets (N, 18); one thread per (env, leg)."""
     e, leg = wp.tid()
     j = 3 * leg
-    lo = wp.vec3(q_lower[j], q_lower[j + 1], q_lower[j + 2])
-    hi = wp.vec3(q_upper[j], q_upper[j + 1], q_upper[j + 2])
+    s = wp.vec3(geom.sign[j], geom.sign[j + 1], geom.sign[j + 2])
+    o = wp.vec3(geom.offset[j], geom.offset[j + 1], geom.offset[j + 2])
+    # the robot's limits in canonical angles (a negative sign swaps the ends)
+    a = wp.cw_mul(s, wp.vec3(q_lower[j], q_lower[j + 1], q_lower[j + 2])) + o
+    b = wp.cw_mul(s, wp.vec3(q_upper[j], q_upper[j + 1], q_upper[j + 2])) + o
+    lo = wp.min(a, b)
+    hi = wp.max(a, b)
     q = leg_ik(targets[e, leg], geom.mount_yaw[leg], geom.coxa[leg], geom.femur[leg], geom.tibia[leg], lo, hi)
+    q = wp.cw_mul(s, q - o)  # back to the robot's angles (s = +-1 is its own inverse)
     q_target[e, j] = q[0]
     q_target[e, j + 1] = q[1]
     q_target[e, j + 2] = q[2]

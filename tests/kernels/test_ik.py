@@ -214,3 +214,37 @@ def test_target_past_coxa_limit_clamps_coxa(device):
     p = np.stack([0.3 * np.cos(a), 0.3 * np.sin(a), np.full(6, -0.15)], axis=-1)[None]
     q = run_ik(p, device).reshape(6, 3)
     np.testing.assert_allclose(q[:, 0], np.tile([1.0, -1.0], 3), atol=1e-6)
+
+
+# ----------------------------------------------------------------------- other joint conventions
+def _signed_geometry(rng):
+    """The reference leg with random axis signs and zero-angle offsets (canonical = sign * q + offset), and
+    robot limits that map onto the reference limits, so the reference IK stays the float64 answer."""
+    sign = rng.choice([-1.0, 1.0], 18)
+    offset = np.tile([0.0, 0.3, math.pi / 2], 6) * rng.choice([-1.0, 1.0], 18)
+    lo = np.where(sign > 0, Q_LO - offset, -(Q_HI - offset))
+    hi = np.where(sign > 0, Q_HI - offset, -(Q_LO - offset))
+    g = LegGeometry(GEOM.mount_yaw, GEOM.coxa, GEOM.femur, GEOM.tibia, tuple(sign), tuple(offset))
+    return g, sign, offset, lo, hi
+
+
+def test_signed_and_offset_joints_match_the_reference(device):
+    rng = np.random.default_rng(5)
+    g, sign, offset, lo, hi = _signed_geometry(rng)
+    gw = g.to_warp(device)
+    p = rng.uniform(-0.7, 0.7, (N, 6, 3))
+    t = wp.array(p.astype(np.float32), dtype=wp.vec3, device=device)
+    q = wp.empty((N, 18), dtype=wp.float32, device=device)
+    inverse_kinematics(t, gw, wp.array(lo.astype(np.float32), dtype=wp.float32, device=device),
+                       wp.array(hi.astype(np.float32), dtype=wp.float32, device=device), q)
+    q_robot = q.numpy().astype(np.float64)
+    assert np.all(q_robot >= lo - 1e-5) and np.all(q_robot <= hi + 1e-5), "outside the robot's own limits"
+    np.testing.assert_allclose(sign * q_robot + offset, ref_ik(p), atol=5e-5)
+    # FK takes the robot's angles too
+    feet = forward_kinematics(wp.array(q_robot.astype(np.float32), dtype=wp.float32, device=device), gw).numpy()
+    np.testing.assert_allclose(feet, ref_fk(sign * q_robot + offset), atol=2e-6)
+
+
+def test_signs_must_be_unit():
+    with pytest.raises(ValueError, match="sign"):
+        LegGeometry(GEOM.mount_yaw, GEOM.coxa, GEOM.femur, GEOM.tibia, (2.0,) * 18, (0.0,) * 18)
