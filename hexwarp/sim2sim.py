@@ -151,7 +151,7 @@ def make_policy(task: Task, env: HexapodEnv, checkpoint: str | None):
     """The checkpoint's actor on `env`'s device (None for the plain CPG: it ignores its actions)."""
     if not task.trainable:
         return None
-    from hexwarp.experiments.evaluate import checkpoint_policy
+    from hexwarp.experiments.methods import checkpoint_policy
 
     with contextlib.redirect_stdout(io.StringIO()):  # rsl_rl prints both networks on every load
         return checkpoint_policy(checkpoint)(task, env)

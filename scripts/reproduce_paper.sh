@@ -7,7 +7,7 @@
 #   scripts/reproduce_paper.sh --seeds 2 --iterations 300      # reduced scale (logs/ and figures/ per scale)
 #   scripts/reproduce_paper.sh --stage figures                 # only the figure commands (runs exist)
 #   scripts/reproduce_paper.sh --skip_finished                 # after a crash: skip finished trainings, resume the others
-#   scripts/reproduce_paper.sh --rough_physics_hz 1000         # rough ground at the tasks' 1 kHz (default 2 kHz)
+#   scripts/reproduce_paper.sh --env sim.dt=0.0005 --env sim.substeps=10   # 2 kHz physics (own logs)
 #
 # All options: python -m hexwarp.experiments.protocol --help. The protocol itself (which runs feed
 # which figure) is data in hexwarp/experiments/protocol.py.

@@ -26,7 +26,7 @@ def test_every_policy_is_listed_with_its_digest() -> None:
 @pytest.mark.parametrize("path", POLICY_FILES, ids=lambda p: p.relative_to(REPO / "policies").as_posix())
 def test_policy_loads_strictly_and_acts(path: Path) -> None:
     from hexwarp.envs.hexapod_env import HexapodEnv
-    from hexwarp.experiments.evaluate import checkpoint_policy
+    from hexwarp.experiments.methods import checkpoint_policy
     from hexwarp.tasks import resolve_task
 
     task_name = path.parts[-3]

@@ -98,7 +98,7 @@ def test_resume_restores_env_and_curriculum_generators(tmp_path, device):
 def test_slim_checkpoint_replays_the_same_actor_and_refuses_to_resume(tmp_path):
     """The actor-only file acts exactly like the full checkpoint and is a fraction of its size."""
     from hexwarp.envs.hexapod_env import HexapodEnv
-    from hexwarp.experiments.evaluate import checkpoint_policy
+    from hexwarp.experiments.methods import checkpoint_policy
     from hexwarp.tasks import resolve_task
 
     task = resolve_task("hexapod_flat", num_envs=2)

@@ -43,6 +43,7 @@ class HexapodEnv(VecEnv):
         self.policy_dt = cfg.sim.policy_dt
         self.max_episode_length = int(math.ceil(cfg.sim.episode_length_s / self.policy_dt))
         self.sim = HexapodSim(cfg, str(self.device))
+        self.cfg = cfg = self.sim.cfg  # with the robot's own stance and stride sizes (hexwarp.robot)
         self.v = self.sim.views
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(cfg.seed)
@@ -284,7 +285,18 @@ class HexapodEnv(VecEnv):
         the next call overwrites them, so clone what must outlive a step)."""
         self._state_launch.launch()
         q = self.v.joint_q
-        return {"base_pos": q[:, :3], "quat": q[:, 3:7], **self._state_views}
+        return {"base_pos": q[:, :3], "quat": q[:, 3:7], "base_vel_world": self.v.joint_qd[:, :3],
+                "torque": self.v.torque, "contact_overflow": self.v.overflow, **self._state_views}
+
+    def foot_positions(self) -> torch.Tensor:
+        """World positions of the foot-sphere centres (N, 6, 3): tibia_length along each tibia's x axis
+        (hexwarp.robot), from the body poses of the last physics step."""
+        body_q = wp.to_torch(self.sim.state.body_q).view(self.num_envs, BODIES_PER_WORLD, 7)[:, self._foot_idx]
+        pos, qv, w = body_q[..., :3], body_q[..., 3:6], body_q[..., 6:7]
+        along = torch.zeros_like(pos)
+        along[..., 0] = torch.as_tensor(self.sim.spec.tibia_length, dtype=pos.dtype, device=pos.device)
+        t = 2.0 * torch.cross(qv, along, dim=-1)
+        return pos + along + w * t + torch.cross(qv, t, dim=-1)
 
     _read_state = read_state  # the name the first tools used
 

@@ -27,7 +27,8 @@ from pathlib import Path
 
 from hexwarp.experiments.curves import (DEFAULT_TAGS, TABLE_SUFFIXES, AggregatedCurve, MissingTagError, Scalars,
                                         aggregate_seeds, has_event_files, load_runs, table_run, write_curves_csv)
-from hexwarp.experiments.evaluate import EvalCliError, add_gait_eval_command, add_success_eval_command
+from hexwarp.experiments.eval_cli import add_gait_eval_command, add_success_eval_command
+from hexwarp.experiments.methods import EvalCliError
 from hexwarp.experiments.stats import SuccessRecord
 
 
@@ -142,8 +143,8 @@ def read_records_or_fail(path: Path, min_distance_m: float | None = None) -> lis
             raise CliError(f"{path} is an episodes CSV: give --min_distance_m (success-eval's default is 8 m, half of "
                            f"16 m = 0.8 m/s x 20 s; 0 scores base contact alone)")
         records, thrown, stalled = read_episodes_as_records(path, min_distance_m)
-        print(f"{path.name}: {stalled} stalled episodes (< {min_distance_m:g} m) counted as failures, "
-              f"{thrown} thrown left out")
+        print(f"{path.name}: {stalled} stalled episodes (< {min_distance_m:g} m) and {thrown} thrown counted as "
+              f"failures")
         return records
     except ValueError as error:
         raise CliError(str(error)) from None
@@ -286,9 +287,8 @@ def add_stress_command(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run_stress)
 
 
-# Simulator-driven commands live in hexwarp.experiments.evaluate, which defers every
-# simulator import to its handlers; keep this module free of simulator imports.
-# success-eval writes its records with stats.write_success_records_csv, so `success` re-plots them.
+# The simulating commands (hexwarp.experiments.eval_cli) import the simulator in their handlers only,
+# so this module stays free of it; success-eval's records CSV is what `success` re-plots.
 COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     add_curves_command,
     add_success_command,

@@ -9,11 +9,10 @@ rough) x seed runs ``train.py --task T --seed k --run_name seed<k>``. Then one c
 learning curves for Figs. 4, 6 and 8 (``curves``), the per-terrain success rate for Fig. 7
 (``success-eval``) and the gait quality for Fig. 8 (``gait-eval``).
 
-Rough-ground trainings and the Fig. 7 evaluation run the physics at 2 kHz by default
-(``--rough_physics_hz``; the policy stays at 200 Hz): trained at the tasks' 1 kHz the foot_rl
-baseline collapsed with 67 diverged worlds, at 2 kHz it trained through with none, and CPG + RL's
-curves are the same at both rates (docs/results.md, Fig. 6; one seed each). Flat ground stays at
-the tasks' 1 kHz.
+Every command runs the tasks' own physics (1 kHz, the paper's). ``--env KEY=VALUE`` (repeatable)
+passes a plain config override to every training and simulating evaluation, e.g.
+``--env sim.dt=0.0005 --env sim.substeps=10`` for 2 kHz physics under the same 200 Hz policy; a
+scale with overrides logs under a name of its own.
 
 Which runs each figure draws is our reading of the paper (Fig. 4 flat curves, Fig. 6 rough
 curves, Fig. 7 success on rough terrain, Fig. 8 the simplified reward2 against reward1); it is
@@ -24,6 +23,8 @@ written down once, in :func:`figure_commands`. Each scale logs to its own folder
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import shlex
 import subprocess
 import sys
@@ -32,25 +33,13 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from hexwarp.checkpoints import checkpoint_iteration
-from hexwarp.envs.config import SimCfg
 from hexwarp.experiments.curves import DEFAULT_TAGS, TAG_MEAN_EPISODE_LENGTH, TAG_TERRAIN_LEVEL
 
 TRAINED_METHODS: tuple[str, ...] = ("cpg_rl", "foot_rl")
 REWARD_SETS: tuple[str, ...] = ("reward1", "reward2")
 GROUNDS: tuple[str, ...] = ("flat", "rough")
-DEFAULT_ROUGH_PHYSICS_HZ = 2000  # our choice, from the measurements in docs/results.md, Fig. 6
-
-
-def physics_overrides(hz: int) -> tuple[str, ...]:
-    """``--env`` pairs that run the inner loop (CPG, mapping, IK, PD, MuJoCo step) at ``hz`` while the
-    policy keeps its rate; none at the tasks' own rate."""
-    sim = SimCfg()
-    policy_hz, own_hz = round(1.0 / sim.policy_dt), round(1.0 / sim.dt)
-    if hz == own_hz:
-        return ()
-    if hz <= 0 or hz % policy_hz:
-        raise ValueError(f"the physics rate must be a positive multiple of the {policy_hz} Hz policy rate, got {hz}")
-    return (f"sim.dt={1.0 / hz!r}", f"sim.substeps={hz // policy_hz}")
+EVALUATED_TASKS: tuple[str, ...] = ("hexapod_rough_cpg", "hexapod_flat_cpg")
+"""The plain-CPG tasks the figures evaluate beside the trained ones (no training of their own)."""
 
 
 def task_name(method: str, ground: str, reward: str = "reward1") -> str:
@@ -81,11 +70,7 @@ class Scale:
     robots_per_cell: int = 32  # success-eval robots per (terrain, level) per seed (our choice)
     gait_robots: int = 64
     gait_seconds: float = 10.0
-    rough_physics_hz: int = DEFAULT_ROUGH_PHYSICS_HZ
-
-    def env(self, ground: str) -> tuple[str, ...]:
-        """The ``--env`` pairs of a ground's trainings and evaluations."""
-        return physics_overrides(self.rough_physics_hz) if ground == "rough" else ()
+    env: tuple[str, ...] = ()  # --env KEY=VALUE pairs of every training and simulating evaluation
 
     def iterations(self, ground: str) -> int:
         return self.flat_iterations if ground == "flat" else self.rough_iterations
@@ -94,19 +79,45 @@ class Scale:
 PAPER_SCALE = Scale("paper", seeds=(1, 2, 3, 4), flat_iterations=1000, rough_iterations=1500)
 
 
+def check_env_overrides(pairs: Sequence[str]) -> dict:
+    """The parsed ``--env`` pairs, checked against every task the protocol runs (configs only, no
+    simulator), so a bad key or value fails before the first training starts."""
+    from hexwarp.envs.config import parse_override_pairs
+    from hexwarp.tasks import resolve_task
+
+    try:
+        overrides = parse_override_pairs(list(pairs))
+    except (ValueError, KeyError, TypeError) as error:
+        raise ValueError(f"--env: {error}") from None
+    tasks = [task_name(m, g, r) for g in GROUNDS for r in REWARD_SETS for m in TRAINED_METHODS]
+    for task in (*tasks, *EVALUATED_TASKS):
+        try:
+            resolve_task(task, env_overrides=overrides)
+        except (ValueError, KeyError, TypeError) as error:
+            raise ValueError(f"--env {' '.join(pairs)}: task {task}: {error}") from None
+    return overrides
+
+
+def env_suffix(pairs: Sequence[str]) -> str:
+    """A scale-name suffix that tells runs with other config overrides apart ('' without any)."""
+    if not pairs:
+        return ""
+    canonical = json.dumps(check_env_overrides(pairs), sort_keys=True)
+    return "_env" + hashlib.sha1(canonical.encode()).hexdigest()[:8]
+
+
 def make_scale(seeds: int | None = None, iterations: int | None = None, *, num_envs: int | None = None,
-               robots_per_cell: int | None = None, rough_physics_hz: int | None = None) -> Scale:
+               robots_per_cell: int | None = None, env: Sequence[str] = ()) -> Scale:
     """The paper's scale, or a reduced one: ``seeds`` seeds (1..seeds), ``iterations`` for both grounds.
 
-    A rough physics rate other than the default gets its own scale name, so its logs and figures
-    never mix with the default's.
+    ``env`` (``KEY=VALUE`` pairs) overrides the config of every training and evaluation; such a scale
+    gets a name of its own, so its logs and figures never mix with the plain one's.
     """
     scale = PAPER_SCALE
-    hz = DEFAULT_ROUGH_PHYSICS_HZ if rough_physics_hz is None else rough_physics_hz
-    physics_overrides(hz)  # fails early on a rate the policy step cannot hold
-    suffix = "" if hz == DEFAULT_ROUGH_PHYSICS_HZ else f"_rough{hz}hz"
+    env = tuple(env)
+    suffix = env_suffix(env)  # fails early on a bad pair
     if seeds is None and iterations is None and num_envs is None and robots_per_cell is None:
-        return scale if not suffix else replace(scale, name=scale.name + suffix, rough_physics_hz=hz)
+        return scale if not env else replace(scale, name=scale.name + suffix, env=env)
     if seeds is not None and seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds}")
     if iterations is not None and iterations < 1:
@@ -119,7 +130,7 @@ def make_scale(seeds: int | None = None, iterations: int | None = None, *, num_e
         name = scale.name  # only robots_per_cell differs: still the paper's training runs
     return Scale(name + suffix, seed_list, flat, rough, num_envs,
                  scale.robots_per_cell if robots_per_cell is None else robots_per_cell,
-                 scale.gait_robots, scale.gait_seconds, hz)
+                 scale.gait_robots, scale.gait_seconds, env)
 
 
 @dataclass(frozen=True)
@@ -131,7 +142,7 @@ class TrainingRun:
     ground: str
     seed: int
     iterations: int
-    env: tuple[str, ...] = ()  # train.py --env KEY=VALUE pairs (the rough ground's physics rate)
+    env: tuple[str, ...] = ()  # train.py --env KEY=VALUE pairs
 
     @property
     def task(self) -> str:
@@ -183,7 +194,7 @@ class Protocol:
 def training_runs(scale: Scale, methods: Sequence[str] = TRAINED_METHODS, rewards: Sequence[str] = REWARD_SETS,
                   grounds: Sequence[str] = GROUNDS) -> list[TrainingRun]:
     """The cross product methods x reward sets x grounds x seeds, grouped by task."""
-    return [TrainingRun(method, reward, ground, seed, scale.iterations(ground), scale.env(ground))
+    return [TrainingRun(method, reward, ground, seed, scale.iterations(ground), scale.env)
             for ground in grounds for reward in rewards for method in methods for seed in scale.seeds]
 
 
@@ -197,7 +208,9 @@ def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, l
     have = {(r.method, r.reward, r.ground) for r in runs}
     cli = [python, "-m", "hexwarp.experiments"]
     dev = ["--device", device] if device else []
-    note = f"scale {scale.name}: seeds {','.join(map(str, scale.seeds))}"
+    note = f"scale {scale.name}: seeds {','.join(map(str, scale.seeds))}" + (
+        f"; env {' '.join(scale.env)}" if scale.env else "")
+    env = [arg for pair in scale.env for arg in ("--env", pair)]
     steps: list[Step] = []
 
     def curves(label: str, ground: str, series: Sequence[tuple[str, str]], tags: Sequence[str], title: str) -> None:
@@ -226,8 +239,7 @@ def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, l
         steps.append(Step("figure", "fig7_success", tuple(
             cli + ["success-eval", "--methods", *specs, "--robots_per_cell", str(scale.robots_per_cell),
                    "--out", f"{out_dir}/fig7_success", "--log_root", log_root,
-                   "--note", f"{note}; last checkpoint of every seed; {scale.rough_physics_hz} Hz physics", *dev,
-                   *[arg for pair in scale.env("rough") for arg in ("--env", pair)]])))
+                   "--note", f"{note}; last checkpoint of every seed", *dev, *env])))
 
     gait_series = [(m, r) for r in REWARD_SETS for m in TRAINED_METHODS if (m, r, "flat") in have]
     if gait_series:
@@ -237,7 +249,7 @@ def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, l
         steps.append(Step("figure", "fig8_gait", tuple(
             cli + ["gait-eval", "--methods", *specs, "--num_envs", str(scale.gait_robots),
                    "--seconds", f"{scale.gait_seconds:g}", "--out", f"{out_dir}/fig8_gait", "--log_root", log_root,
-                   "--note", f"{note}; policies of seed {seed}", *dev])))
+                   "--note", f"{note}; policies of seed {seed}", *dev, *env])))
     return steps
 
 
@@ -307,9 +319,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--num_envs", type=int, default=None, help="training envs (default: train.py's)")
     parser.add_argument("--robots_per_cell", type=int, default=None,
                         help=f"success-eval robots per cell and seed (default {PAPER_SCALE.robots_per_cell})")
-    parser.add_argument("--rough_physics_hz", type=int, default=None,
-                        help=f"physics rate of the rough trainings and of Fig. 7 (default {DEFAULT_ROUGH_PHYSICS_HZ}; "
-                             f"the tasks' own is {round(1.0 / SimCfg().dt)}); another rate logs under its own scale name")
+    parser.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
+                        help="config override of every training and simulating evaluation (repeatable), e.g. "
+                             "--env sim.dt=0.0005 --env sim.substeps=10 for 2 kHz physics; logs under a scale name "
+                             "of its own")
     parser.add_argument("--methods", nargs="+", default=list(TRAINED_METHODS), choices=TRAINED_METHODS)
     parser.add_argument("--rewards", nargs="+", default=list(REWARD_SETS), choices=REWARD_SETS)
     parser.add_argument("--grounds", nargs="+", default=list(GROUNDS), choices=GROUNDS)
@@ -330,7 +343,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     try:
         scale = make_scale(args.seeds, args.iterations, num_envs=args.num_envs, robots_per_cell=args.robots_per_cell,
-                           rough_physics_hz=args.rough_physics_hz)
+                           env=args.env)
         protocol = build_protocol(scale, methods=args.methods, rewards=args.rewards, grounds=args.grounds,
                                   log_root=args.log_root, out_dir=args.out_dir, python=args.python,
                                   device=args.device)
@@ -339,8 +352,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     steps = [s for s in protocol.steps() if args.stage == "all" or (s.kind == "train") == (args.stage == "train")]
     print(f"# scale {scale.name}: {len(protocol.training)} trainings (seeds {list(scale.seeds)}, "
-          f"{scale.flat_iterations} flat / {scale.rough_iterations} rough iterations, rough physics at "
-          f"{scale.rough_physics_hz} Hz), "
+          f"{scale.flat_iterations} flat / {scale.rough_iterations} rough iterations"
+          f"{', env ' + ' '.join(scale.env) if scale.env else ''}), "
           f"{len(protocol.figures)} figure commands; logs {protocol.log_root}, figures {protocol.out_dir}")
     for index, step in enumerate(steps, 1):
         command = format_command(step.argv)

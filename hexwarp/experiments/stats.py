@@ -208,8 +208,9 @@ def read_success_records_csv(path: str | Path) -> list[SuccessRecord]:
 
 THROWN_HEIGHT_M = 0.6
 """A base this high above the highest ground within its footprint was thrown, not walking (it stands
-~0.2 m high and spawns ~0.33 m high): such an episode is neither a success nor a fall and is left out of
-success rates."""
+~0.2 m high and spawns ~0.33 m high). A thrown episode is a failure of the simulation as much as of the
+policy, so it is counted as a failure and named (the episodes CSV's `thrown` and `outcome` columns),
+never left out: dropping it would raise the rate of exactly the cells where contacts misbehave."""
 EPISODE_SCORE_COLUMNS = ("method", "terrain_type", "level", "success", "distance_m", "max_height_m")
 
 
@@ -224,18 +225,21 @@ def min_walk_distance(min_progress: float, slowest_speed: float, seconds: float)
     return float(min_progress * max(slowest_speed, 0.0) * seconds)
 
 
-def score_episode(no_fall: bool, distance_m: float, max_height_m: float, min_distance_m: float) -> bool | None:
-    """Success of one episode: no base contact and at least `min_distance_m` covered; None if thrown."""
-    if max_height_m > THROWN_HEIGHT_M:
-        return None
-    return bool(no_fall) and distance_m >= min_distance_m
+def is_thrown(max_height_m: float) -> bool:
+    """The base rose more than THROWN_HEIGHT_M above the ground within its footprint."""
+    return max_height_m > THROWN_HEIGHT_M
+
+
+def score_episode(no_fall: bool, distance_m: float, max_height_m: float, min_distance_m: float) -> bool:
+    """Success of one episode: no base contact, not thrown, and at least `min_distance_m` covered."""
+    return bool(no_fall) and not is_thrown(max_height_m) and distance_m >= min_distance_m
 
 
 def read_episodes_as_records(path: str | Path, min_distance_m: float) -> tuple[list[SuccessRecord], int, int]:
     """Re-score a success-eval episodes CSV with a walking distance: (records, thrown, stalled).
 
-    Stalled episodes (no fall, less than `min_distance_m` covered) count as failures; thrown ones are
-    left out, as success-eval does. With `min_distance_m` 0 this gives back the records CSV."""
+    Thrown and stalled episodes (no fall, less than `min_distance_m` covered) both count as failures;
+    the counts say how many of each. With `min_distance_m` 0 this gives back the records CSV."""
     records, thrown, stalled = [], 0, 0
     with open_csv(path) as handle:
         reader = csv.DictReader(handle)
@@ -243,12 +247,10 @@ def read_episodes_as_records(path: str | Path, min_distance_m: float) -> tuple[l
         if missing:
             raise ValueError(f"{path}: missing column(s) {missing}; expected an episodes CSV with {EPISODE_SCORE_COLUMNS}")
         for row in reader:
-            no_fall, distance = parse_success(row["success"]), float(row["distance_m"])
-            success = score_episode(no_fall, distance, float(row["max_height_m"]), min_distance_m)
-            if success is None:
-                thrown += 1
-                continue
-            stalled += int(no_fall and not success)
+            no_fall, distance, height = parse_success(row["success"]), float(row["distance_m"]), float(row["max_height_m"])
+            success = score_episode(no_fall, distance, height, min_distance_m)
+            thrown += int(is_thrown(height))
+            stalled += int(no_fall and not is_thrown(height) and not success)
             records.append(SuccessRecord(row["method"], row["terrain_type"], int(row["level"]), success))
     return records, thrown, stalled
 

@@ -217,7 +217,7 @@ def test_cli_stress_pools_records_per_scale(tmp_path: Path) -> None:
     assert exit_info.value.code == 2
 
 
-def test_a_walking_success_needs_the_distance_and_a_thrown_one_is_left_out() -> None:
+def test_a_walking_success_needs_the_distance_and_a_thrown_one_fails() -> None:
     assert min_walk_distance(0.5, 0.8, 20.0) == pytest.approx(8.0)
     assert min_walk_distance(0.0, 0.8, 20.0) == 0.0 and min_walk_distance(0.5, 0.0, 20.0) == 0.0
     with pytest.raises(ValueError, match="min_progress"):
@@ -225,12 +225,13 @@ def test_a_walking_success_needs_the_distance_and_a_thrown_one_is_left_out() -> 
     assert score_episode(True, 17.0, 0.3, 8.0) is True
     assert score_episode(True, 0.4, 0.3, 8.0) is False  # stood or stuck: not walking
     assert score_episode(False, 17.0, 0.3, 8.0) is False
-    assert score_episode(True, 400.0, 1.7, 8.0) is None  # thrown: neither
+    assert score_episode(True, 400.0, 1.7, 8.0) is False  # thrown: a failure, not left out
 
 
 def write_episodes(path: Path) -> Path:
     """An episodes CSV as success-eval writes it (its own writer, so the two cannot drift apart)."""
-    from hexwarp.experiments.evaluate import EpisodeOutcome, write_episodes_csv
+    from hexwarp.experiments.reports import write_episodes_csv
+    from hexwarp.experiments.success_eval import EpisodeOutcome
 
     rows = [("cpg", "slopes", 1, True, 17.0, 0.3), ("cpg", "slopes", 1, True, 0.5, 0.3),
             ("cpg", "slopes", 1, False, 3.0, 0.3), ("cpg", "slopes", 1, True, 90.0, 2.0),
@@ -242,9 +243,9 @@ def write_episodes(path: Path) -> Path:
 def test_episodes_are_re_scored_with_a_walking_distance(tmp_path: Path) -> None:
     episodes = write_episodes(tmp_path / "x_episodes.csv")
     contact_only, thrown, stalled = read_episodes_as_records(episodes, 0.0)
-    assert (thrown, stalled) == (1, 0) and [r.success for r in contact_only] == [True, True, False, True]
+    assert (thrown, stalled) == (1, 0) and [r.success for r in contact_only] == [True, True, False, False, True]
     walking, thrown, stalled = read_episodes_as_records(episodes, 8.0)
-    assert (thrown, stalled) == (1, 1) and [r.success for r in walking] == [True, False, False, True]
+    assert (thrown, stalled) == (1, 1) and [r.success for r in walking] == [True, False, False, False, True]
     write_success_records_csv(tmp_path / "records.csv", walking)
     with pytest.raises(ValueError, match="distance_m"):  # a records CSV cannot be re-scored
         read_episodes_as_records(tmp_path / "records.csv", 8.0)
@@ -255,9 +256,9 @@ def test_cli_stress_re_scores_episodes_csvs_only_when_told_the_distance(tmp_path
     episodes = write_episodes(tmp_path / "x2_episodes.csv")
     prefix = tmp_path / "stress"
     assert main(["stress", "--records", f"2={episodes}", "--min_distance_m", "8", "--out", str(prefix)]) == 0
-    assert "1 stalled episodes (< 8 m) counted as failures, 1 thrown left out" in capsys.readouterr().out
+    assert "1 stalled episodes (< 8 m) and 1 thrown counted as failures" in capsys.readouterr().out
     rows = {r["terrain_type"]: r for r in csv.DictReader(prefix.with_suffix(".csv").open())}
-    assert (rows["slopes"]["successes"], rows["slopes"]["n"]) == ("1", "3")
+    assert (rows["slopes"]["successes"], rows["slopes"]["n"]) == ("1", "4")
     for argv in (["stress", "--records", f"2={episodes}"],  # an episodes CSV without the distance
                  ["success", "--csv", str(episodes)]):
         with pytest.raises(SystemExit) as exit_info:

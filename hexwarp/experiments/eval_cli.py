@@ -1,0 +1,185 @@
+"""The simulating commands of ``python -m hexwarp.experiments``: success-eval (Fig. 7) and gait-eval (Fig. 8).
+
+Argument parsing needs no simulator; the handlers import it when they run.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hexwarp.experiments.maps import EVAL_TERRAIN_TYPES, TERRAIN_LABELS
+from hexwarp.experiments.methods import (EvalCliError, MethodSpec, PolicyFactory, checkpoint_policy,
+                                         parse_method_spec, resolve_checkpoint)
+from hexwarp.experiments.success_eval import DEFAULT_MIN_PROGRESS
+
+
+def parse_env_overrides(pairs: Sequence[str]) -> dict[str, Any]:
+    """--env KEY=VALUE pairs, parsed as train.py parses them; a bad pair is a CLI error."""
+    from hexwarp.cli import CliError, parse_overrides
+
+    try:
+        return parse_overrides(list(pairs))
+    except CliError as error:
+        raise EvalCliError(str(error)) from None
+
+
+def setup_device(device: str | None) -> str:
+    """The device to simulate on (checked), quiet Warp module loading, and CPU threads left to Warp."""
+    import warp as wp
+
+    from hexwarp.cli import CliError, choose_device, configure_cpu_threads
+
+    wp.config.log_level = wp.LOG_WARNING  # per-module load lines would drown the progress lines
+    try:
+        device = choose_device(device)
+    except CliError as error:
+        raise EvalCliError(str(error)) from None
+    if device == "cpu":
+        configure_cpu_threads()
+    return device
+
+
+def policy_source(spec: MethodSpec, log_root: str) -> tuple[PolicyFactory | None, str]:
+    """The policy factory of a spec (None for the plain CPG) and a line saying where it comes from."""
+    path = resolve_checkpoint(spec, log_root)
+    if path is None:
+        return None, f"{spec.method}: {spec.task} (no checkpoint)"
+    return checkpoint_policy(path), f"{spec.method}: {path}"
+
+
+def run_success_eval(args: argparse.Namespace) -> None:
+    """CLI handler: evaluate every spec, write PREFIX_records.csv, PREFIX_episodes.csv, PREFIX.csv, PREFIX.png."""
+    from hexwarp.experiments.plots import save_success_outputs
+    from hexwarp.experiments.reports import device_name, success_note, success_warnings, write_episodes_csv
+    from hexwarp.experiments.stats import success_table, write_success_records_csv
+    from hexwarp.experiments.success_eval import EpisodeOutcome, evaluate_success_episodes
+
+    specs = [parse_method_spec(entry) for entry in args.methods]
+    overrides = parse_env_overrides(args.env)
+    device = setup_device(args.device)
+    sources = [policy_source(spec, args.log_root) for spec in specs]  # fail on a bad checkpoint before simulating
+    outcomes: list[EpisodeOutcome] = []
+    for index, (spec, (make_policy, where)) in enumerate(zip(specs, sources, strict=True)):
+        print(f"[success-eval] {where}", flush=True)
+        try:
+            outcomes += evaluate_success_episodes(
+                spec.task, spec.method, robots_per_cell=args.robots_per_cell, levels=args.levels,
+                terrain_types=args.terrain_types, seconds=args.seconds, make_policy=make_policy, device=device,
+                seed=args.seed + index, env_overrides=overrides, max_envs=args.max_envs,
+                keep_on_block=not args.training_blocks, min_progress=args.min_progress)
+        except (ValueError, KeyError) as error:
+            raise EvalCliError(f"{spec.method}: {error}") from None
+    records = [o.record() for o in outcomes]
+    prefix = Path(args.out)
+    records_path = prefix.with_name(prefix.name + "_records.csv")
+    write_success_records_csv(records_path, records)
+    episodes_path = write_episodes_csv(prefix.with_name(prefix.name + "_episodes.csv"), outcomes)
+    table = success_table(records, confidence=args.confidence)
+    note = success_note(outcomes, robots_per_cell=args.robots_per_cell, seconds=args.seconds,
+                        confidence=args.confidence, device=device_name(device), training_blocks=args.training_blocks,
+                        extra=args.note)
+    png, table_path, summary_path = save_success_outputs(
+        prefix, table, note, args.min_rate,
+        title="Success rate by terrain difficulty (no base-ground contact, walked, not thrown)")
+    for line in success_warnings(outcomes, args.min_progress):
+        print(line)
+    print(f"wrote {png}, {table_path}, {summary_path}, {records_path} and {episodes_path} "
+          f"({len(records)} episodes, {len(table)} cells)")
+
+
+def run_gait_eval(args: argparse.Namespace) -> None:
+    """CLI handler: roll out every spec on its (flat) task, write PREFIX.csv, PREFIX.png and gait diagrams."""
+    from hexwarp.experiments.gait_eval import gait_metrics, rollout_gait
+    from hexwarp.experiments.plots import plot_gait_diagram, plot_gait_quality
+    from hexwarp.experiments.reports import device_name, write_gait_csv
+
+    specs = [parse_method_spec(entry) for entry in args.methods]
+    if len({spec.method for spec in specs}) != len(specs):
+        raise EvalCliError("gait-eval: each method name may appear once in --methods")
+    overrides = parse_env_overrides(args.env)
+    device = setup_device(args.device)
+    sources = [policy_source(spec, args.log_root) for spec in specs]
+    prefix = Path(args.out)
+    metrics: dict[str, dict[str, Any]] = {}
+    for spec, (make_policy, where) in zip(specs, sources, strict=True):
+        print(f"[gait-eval] {where}", flush=True)
+        try:
+            rollout = rollout_gait(spec.task, spec.method, num_envs=args.num_envs, seconds=args.seconds,
+                                   warmup_s=args.warmup, make_policy=make_policy, device=device, seed=args.seed,
+                                   env_overrides=overrides)
+        except (ValueError, KeyError) as error:
+            raise EvalCliError(f"{spec.method}: {error}") from None
+        metrics[spec.method] = gait_metrics(rollout)
+        standing = np.flatnonzero(~rollout.fell)
+        if standing.size:
+            plot_gait_diagram(rollout.contact[:, standing[0]], rollout.dt,
+                              prefix.with_name(f"{prefix.name}_diagram_{spec.method}.png"),
+                              title=f"{spec.method}: gait diagram (bars = stance)")
+    csv_path = write_gait_csv(prefix.with_name(prefix.name + ".csv"), metrics)
+    fallen = ", ".join(f"{m}={v['fallen']}" for m, v in metrics.items())
+    note = (f"{args.num_envs} robots per method, {args.seconds:g} s after {args.warmup:g} s warm-up; "
+            f"fallen (excluded): {fallen}; device: {device_name(device)}")
+    if args.note:
+        note += f"; {args.note}"
+    png = plot_gait_quality(metrics, prefix.with_name(prefix.name + ".png"), scale_note=note)
+    print(f"wrote {png} and {csv_path}")
+
+
+def _add_common(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--methods", nargs="+", required=True, metavar="NAME=TASK[:RUN[:CKPT]]",
+                        help="one entry per method; RUN: folder, -1 (newest) or glob; CKPT: iteration or -1")
+    parser.add_argument("--out", required=True, metavar="PREFIX")
+    parser.add_argument("--device", default=None, help="cuda:0, cpu, ... (default: cuda if available)")
+    parser.add_argument("--seed", type=int, default=1, help="env seed (spawn points, commands, CPG phases)")
+    parser.add_argument("--log_root", default="logs", help="where train.py wrote logs/<task>/<run>/")
+    parser.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
+                        help="env config override (JSON value), repeatable, e.g. --env terrain.seed=3 or "
+                             "--env sim.dt=0.0005 --env sim.substeps=10 for 2 kHz physics")
+    parser.add_argument("--note", default="", help="extra text for the figure's scale note")
+
+
+def add_success_eval_command(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "success-eval", help="Fig. 7: success rate per terrain type and level (simulates; needs Warp)",
+        description="Each robot walks one episode on a fixed terrain block, by default a block enlarged to hold "
+                    "the whole episode; success = no base-ground contact, at least --min_progress of the commanded "
+                    "distance covered, and not thrown (a thrown episode is a failure, named in the episodes CSV). "
+                    "Writes PREFIX_records.csv (re-plot with `success`), PREFIX_episodes.csv, PREFIX.csv, PREFIX.png. "
+                    "Repeating a NAME pools its entries (e.g. one per training seed).")
+    _add_common(parser)
+    parser.add_argument("--robots_per_cell", type=int, required=True, metavar="M",
+                        help="robots per (terrain type, level) and --methods entry")
+    parser.add_argument("--levels", type=int, nargs="+", default=None, help="difficulty levels (default: all)")
+    parser.add_argument("--terrain_types", nargs="+", default=list(EVAL_TERRAIN_TYPES),
+                        choices=sorted({*TERRAIN_LABELS, *TERRAIN_LABELS.values()}))
+    parser.add_argument("--seconds", type=float, default=None, help="episode length (default: the task's, 20 s)")
+    parser.add_argument("--max_envs", type=int, default=4096, help="robots simulated at once (batches beyond)")
+    parser.add_argument("--confidence", type=float, default=0.95)
+    parser.add_argument("--min_rate", type=float, default=0.8,
+                        help="success rate that counts as 'keeps walking' in PREFIX_levels.csv (default 0.8)")
+    parser.add_argument("--min_progress", type=float, default=DEFAULT_MIN_PROGRESS,
+                        help="a success must also cover this share of the distance the slowest command asks for in "
+                             f"the episode (default {DEFAULT_MIN_PROGRESS}: 8 m of 16 m at 0.8 m/s for 20 s); "
+                             "0 scores base contact alone")
+    parser.add_argument("--training_blocks", action="store_true",
+                        help="evaluate on the training map's blocks (8 m) instead of whole-episode blocks: a robot "
+                             "then leaves its block within ~4 s and the per-level rates mix in the neighbours")
+    parser.set_defaults(handler=run_success_eval)
+
+
+def add_gait_eval_command(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "gait-eval", help="Fig. 8: duty factor, foot clearance, base roll/pitch RMS, yaw-rate error and path progress "
+                          "(simulates)",
+        description="Rolls each method out, skips the warm-up, and writes PREFIX.csv, PREFIX.png and "
+                    "PREFIX_diagram_<method>.png. Robots that fall are left out of the averages.")
+    _add_common(parser)
+    parser.add_argument("--num_envs", type=int, default=16)
+    parser.add_argument("--seconds", type=float, default=10.0, help="recorded time after the warm-up")
+    parser.add_argument("--warmup", type=float, default=2.0, help="seconds not recorded (gait start-up)")
+    parser.set_defaults(handler=run_gait_eval)

@@ -1,0 +1,203 @@
+"""Success rate per terrain cell (paper Fig. 7), simulated.
+
+Every robot walks ONE episode of the training length under the training command ranges on a fixed
+(level, column) block, by default on a map whose blocks hold a whole episode (:mod:`maps`). It
+succeeds when the episode ends by time-out (the base never touched the ground and the state never
+diverged), it walked at least the walking distance, and it was not thrown (the base rose more than
+``stats.THROWN_HEIGHT_M`` above the ground: a failure, named as such). Auto-resets after the first
+termination are ignored. The outcomes go to the device-free tooling (``stats``, ``plots``) as plain
+records, so a figure can be re-drawn from the CSVs without the simulator.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from hexwarp.experiments.maps import (EVAL_TERRAIN_TYPES, TERRAIN_LABELS, cell_assignments, eval_task,
+                                      map_terrain_type, slowest_speed)
+from hexwarp.experiments.methods import Policy, PolicyFactory, build_policy, policy_actions
+from hexwarp.experiments.stats import SuccessRecord, is_thrown, min_walk_distance, score_episode
+
+if TYPE_CHECKING:
+    import torch
+    from tensordict import TensorDict
+
+    from hexwarp.envs.hexapod_env import HexapodEnv
+
+FOOTPRINT_RADIUS_M = 0.4
+"""About the feet's distance from the base centre (coxa mount + stance radius 0.28 m). The clearance
+is taken above the highest ground within it: in a steep pit the feet stand on the walls, and the base
+is legitimately far above the point right under it (0.6-0.8 m at 37-45 deg, measured)."""
+DEFAULT_MIN_PROGRESS = 0.5
+OUTCOMES = ("success", "fell", "stalled", "thrown")
+"""How an episode ended, as the episodes CSV's `outcome` column names it (only `success` is one)."""
+
+
+@dataclass(frozen=True)
+class EpisodeOutcome:
+    """One robot's evaluation episode, with what explains a success or a failure."""
+
+    method: str
+    terrain_type: str  # figure label, see maps.TERRAIN_LABELS
+    level: int
+    col: int
+    success: bool  # no base contact until the time-out (the env's termination); see `outcome` for the score
+    fall_time_s: float  # time of the terminating contact; nan without one
+    time_on_block: float  # fraction of the episode the base stayed above its assigned block
+    distance_m: float  # horizontal distance from the spawn point at the end (or at the fall)
+    max_height_m: float  # highest base height above the highest ground within FOOTPRINT_RADIUS_M
+    overflow_steps: int = 0  # policy steps in which this world's contacts overflowed sim.nconmax/njmax
+    min_distance_m: float = 0.0  # what a robot must cover to count as walking (see stats.min_walk_distance)
+
+    @property
+    def thrown(self) -> bool:
+        """The base rose far above the ground: a contact artefact, and a failure."""
+        return is_thrown(self.max_height_m)
+
+    @property
+    def stalled(self) -> bool:
+        """No base contact, but the robot stood or was stuck: not walking the terrain, so not a success."""
+        return self.success and not self.thrown and self.distance_m < self.min_distance_m
+
+    @property
+    def outcome(self) -> str:
+        """One of OUTCOMES; thrown wins over a fall that followed it."""
+        if self.thrown:
+            return "thrown"
+        if not self.success:
+            return "fell"
+        return "stalled" if self.stalled else "success"
+
+    def record(self) -> SuccessRecord:
+        success = score_episode(self.success, self.distance_m, self.max_height_m, self.min_distance_m)
+        return SuccessRecord(self.method, self.terrain_type, self.level, success)
+
+
+def footprint_clearance(base_xyz: torch.Tensor, ground_height: Callable[[torch.Tensor], torch.Tensor],
+                        radius: float = FOOTPRINT_RADIUS_M, points: int = 8) -> torch.Tensor:
+    """Base height above the highest ground under its centre or on a ring of ``radius`` around it ([N])."""
+    import torch
+
+    angles = torch.arange(points, device=base_xyz.device, dtype=base_xyz.dtype) * (2.0 * math.pi / points)
+    ring = torch.cat([torch.zeros(1, 2, device=base_xyz.device, dtype=base_xyz.dtype),
+                      radius * torch.stack([torch.cos(angles), torch.sin(angles)], dim=1)])
+    where = base_xyz[:, None, :2] + ring[None]
+    ground = ground_height(where.reshape(-1, 2)).view(base_xyz.shape[0], points + 1).amax(dim=1)
+    return base_xyz[:, 2] - ground
+
+
+def run_single_episode(env: HexapodEnv, policy: Policy | None, obs: TensorDict) -> dict[str, torch.Tensor]:
+    """Step every env through exactly one episode from the reset that gave ``obs``; later auto-resets
+    are ignored. Returns per-env tensors: success (no base contact), fall_step, on_block, distance,
+    max_height, overflow_steps."""
+    import torch
+
+    n, dev = env.num_envs, env.device
+    half_block = torch.tensor(env.cfg.terrain.block_size, device=dev) * 0.5
+    centre = env.curriculum.env_origins()[:, :2].clone()
+    spawn = env.read_state()["base_pos"][:, :2].clone()
+    last_xy = spawn.clone()
+    ended = torch.zeros(n, dtype=torch.bool, device=dev)
+    failed = torch.zeros_like(ended)
+    fall_step = torch.full((n,), -1, dtype=torch.long, device=dev)
+    on_block = torch.zeros(n, device=dev)
+    recorded = torch.zeros(n, device=dev)
+    max_height = torch.full((n,), -math.inf, device=dev)
+    overflow_steps = torch.zeros(n, dtype=torch.long, device=dev)
+    for step in range(env.max_episode_length):
+        obs, _, dones, extras = env.step(policy_actions(env, policy, obs))
+        state = env.read_state()
+        live = ~ended
+        # an env that just ended was already re-spawned: its position now is the next episode's
+        counted = live & ~dones
+        base = state["base_pos"]
+        last_xy = torch.where(counted[:, None], base[:, :2], last_xy)
+        inside = ((base[:, :2] - centre).abs() <= half_block).all(dim=1)
+        on_block += (counted & inside).float()
+        height = footprint_clearance(base, env.sampler.sample)
+        max_height = torch.where(counted, torch.maximum(max_height, height), max_height)
+        recorded += counted.float()
+        overflow_steps += (live & (state["contact_overflow"] != 0)).long()  # the step that ended an episode counts too
+        newly_failed = live & dones & ~extras["time_outs"]
+        failed |= newly_failed
+        fall_step = torch.where(newly_failed, torch.full_like(fall_step, step + 1), fall_step)
+        ended |= dones
+    if not bool(ended.all()):
+        raise RuntimeError("some envs did not reach the end of their episode: episode length bookkeeping is off")
+    return {"success": ~failed, "fall_step": fall_step, "on_block": on_block / recorded.clamp(min=1.0),
+            "distance": torch.linalg.vector_norm(last_xy - spawn, dim=1), "max_height": max_height,
+            "overflow_steps": overflow_steps}
+
+
+def evaluate_success_episodes(
+    task: str,
+    method: str,
+    *,
+    robots_per_cell: int,
+    levels: Sequence[int] | None = None,
+    terrain_types: Sequence[str] = EVAL_TERRAIN_TYPES,
+    seconds: float | None = None,
+    policy: Policy | None = None,
+    make_policy: PolicyFactory | None = None,
+    device: str = "cpu",
+    seed: int | None = None,
+    env_overrides: Mapping[str, Any] | None = None,
+    max_envs: int = 4096,
+    keep_on_map: bool = True,
+    keep_on_block: bool = True,
+    min_progress: float = DEFAULT_MIN_PROGRESS,
+) -> list[EpisodeOutcome]:
+    """Walk ``robots_per_cell`` robots per (terrain type, level) for one episode each.
+
+    ``task`` is a terrain task (e.g. hexapod_rough_cpg); each robot is placed on its block through
+    ``env.reset(levels=, cols=)``. ``seconds`` shortens the episode (default: the task's 20 s). A
+    trained task needs ``policy`` or ``make_policy``; the plain CPG needs neither. More than
+    ``max_envs`` robots run in batches on one env. ``keep_on_block`` (default) enlarges the blocks
+    so nobody leaves their own, ``keep_on_map`` widens the flat border so nobody walks off the map
+    (see :func:`maps.eval_task`). ``min_progress``: a robot must also cover that share of the
+    distance the slowest command asks for in the episode (:func:`stats.min_walk_distance`), or it is
+    "stalled" and fails.
+    """
+    import torch
+
+    from hexwarp.envs.hexapod_env import HexapodEnv
+    from hexwarp.terrain import assign_column_types
+
+    terrain_types = [map_terrain_type(name) for name in terrain_types]
+    options = dict(seed=seed, seconds=seconds, env_overrides=env_overrides, terrain_types=terrain_types,
+                   keep_on_block=keep_on_block, keep_on_map=keep_on_map)
+    probe, _ = eval_task(task, 1, **options)
+    terrain_cfg = probe.env.terrain
+    levels = list(range(terrain_cfg.num_levels)) if levels is None else [int(level) for level in levels]
+    plan = cell_assignments(assign_column_types(terrain_cfg), terrain_cfg.num_levels, terrain_types, levels,
+                            robots_per_cell)
+    batch = min(len(plan), max_envs)
+    resolved, episode_s = eval_task(task, batch, **options)
+    min_distance = min_walk_distance(min_progress, slowest_speed(resolved.env.commands), episode_s)
+    env = HexapodEnv(resolved.env, device=device)
+    outcomes: list[EpisodeOutcome] = []
+    with torch.inference_mode():
+        actor = build_policy(resolved, env, policy, make_policy)
+        for start in range(0, len(plan), batch):
+            chunk = plan[start:start + batch]
+            padded = chunk + plan[: batch - len(chunk)]  # the last batch is topped up; extras are dropped
+            obs = env.reset(levels=torch.tensor([a.level for a in padded], device=env.device),
+                            cols=torch.tensor([a.col for a in padded], device=env.device))
+            result = {k: v.cpu().numpy() for k, v in run_single_episode(env, actor, obs).items()}
+            for i, cell in enumerate(chunk):
+                success = bool(result["success"][i])
+                fall_time = math.nan if success else float(result["fall_step"][i]) * env.policy_dt
+                outcomes.append(EpisodeOutcome(method, TERRAIN_LABELS[cell.terrain_type], cell.level, cell.col,
+                                               success, fall_time, float(result["on_block"][i]),
+                                               float(result["distance"][i]), float(result["max_height"][i]),
+                                               int(result["overflow_steps"][i]), min_distance))
+    return outcomes
+
+
+def evaluate_success(task: str, method: str, **kwargs: Any) -> list[SuccessRecord]:
+    """Success records of :func:`evaluate_success_episodes` (same arguments), for ``stats``; a thrown
+    episode is a failure."""
+    return [outcome.record() for outcome in evaluate_success_episodes(task, method, **kwargs)]
