@@ -57,7 +57,13 @@ GAIT_RULES: dict[str, str] = {
     "fixed_d_step": "0.30 L, at most the top of d_step_range",
     "fixed_k1": "0.17 L",
     "foot_offset_scale": "(0.39 L, 0.39 L, 0.26 L)",
+    "then": "d_step_range, k1_range, fixed_d_step and fixed_k1 (those from the rules) shrink by one common factor "
+            "(bisection) until the whole cpg_rl action range stays 0.03 L inside the reach and 0.03 rad inside "
+            "every joint limit",
 }
+STRIDE_MARGIN_REACH = 0.03  # x L
+STRIDE_MARGIN_LIMIT = 0.03  # rad
+_STRIDE_FIELDS = ("d_step_range", "k1_range", "fixed_d_step", "fixed_k1")
 GAIT_FIELDS: dict[str, str] = {  # gait field -> the config section that holds it
     "stance_radius": "robot", "stance_height": "robot", "d_step_range": "action", "k1_range": "action",
     "fixed_d_step": "action", "fixed_k1": "action", "foot_offset_scale": "action"}
@@ -472,8 +478,41 @@ def _load_urdf(desc: _Description) -> RobotSpec:
     coxa_limit = float(np.min(np.minimum(-lo_c[0::3], hi_c[0::3])))
     rules = gait_from_rules(spec.coxa_length, spec.femur_length, spec.tibia_length, max(coxa_limit, 0.0))
     gait = {**rules, **desc.gait}
+    gait = _fit_stride(spec, gait, [k for k in _STRIDE_FIELDS if k not in desc.gait])
     return dataclasses.replace(spec, gait=GaitDefaults(
         **{k: gait[k] for k in GAIT_FIELDS}, from_rules=tuple(k for k in GAIT_FIELDS if k not in desc.gait)))
+
+
+def _fit_stride(spec: RobotSpec, gait: dict[str, Any], free: list[str]) -> dict[str, Any]:
+    """Shrink the rule-made stride sizes by one factor until the cpg_rl range keeps the margins (GAIT_RULES)."""
+    if not free:
+        return gait
+    from types import SimpleNamespace
+
+    from hexwarp.envs.config import ActionCfg  # deferred: the config module does not need the robot
+
+    reach = float(np.min(spec.femur_length + spec.tibia_length))
+
+    def scaled(f: float) -> dict[str, Any]:
+        return {**gait, **{k: (gait[k][0], gait[k][1] * f) if isinstance(gait[k], tuple) else gait[k] * f
+                           for k in free}}
+
+    def ok(f: float) -> bool:
+        g, a = scaled(f), ActionCfg()
+        cfg = SimpleNamespace(
+            robot=SimpleNamespace(stance_radius=g["stance_radius"], stance_height=g["stance_height"]),
+            action=SimpleNamespace(mode="cpg_rl", d_step_range=g["d_step_range"], k1_range=g["k1_range"],
+                                   phi_range=a.phi_range, k2=a.k2))
+        m = stride_margins(spec, cfg)
+        return bool(m["reach"].min() >= STRIDE_MARGIN_REACH * reach and m["limit"].min() >= STRIDE_MARGIN_LIMIT)
+
+    if ok(1.0) or not ok(0.0):
+        return gait  # fits already, or the stance itself does not: check_stride reports it
+    lo, hi = 0.0, 1.0
+    for _ in range(20):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return scaled(math.floor(lo * 1e4) / 1e4)
 
 
 def _check_leg_order(desc: _Description, joints: dict, file_index: dict[str, int], problems: _Problems) -> None:

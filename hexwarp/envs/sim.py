@@ -24,7 +24,7 @@ from hexwarp.kernels import cpg_reset, cpg_step, foot_mapping, inverse_kinematic
 from hexwarp.kernels.cpg import CPGParams
 from hexwarp.kernels.contacts import accumulate_overflow
 from hexwarp.kernels.ik import LegGeometry
-from hexwarp.robot import DEFAULT_URDF, NUM_JOINTS, NUM_LEGS, RobotSpec, add_hexapod, load_robot_spec
+from hexwarp.robot import NUM_JOINTS, NUM_LEGS, RobotSpec, add_hexapod, check_stride, resolve_gait, spec_for
 from hexwarp.terrain import TerrainMap, add_terrain_to_builder, generate_terrain
 
 COORDS_PER_WORLD = 7 + NUM_JOINTS
@@ -74,7 +74,8 @@ _SHARED_STREAMS: dict[str, torch.cuda.Stream] = {}
 
 def nominal_base_height(cfg: EnvCfg, spec: RobotSpec) -> float:
     """Base height over flat ground with the feet at the nominal stance, plus the spawn clearance."""
-    return cfg.robot.stance_height + spec.foot_radius + cfg.robot.spawn_clearance
+    return cfg.robot.stance_height - float(spec.hip_positions[:, 2].mean()) + spec.foot_radius + \
+        cfg.robot.spawn_clearance
 
 
 def build_world_model(cfg: EnvCfg, spec: RobotSpec, terrain: TerrainMap | None, num_worlds: int,
@@ -128,14 +129,17 @@ class HexapodSim:
     """Owns model, solver, state, control, sensors and the controller buffers."""
 
     def __init__(self, cfg: EnvCfg, device: str) -> None:
-        self.cfg = cfg
+        self.spec: RobotSpec = spec_for(cfg.robot)
+        # the robot's own stance and stride sizes where the config keeps the defaults, then checked against
+        # its reach and joint limits before anything is built
+        self.cfg = cfg = resolve_gait(cfg, self.spec)
+        check_stride(self.spec, cfg)
         self.mujoco_c = cfg.sim.backend == "mujoco_c"
         if self.mujoco_c and str(device).startswith("cuda"):
             raise ValueError(f"sim.backend = 'mujoco_c' runs MuJoCo's C library on the CPU, got device {device!r}: "
                              "use device 'cpu' (or sim.backend=mujoco_warp on a GPU)")
         self.device = wp.get_device(device)
         self.num_envs = n = cfg.num_envs
-        self.spec: RobotSpec = load_robot_spec(cfg.robot.urdf or DEFAULT_URDF)
         self.uses_cpg = cfg.action.mode in ("cpg_rl", "cpg")
         # MuJoCo C cannot be recorded: its step is host code, so a replayed graph would skip the physics
         self.use_graph = cfg.sim.use_cuda_graph and not self.mujoco_c
@@ -177,7 +181,8 @@ class HexapodSim:
         self.nominal_feet = spec.nominal_feet(rc.stance_radius, rc.stance_height)
         self.nominal = wp.array(self.nominal_feet.astype(np.float32), dtype=wp.vec3, device=d)
         self.geometry = LegGeometry(tuple(spec.mount_yaw), tuple(spec.coxa_length), tuple(spec.femur_length),
-                                    tuple(spec.tibia_length)).to_warp(d)
+                                    tuple(spec.tibia_length), tuple(spec.joint_sign.tolist()),
+                                    tuple(spec.joint_offset.tolist())).to_warp(d)
         self.q_lower = wp.array(spec.q_lower.astype(np.float32), dtype=f32, device=d)
         self.q_upper = wp.array(spec.q_upper.astype(np.float32), dtype=f32, device=d)
         self.kp = wp.full(NUM_JOINTS, rc.kp, dtype=f32, device=d)
