@@ -186,3 +186,20 @@ def test_sigterm_to_the_command_saves_and_exits_with_128_plus_the_signal(tmp_pat
     it = checkpoint_iteration(interrupted)
     assert it >= 1 and interrupted.with_name(f"model_{it}.pt").is_file()  # it finished iteration <it> first
     assert f"stopped by SIGTERM after iteration {it}" in (tmp_path / "out.txt").read_text()
+
+
+def test_two_ranks_stop_at_the_same_boundary(tmp_path):
+    """Under torchrun every rank must leave the loop after the same iteration (the stop is agreed on
+    with an all-reduce); otherwise the other rank waits forever in the next update's all-reduce."""
+    root = Path(train.__file__).parent
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29541",
+           str(root / "tests" / "distributed_worker.py"), str(tmp_path),
+           "--task", "hexapod_flat", "--distributed", "--device", "cpu", "--num_envs", "2", "--max_iterations", "5",
+           "--max_wall_time", "0.001", "--log_root", str(tmp_path / "logs")]
+    proc = subprocess.run(cmd, cwd=root, env=dict(os.environ, OMP_NUM_THREADS="1"), capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    (run,) = (tmp_path / "logs" / "hexapod_flat").iterdir()
+    assert sorted(p.name for p in run.glob("*.pt")) == ["model_0.pt", "model_0_interrupted.pt"]
+    r0, r1 = (torch.load(tmp_path / f"rank{r}.pt", weights_only=False) for r in (0, 1))
+    assert all(torch.equal(r0["actor"][k], r1["actor"][k]) for k in r0["actor"])
