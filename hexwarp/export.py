@@ -40,7 +40,7 @@ from torch import nn
 from hexwarp.envs.config import EnvCfg, to_dict
 from hexwarp.kernels.cpg import R_EPS
 from hexwarp.kernels.ik import _TINY, IK_EPS
-from hexwarp.robot import DEFAULT_URDF, JOINT_NAMES, LEGS, NUM_JOINTS, NUM_LEGS, RobotSpec, load_robot_spec
+from hexwarp.robot import JOINT_NAMES, LEGS, NUM_JOINTS, NUM_LEGS, RobotSpec, resolve_gait, spec_for
 
 __all__ = [
     "CONTROLLER_FILENAME",
@@ -126,8 +126,16 @@ class LegIK(nn.Module):
         self.register_buffer("lc", torch.as_tensor(spec.coxa_length, dtype=f32))
         self.register_buffer("lf", torch.as_tensor(spec.femur_length, dtype=f32))
         self.register_buffer("lt", torch.as_tensor(spec.tibia_length, dtype=f32))
-        self.register_buffer("lo", torch.as_tensor(spec.q_lower, dtype=f32).view(NUM_LEGS, 3))
-        self.register_buffer("hi", torch.as_tensor(spec.q_upper, dtype=f32).view(NUM_LEGS, 3))
+        # the robot's joint conventions (canonical = sign * q + offset) and its limits in canonical angles,
+        # computed in float32 as the IK kernel does
+        sign = torch.as_tensor(spec.joint_sign, dtype=f32).view(NUM_LEGS, 3)
+        offset = torch.as_tensor(spec.joint_offset, dtype=f32).view(NUM_LEGS, 3)
+        a = sign * torch.as_tensor(spec.q_lower, dtype=f32).view(NUM_LEGS, 3) + offset
+        b = sign * torch.as_tensor(spec.q_upper, dtype=f32).view(NUM_LEGS, 3) + offset
+        self.register_buffer("lo", torch.minimum(a, b))
+        self.register_buffer("hi", torch.maximum(a, b))
+        self.register_buffer("sign", sign)
+        self.register_buffer("offset", offset)
 
     def forward(self, p: torch.Tensor) -> torch.Tensor:
         """Hip-frame targets [B, 6, 3] → joint targets [B, 18] (leg-major: coxa, femur, tibia)."""
@@ -165,6 +173,7 @@ class LegIK(nn.Module):
         ok = (finite_in & torch.isfinite(q).all(dim=-1)).unsqueeze(-1)
         q = torch.where(ok, q, torch.zeros_like(q))
         q = torch.maximum(torch.minimum(q, hi), lo)
+        q = self.sign * (q - self.offset)  # back to the robot's angles
         return q.reshape(q.shape[0], NUM_JOINTS)
 
 
@@ -178,7 +187,8 @@ class HexapodController(nn.Module):
         self.mode = env_cfg.action.mode
         if (policy is None) != (self.mode == "cpg"):
             raise ValueError(f"mode {self.mode!r} {'needs' if self.mode != 'cpg' else 'takes no'} policy")
-        self.spec = spec or load_robot_spec(env_cfg.robot.urdf or DEFAULT_URDF)
+        self.spec = spec or spec_for(env_cfg.robot)
+        env_cfg = resolve_gait(env_cfg, self.spec)  # the robot's own stance and stride sizes, as the sim
         self.acfg = env_cfg.action
         self.obs_clip = float(env_cfg.obs.clip)
         self.substeps = int(substeps or env_cfg.sim.substeps)
@@ -282,7 +292,8 @@ def observation_layout(env_cfg: EnvCfg) -> list[dict[str, Any]]:
 def controller_metadata(env_cfg: EnvCfg, *, substeps: int | None = None, nominal_q: np.ndarray | None = None,
                         extra: dict | None = None) -> dict[str, Any]:
     """Everything a robot-side loop needs besides the ONNX graph, as plain JSON-able data."""
-    spec = load_robot_spec(env_cfg.robot.urdf or DEFAULT_URDF)
+    spec = spec_for(env_cfg.robot)
+    env_cfg = resolve_gait(env_cfg, spec)
     mode, a, c, s, r = env_cfg.action.mode, env_cfg.action, env_cfg.cpg, env_cfg.sim, env_cfg.robot
     substeps = int(substeps or s.substeps)
     nominal_feet = spec.nominal_feet(r.stance_radius, r.stance_height)
@@ -325,7 +336,7 @@ def controller_metadata(env_cfg: EnvCfg, *, substeps: int | None = None, nominal
                 "phases": list(c.phases), "r_eps": R_EPS, "integrator": "explicit Euler, dt = rates.cpg_dt",
                 "initial_state": "x_i = mu cos(phase0 - phases[i]), y_i = mu sin(phase0 - phases[i]) for any phase0 "
                                  "(the locked pattern)"},
-        "legs": list(LEGS), "joint_names": list(JOINT_NAMES),
+        "legs": list(LEGS), "joint_names": list(spec.joint_names),
         "joints": {"q_lower": spec.q_lower.tolist(), "q_upper": spec.q_upper.tolist(),
                    "effort_limit": spec.effort_limit.tolist(), "velocity_limit": spec.velocity_limit.tolist()},
         "pd": {"kp": [r.kp] * NUM_JOINTS, "kd": [r.kd] * NUM_JOINTS,
