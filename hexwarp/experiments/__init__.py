@@ -1,8 +1,11 @@
-"""Device-free experiment tooling: learning curves, success statistics, gait metrics, figures.
+"""Experiment tooling: learning curves, success statistics, gait metrics, figures, and the evaluations.
 
-Nothing here imports the simulator, so it runs on any machine that has the logs or
-recorded rollouts. Plotting lives in :mod:`hexwarp.experiments.plots` (imported on
-demand, it pulls in matplotlib); the CLI is ``python -m hexwarp.experiments``.
+What this package exports imports no simulator, so it runs on any machine that has the logs or
+recorded CSVs. Plotting lives in :mod:`hexwarp.experiments.plots` (imported on demand, it pulls
+in matplotlib); the CLI is ``python -m hexwarp.experiments``. The simulating evaluations, by job:
+:mod:`maps` (which block each robot walks, maps that hold an episode), :mod:`methods` (method
+specs, checkpoints, policies), :mod:`success_eval` (Fig. 7), :mod:`gait_eval` (Fig. 8),
+:mod:`reports` (their CSVs and messages) and :mod:`eval_cli` (their commands).
 """
 
 from hexwarp.experiments.curves import (

@@ -26,7 +26,6 @@ import numpy as np
 # Tags rsl_rl 5.5.1 writes itself.
 TAG_MEAN_REWARD = "Train/mean_reward"
 TAG_MEAN_EPISODE_LENGTH = "Train/mean_episode_length"
-TAG_TOTAL_FPS = "Perf/total_fps"
 
 # rsl_rl logs keys of ``extras["log"]`` that contain no "/" under "Episode/<key>";
 # our env names reward terms ``rew_<term>``.

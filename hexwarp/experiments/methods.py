@@ -42,9 +42,6 @@ class MethodSpec:
     load_run: str = "-1"
     checkpoint: int = -1
 
-    def describe(self) -> str:
-        return f"{self.method}={self.task}:{self.load_run}:{self.checkpoint}"
-
 
 def parse_method_spec(spec: str) -> MethodSpec:
     """Split ``NAME=TASK[:RUN[:CKPT]]``; the task must be registered."""

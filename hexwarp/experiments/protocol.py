@@ -85,16 +85,19 @@ def check_env_overrides(pairs: Sequence[str]) -> dict:
     from hexwarp.envs.config import parse_override_pairs
     from hexwarp.tasks import resolve_task
 
+    def message(error: Exception) -> str:  # a KeyError's str() is its repr
+        return str(error.args[0]) if isinstance(error, KeyError) and error.args else str(error)
+
     try:
         overrides = parse_override_pairs(list(pairs))
     except (ValueError, KeyError, TypeError) as error:
-        raise ValueError(f"--env: {error}") from None
+        raise ValueError(message(error)) from None
     tasks = [task_name(m, g, r) for g in GROUNDS for r in REWARD_SETS for m in TRAINED_METHODS]
     for task in (*tasks, *EVALUATED_TASKS):
         try:
             resolve_task(task, env_overrides=overrides)
         except (ValueError, KeyError, TypeError) as error:
-            raise ValueError(f"--env {' '.join(pairs)}: task {task}: {error}") from None
+            raise ValueError(f"--env {' '.join(pairs)}: task {task}: {message(error)}") from None
     return overrides
 
 

@@ -19,7 +19,6 @@ from hexwarp.tasks import get_task
 def test_parse_method_spec() -> None:
     assert parse_method_spec("cpg=hexapod_rough_cpg") == MethodSpec("cpg", "hexapod_rough_cpg", "-1", -1)
     assert parse_method_spec("cpg_rl=hexapod_rough:*_seed2:300") == MethodSpec("cpg_rl", "hexapod_rough", "*_seed2", 300)
-    assert parse_method_spec("cpg_rl=hexapod_rough:*_seed2:300").describe() == "cpg_rl=hexapod_rough:*_seed2:300"
     for bad, message in (("hexapod_rough", "NAME=TASK"), ("x=nope", "unknown task 'nope'"),
                          ("x=hexapod_rough:run:last", "CKPT must be"), ("=hexapod_rough", "NAME=TASK"),
                          ("x=hexapod_rough:a:1:2", "NAME=TASK")):

@@ -63,29 +63,39 @@ def test_reduced_scale(capsys: pytest.CaptureFixture[str]) -> None:
     assert success.count("cpg=hexapod_rough_cpg") == 2 and success.count("cpg_rl=hexapod_rough:") == 2
 
 
-def test_rough_ground_runs_at_2khz_physics_flat_at_the_tasks_rate(capsys: pytest.CaptureFixture[str]) -> None:
+def test_every_command_runs_the_tasks_own_physics(capsys: pytest.CaptureFixture[str]) -> None:
     commands = dry_run_commands(capsys, "--seeds", "1", "--iterations", "5")
-    rough = [c for c in commands if " train.py " in c and "--task hexapod_rough" in c]
-    flat = [c for c in commands if " train.py " in c and "--task hexapod_flat" in c]
-    assert len(rough) == len(flat) == 4
-    assert all(c.endswith("--env sim.dt=0.0005 --env sim.substeps=10") for c in rough)
-    assert not any("--env" in c for c in flat)
-    success = next(c for c in commands if "success-eval" in c)
-    gait = next(c for c in commands if "gait-eval" in c)
-    assert "--env sim.dt=0.0005 --env sim.substeps=10" in success and "--env" not in gait
-    # the tasks' own 1 kHz: no overrides, and a scale name of its own so logs never mix
-    commands = dry_run_commands(capsys, "--seeds", "1", "--iterations", "5", "--rough_physics_hz", "1000")
+    assert len([c for c in commands if " train.py " in c and "--task hexapod_rough" in c]) == 4
     assert not any("--env" in c for c in commands)
-    assert all("--log_root logs/s1_flat5_rough5_rough1000hz" in c for c in commands if " train.py " in c)
-    assert make_scale(rough_physics_hz=1000).name == "paper_rough1000hz"
-    assert protocol.physics_overrides(4000) == ("sim.dt=0.00025", "sim.substeps=20")
-    with pytest.raises(ValueError, match="multiple of the 200 Hz policy rate"):
-        make_scale(rough_physics_hz=1500)
-    assert protocol.main(["--dry_run", "--rough_physics_hz", "0"]) == 2
+    success = next(c for c in commands if "success-eval" in c)
+    assert "--training_blocks" not in success  # whole-episode blocks, success-eval's default
+    with pytest.raises(SystemExit) as exit_info:  # the rough-only rate option is gone
+        protocol.parse_args(["--rough_physics_hz", "2000"])
+    assert exit_info.value.code == 2
 
 
-def test_an_interrupted_rough_training_resumes_at_its_physics_rate(tmp_path: Path) -> None:
-    run = protocol.training_runs(make_scale(1, 10), ["foot_rl"], ["reward1"], ["rough"])[0]
+def test_env_overrides_reach_every_simulating_command_and_get_their_own_logs(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    two_khz = ("--env", "sim.dt=0.0005", "--env", "sim.substeps=10")
+    commands = dry_run_commands(capsys, "--seeds", "1", "--iterations", "5", *two_khz)
+    simulating = [c for c in commands if " train.py " in c or "success-eval" in c or "gait-eval" in c]
+    assert len(simulating) == 8 + 2
+    assert all("--env sim.dt=0.0005 --env sim.substeps=10" in c for c in simulating)
+    assert not any("--env" in c for c in commands if " curves " in c)  # curves read logs, they simulate nothing
+    scale = make_scale(1, 5, env=two_khz[1::2])
+    assert scale.name.startswith("s1_flat5_rough5_env") and scale.name != make_scale(1, 5).name
+    assert all(f"--log_root logs/{scale.name}" in c for c in commands if " train.py " in c)
+    assert make_scale(env=two_khz[1::2]).name.startswith("paper_env")
+    assert make_scale(1, 5, env=("sim.substeps=10", "sim.dt=0.0005")).name == scale.name  # same config, same logs
+    assert make_scale(1, 5, env=("sim.dt=0.0005", "sim.substeps=10", "seed=3")).name != scale.name
+    for bad, message in (("sim.nope=1", "sim.nope"), ("sim.dt=-1", "sim.dt"), ("sim.dt", "KEY=VALUE")):
+        assert protocol.main(["--dry_run", "--env", bad]) == 2
+        assert message in capsys.readouterr().err
+
+
+def test_an_interrupted_training_resumes_with_its_overrides(tmp_path: Path) -> None:
+    run = protocol.training_runs(make_scale(1, 10, env=("sim.dt=0.0005", "sim.substeps=10")),
+                                 ["foot_rl"], ["reward1"], ["rough"])[0]
     folder = tmp_path / run.task / "2026-01-01_00-00-00_seed1"
     folder.mkdir(parents=True)
     (folder / "model_4_interrupted.pt").write_bytes(b"")
