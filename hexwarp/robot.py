@@ -124,6 +124,11 @@ class RobotSpec:
     foot_point: np.ndarray | None = None  # (6, 3) foot centre in each tibia link's frame
     description_path: str | None = None
     gait: GaitDefaults | None = None
+    leg_names: tuple[str, ...] = LEGS  # the robot's own names of legs RF..LF (RH for RB, ...)
+
+    def leg_label(self, leg: int) -> str:
+        """"RB" or, where the robot names it otherwise, "RB (RH)"."""
+        return LEGS[leg] if self.leg_names[leg] == LEGS[leg] else f"{LEGS[leg]} ({self.leg_names[leg]})"
 
     def nominal_feet(self, stance_radius: float, stance_height: float) -> np.ndarray:
         """Nominal foot positions (6, 3) in each hip frame: along the mount direction, h below the hip."""
@@ -473,7 +478,8 @@ def _load_urdf(desc: _Description) -> RobotSpec:
         q_lower=lower, q_upper=upper, effort_limit=effort, velocity_limit=velocity,
         link_masses=masses, total_mass=float(sum(masses.values())), base_link=base_link,
         foot_links=tuple(foot_links), joint_names=tuple(expected), joint_sign=sign, joint_offset=offset,
-        foot_point=foot_point, description_path=str(desc.path) if desc.path else None)
+        foot_point=foot_point, description_path=str(desc.path) if desc.path else None,
+        leg_names=tuple(desc.leg_names[leg] for leg in LEGS))
     lo_c, hi_c = spec.canonical_limits
     coxa_limit = float(np.min(np.minimum(-lo_c[0::3], hi_c[0::3])))
     rules = gait_from_rules(spec.coxa_length, spec.femur_length, spec.tibia_length, max(coxa_limit, 0.0))
@@ -563,7 +569,8 @@ def _planar_leg(frames: list[np.ndarray], axes: list[np.ndarray], foot: np.ndarr
                      "the closed-form IK needs a vertical coxa axis")
         bad = True
     if abs(a1 @ z) > _TOL or np.linalg.norm(np.cross(a1, a2)) > _TOL:
-        problems.add(f"leg {label}: femur and tibia axes {np.round(a1, 4).tolist()} and {np.round(a2, 4).tolist()} "
+        problems.add(f"leg {label}: femur and tibia axes {(np.round(a1, 4) + 0.0).tolist()} and "
+                     f"{(np.round(a2, 4) + 0.0).tolist()} "
                      "(base frame, zero pose) must be parallel and horizontal")
         bad = True
     if bad:
@@ -669,11 +676,11 @@ def check_stride(spec: RobotSpec, cfg: Any) -> None:
     bad = []
     for li, leg in enumerate(LEGS):
         if m["reach"][li] <= 0:
-            bad.append(f"leg {leg}: foot targets leave the reach by {-m['reach'][li]:.4f} m")
+            bad.append(f"leg {spec.leg_label(li)}: foot targets leave the reach by {-m['reach'][li]:.4f} m")
         for pi, part in enumerate(PARTS):
             k = 3 * li + pi
             if m["limit"][k] < 0:
-                bad.append(f"leg {leg}: joint {spec.joint_names[k]} ({part}) goes {-m['limit'][k]:.4f} rad past "
+                bad.append(f"leg {spec.leg_label(li)}: joint {spec.joint_names[k]} ({part}) goes {-m['limit'][k]:.4f} rad past "
                            f"its limits [{spec.q_lower[k]:.3f}, {spec.q_upper[k]:.3f}]")
     if bad:
         keys = {"cpg_rl": "action.d_step_range, action.k1_range", "cpg": "action.fixed_d_step, action.fixed_k1",

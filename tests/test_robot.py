@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.util
+import json
 import math
 import re
 import sys
@@ -16,9 +17,12 @@ import warp as wp
 import newton
 
 from hexwarp.envs.config import EnvCfg, with_overrides
-from hexwarp.robot import DEFAULT_URDF, JOINT_NAMES, RobotFileError, add_hexapod, load_robot_spec
+from hexwarp.robot import (DEFAULT_URDF, JOINT_NAMES, LEGS, RobotFileError, add_hexapod, check_stride,
+                           load_robot_spec, resolve_gait)
 
 ROOT = Path(__file__).resolve().parent.parent
+SMALL_URDF = ROOT / "robots" / "small_hexapod.urdf"
+SMALL_DESCRIPTION = ROOT / "robots" / "small_hexapod.json"
 
 
 def _generator():
@@ -34,6 +38,9 @@ def test_urdf_and_readme_match_the_generator():
     d = gen.Dimensions()
     assert DEFAULT_URDF.read_text() == gen.urdf_text(d), "robots/hexapod.urdf is stale: run robots/generate_hexapod.py"
     assert gen.numbers_table(d) in (ROOT / "robots" / "README.md").read_text(), "robots/README.md table is stale"
+    small = gen.SmallDimensions()
+    assert SMALL_URDF.read_text() == gen.small_urdf_text(small), "robots/small_hexapod.urdf is stale"
+    assert SMALL_DESCRIPTION.read_text() == gen.small_description_text(small), "robots/small_hexapod.json is stale"
 
 
 def _model(spec, n: int, device: str) -> newton.Model:
@@ -179,3 +186,201 @@ def test_env_build_fails_early_on_a_bad_robot_file(tmp_path):
     cfg = with_overrides(EnvCfg(num_envs=1), {"robot.urdf": str(tmp_path / "nope.urdf")})
     with pytest.raises(RobotFileError, match="not found"):
         HexapodEnv(cfg, "cpu")
+
+
+# ---------------------------------------------------------------- other robots: the description
+def _copy_small(tmp_path: Path, urdf_edit=None, description_edit=None) -> Path:
+    """A copy of the second robot (URDF + description) with optional edits; returns the URDF path."""
+    text = SMALL_URDF.read_text()
+    desc = json.loads(SMALL_DESCRIPTION.read_text())
+    if urdf_edit is not None:
+        edited = urdf_edit(text)
+        assert edited != text, "the test's edit did not apply"
+        text = edited
+    if description_edit is not None:
+        description_edit(desc)
+    (tmp_path / "small_hexapod.urdf").write_text(text)
+    (tmp_path / "small_hexapod.json").write_text(json.dumps(desc))
+    return tmp_path / "small_hexapod.urdf"
+
+
+def test_second_robot_loads_from_its_description_without_editing_the_urdf():
+    """Other names (RH/LH, *_joint), shank along -z, negated left pitch axes, no foot sphere."""
+    gen = _generator()
+    d = gen.SmallDimensions()
+    spec = load_robot_spec(SMALL_URDF)  # finds small_hexapod.json beside it
+    assert load_robot_spec(SMALL_DESCRIPTION).joint_names == spec.joint_names  # or named directly
+    assert spec.leg_names == ("RF", "RM", "RH", "LH", "LM", "LF")
+    assert spec.joint_names[6:9] == ("RH_hip_joint", "RH_thigh_joint", "RH_shank_joint")
+    np.testing.assert_allclose(spec.coxa_length, d.hip_length, atol=1e-12)
+    np.testing.assert_allclose(spec.femur_length, d.thigh_length, atol=1e-12)
+    np.testing.assert_allclose(spec.tibia_length, d.shank_length, atol=1e-12)
+    np.testing.assert_allclose(np.degrees(spec.mount_yaw), [-45, -90, -135, 135, 90, 45], atol=1e-9)
+    assert spec.foot_radius == pytest.approx(d.shank_radius)
+    left = np.array([leg.startswith("L") for leg in LEGS])
+    np.testing.assert_array_equal(spec.joint_sign.reshape(6, 3)[:, 1:], np.where(left, -1.0, 1.0)[:, None] * [1, 1])
+    np.testing.assert_allclose(spec.joint_offset.reshape(6, 3)[:, 2], math.pi / 2, atol=1e-12)  # shank hangs down
+    assert spec.total_mass == pytest.approx(gen.small_total_mass(d))
+    assert spec.total_mass < 0.3 * load_robot_spec().total_mass
+    # its sizes come from the rules, scaled to its reach (0.24 m against 0.46 m)
+    assert set(spec.gait.from_rules) == {"stance_radius", "stance_height", "d_step_range", "k1_range",
+                                         "fixed_d_step", "fixed_k1", "foot_offset_scale"}
+    assert 0.13 < spec.gait.stance_radius < 0.17 and 0.08 < spec.gait.stance_height < 0.1
+
+
+def _newton_feet(spec, q: np.ndarray) -> np.ndarray:
+    """Foot centres (6, 3) relative to the base, from Newton's own FK of the imported URDF at joint angles q."""
+    rb = newton.ModelBuilder()
+    newton.solvers.SolverMuJoCo.register_custom_attributes(rb)
+    add_hexapod(rb, spec, wp.transform((0.0, 0.0, 0.5), wp.quat_identity()))
+    model = rb.finalize(device="cpu")
+    state = model.state()
+    jq = state.joint_q.numpy()
+    jq[7:] = q
+    state.joint_q.assign(jq)
+    newton.eval_fk(model, state.joint_q, state.joint_qd, state)
+    body_q = state.body_q.numpy()
+    feet = []
+    for leg in range(6):
+        pos, quat = body_q[3 + 3 * leg, :3], body_q[3 + 3 * leg, 3:]
+        x, y, z, w = quat
+        r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        feet.append(pos + r @ spec.foot_point[leg] - body_q[0, :3])
+    return np.array(feet)
+
+
+@pytest.mark.parametrize("robot", ["hexapod", "small_hexapod"])
+def test_ik_geometry_matches_newtons_kinematics_of_the_urdf(robot):
+    """The IK's planar model (measured from the URDF) puts Newton's feet where it was asked to."""
+    spec = load_robot_spec(ROOT / "robots" / f"{robot}.urdf")
+    cfg = resolve_gait(with_overrides(EnvCfg(), {"robot.urdf": spec.urdf_path}), spec)
+    nom = spec.nominal_feet(cfg.robot.stance_radius, cfg.robot.stance_height)
+    a = cfg.action
+    d, k1 = a.d_step_range[1], a.k1_range[1]
+    for dx, dy, dz in ((0.0, 0.0, 0.0), (0.7 * d, 0.2 * d, 0.0), (-0.7 * d, 0.0, 0.7 * k1), (0.0, -0.2 * d, -0.3 * k1)):
+        target = nom + np.array([dx, dy, dz])
+        q, _ = spec.ik(target)
+        assert (q >= spec.q_lower).all() and (q <= spec.q_upper).all()
+        err = np.linalg.norm(_newton_feet(spec, q) - (spec.hip_positions + target), axis=1)
+        assert err.max() < 1e-5, f"{robot}: Newton's foot is {err.max():.2e} m from the IK target"
+
+
+def test_warp_and_exported_ik_follow_the_robots_joint_conventions():
+    from hexwarp.export import LegIK
+    from hexwarp.kernels.ik import LegGeometry, inverse_kinematics
+
+    spec = load_robot_spec(SMALL_URDF)
+    rng = np.random.default_rng(0)
+    feet = spec.nominal_feet(spec.gait.stance_radius, spec.gait.stance_height)[None] + \
+        rng.uniform(-0.05, 0.05, (16, 6, 3))
+    geom = LegGeometry(tuple(spec.mount_yaw), tuple(spec.coxa_length), tuple(spec.femur_length),
+                       tuple(spec.tibia_length), tuple(spec.joint_sign.tolist()), tuple(spec.joint_offset.tolist()))
+    q = wp.zeros((16, 18), dtype=wp.float32, device="cpu")
+    inverse_kinematics(wp.array(feet.astype(np.float32), dtype=wp.vec3, device="cpu"), geom.to_warp("cpu"),
+                       wp.array(spec.q_lower.astype(np.float32), dtype=wp.float32, device="cpu"),
+                       wp.array(spec.q_upper.astype(np.float32), dtype=wp.float32, device="cpu"), q)
+    q_ref, _ = spec.ik(feet)
+    inside = ((q_ref >= spec.q_lower) & (q_ref <= spec.q_upper)).all(axis=1)
+    assert inside.sum() >= 8
+    np.testing.assert_allclose(q.numpy()[inside], q_ref[inside], atol=1e-4)
+    with torch.no_grad():
+        q_torch = LegIK(spec)(torch.as_tensor(feet, dtype=torch.float32)).numpy()
+    np.testing.assert_allclose(q_torch, q.numpy(), atol=2e-5)
+
+
+def test_rules_reproduce_the_packaged_robots_numbers(tmp_path):
+    """Without its description the packaged robot gets its sizes from the rules: within 3 % of the stated ones."""
+    (tmp_path / "hexapod.urdf").write_text(DEFAULT_URDF.read_text())
+    ruled, stated = load_robot_spec(tmp_path / "hexapod.urdf").gait, load_robot_spec().gait
+    assert stated.from_rules == () and len(ruled.from_rules) == 7
+    for name in ("stance_radius", "stance_height", "fixed_d_step", "fixed_k1"):
+        assert getattr(ruled, name) == pytest.approx(getattr(stated, name), rel=0.03), name
+    for name in ("d_step_range", "k1_range", "foot_offset_scale"):
+        np.testing.assert_allclose(getattr(ruled, name), getattr(stated, name), rtol=0.03, err_msg=name)
+    # and the packaged robot's config is left exactly as it was
+    cfg = EnvCfg()
+    assert resolve_gait(cfg, load_robot_spec()) is cfg
+
+
+def test_a_field_the_user_sets_is_kept_and_the_others_follow_the_robot():
+    spec = load_robot_spec(SMALL_URDF)
+    cfg = resolve_gait(with_overrides(EnvCfg(), {"robot.urdf": str(SMALL_URDF), "robot.stance_height": 0.085}), spec)
+    assert cfg.robot.stance_height == 0.085
+    assert cfg.robot.stance_radius == spec.gait.stance_radius and cfg.action.d_step_range == spec.gait.d_step_range
+
+
+def test_stride_fits_itself_to_narrow_joint_limits(tmp_path):
+    """A robot whose thigh turns only +-1.1 rad gets a shorter stride from the rules, one that fits."""
+    path = _copy_small(tmp_path, lambda t: t.replace('lower="-1.5" upper="1.5"', 'lower="-1.1" upper="1.1"'))
+    narrow, wide = load_robot_spec(path), load_robot_spec(SMALL_URDF)
+    assert narrow.gait.d_step_range[1] < 0.9 * wide.gait.d_step_range[1]
+    assert narrow.gait.k1_range[1] < 0.9 * wide.gait.k1_range[1]
+    cfg = resolve_gait(with_overrides(EnvCfg(), {"robot.urdf": str(path)}), narrow)
+    check_stride(narrow, cfg)  # passes
+    with pytest.raises(ValueError, match=r"leg RF: joint RF_thigh_joint \(femur\) goes \d\.\d{4} rad past"):
+        check_stride(narrow, with_overrides(cfg, {"action.d_step_range": wide.gait.d_step_range,
+                                                  "action.k1_range": wide.gait.k1_range}))
+
+
+def test_stance_out_of_reach_fails_at_build_naming_each_leg_and_the_margin():
+    """The packaged robot's stance on the small robot: feet 0.28 m out on a 0.24 m leg."""
+    from hexwarp.envs.hexapod_env import HexapodEnv
+
+    spec = load_robot_spec(SMALL_URDF)
+    cfg = with_overrides(EnvCfg(num_envs=1), {"robot.urdf": str(SMALL_URDF), "robot.stance_radius": 0.3,
+                                              "robot.stance_height": 0.18})
+    with pytest.raises(ValueError) as e:
+        HexapodEnv(cfg, "cpu")
+    msg = str(e.value)
+    for leg in spec.leg_names:
+        assert f"{leg}" in msg
+    assert "leg RB (RH): foot targets leave the reach by 0." in msg and "robot.stance_radius" in msg
+
+
+def test_every_problem_of_a_robot_file_is_reported_at_once(tmp_path):
+    def edit(t: str) -> str:
+        t = t.replace('<joint name="LM_thigh_joint" type="revolute">\n    <parent link="LM_hip"/>\n'
+                      '    <child link="LM_thigh"/>\n    <origin xyz="0.04 0 0" rpy="0 0 0"/>\n    <axis xyz="0 -1 0"/>',
+                      '<joint name="LM_thigh_joint" type="revolute">\n    <parent link="LM_hip"/>\n'
+                      '    <child link="LM_thigh"/>\n    <origin xyz="0.04 0 0" rpy="0 0 0"/>\n    <axis xyz="1 0 0"/>')
+        t = t.replace('effort="4.0"', "", 1)  # RF_hip_joint
+        return t.replace('<origin xyz="0.1 0 0" rpy="0 0 0"/>', '<origin xyz="0.1 0.02 0" rpy="0 0 0"/>', 1)
+
+    with pytest.raises(RobotFileError) as e:
+        load_robot_spec(_copy_small(tmp_path, edit))
+    msg = str(e.value)
+    assert "5 problems" in msg  # the three edits and what follows from them, one per line
+    assert "joint LM_thigh_joint: axis (1.0, 0.0, 0.0) but the description" in msg and "declares -y" in msg
+    assert "leg LM: femur and tibia axes [0.0, 1.0, 0.0] and [1.0, 0.0, 0.0]" in msg
+    assert "joint RF_hip_joint: needs <limit" in msg
+    assert "leg RF: the knee lies +0.0200 m off the leg's plane" in msg
+    assert "leg RF: the foot lies +0.0200 m off the leg's plane" in msg
+
+
+def test_legs_in_another_order_say_how_to_fix_it(tmp_path):
+    def move_rf_last(t: str) -> str:
+        start = t.index('  <link name="RF_hip">')
+        end = t.index('  <link name="RM_hip">')
+        return t[:start] + t[end:].replace("</robot>", t[start:end] + "</robot>")
+
+    with pytest.raises(RobotFileError, match=r"appear in the order RM, RH, LH, LM, LF, RF, but the env needs "
+                                             r"RF, RM, RH, LH, LM, LF .* Fix: reorder the <joint> elements"):
+        load_robot_spec(_copy_small(tmp_path, move_rf_last))
+
+
+def test_description_mistakes_are_reported_together(tmp_path):
+    def edit(desc: dict) -> None:
+        desc["legs"] = {**desc["legs"], "RB": "RB"}  # the URDF calls it RH
+        desc["axes"]["coxa"] = "z"
+        desc["foot"] = {"point": [0, 0]}
+        desc["color"] = "red"
+
+    with pytest.raises(RobotFileError) as e:
+        load_robot_spec(_copy_small(tmp_path, description_edit=edit))
+    msg = str(e.value)
+    assert "unknown keys ['color']" in msg and "axes.coxa = 'z'" in msg and "foot.point = [0, 0]" in msg
+    # once the description parses, the joint names it implies are checked against the URDF, all of them
+    with pytest.raises(RobotFileError, match=r"missing joints \['RB_hip_joint', 'RB_thigh_joint', 'RB_shank_joint'\]"):
+        load_robot_spec(_copy_small(tmp_path, description_edit=lambda d: d["legs"].update(RB="RB")))
