@@ -200,7 +200,7 @@ def select_methods(records: list[SuccessRecord], renames: dict[str, str] | None,
     missing = sorted(set(renames) - present)
     if missing:
         raise CliError(f"{path} has no method {', '.join(missing)}; it has: {', '.join(sorted(present))}")
-    return [SuccessRecord(renames[r.method], r.terrain_type, r.level, r.success) for r in records if r.method in renames]
+    return [SuccessRecord(renames[r.method], r.terrain_type, r.level, r.success, r.outcome) for r in records if r.method in renames]
 
 
 def run_stress(args: argparse.Namespace) -> None:
@@ -213,7 +213,7 @@ def run_stress(args: argparse.Namespace) -> None:
     records = []
     for scale, path, renames in entries:
         index = scales.index(scale)  # the scale's position stands in for the level
-        records += [SuccessRecord(r.method, r.terrain_type, index, r.success)
+        records += [SuccessRecord(r.method, r.terrain_type, index, r.success, r.outcome)
                     for r in select_methods(read_records_or_fail(path, args.min_distance_m), renames, path)]
     if not records:
         raise CliError("the records CSVs hold no episodes")

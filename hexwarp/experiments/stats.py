@@ -72,6 +72,7 @@ class SuccessRecord:
     terrain_type: str
     level: int
     success: bool
+    outcome: str = ""  # how it ended where known (success, fell, stalled, thrown): a failure says why
 
 
 @dataclass(frozen=True)
@@ -90,6 +91,8 @@ class SuccessCell:
 
 RecordLike = SuccessRecord | Mapping[str, Any] | Sequence[Any]
 RECORD_COLUMNS = ("method", "terrain_type", "level", "success")
+OUTCOME_COLUMN = "outcome"
+"""Optional fifth column of the records CSV: written by success-eval, empty where unknown."""
 TABLE_COLUMNS = ("method", "terrain_type", "level", "successes", "n", "rate", "ci_lo", "ci_hi")
 
 _TRUE_STRINGS = {"1", "true", "yes", "y", "t"}
@@ -109,17 +112,19 @@ def parse_success(value: Any) -> bool:
 
 
 def as_record(row: RecordLike) -> SuccessRecord:
-    """Accept a SuccessRecord, a mapping with RECORD_COLUMNS keys, or a 4-sequence."""
+    """Accept a SuccessRecord, a mapping with RECORD_COLUMNS keys (and optionally OUTCOME_COLUMN),
+    or a 4- or 5-sequence in that order."""
     if isinstance(row, SuccessRecord):
         return row
     if isinstance(row, Mapping):
-        fields = [row[name] for name in RECORD_COLUMNS]
+        fields = [row[name] for name in RECORD_COLUMNS] + [row.get(OUTCOME_COLUMN) or ""]
     else:
         fields = list(row)
-        if len(fields) != len(RECORD_COLUMNS):
-            raise ValueError(f"record {row!r} must have fields {RECORD_COLUMNS}")
-    method, terrain_type, level, success = fields
-    return SuccessRecord(str(method), str(terrain_type), int(level), parse_success(success))
+        if len(fields) not in (len(RECORD_COLUMNS), len(RECORD_COLUMNS) + 1):
+            raise ValueError(f"record {row!r} must have fields {RECORD_COLUMNS} (and optionally {OUTCOME_COLUMN!r})")
+        fields += [""] * (len(RECORD_COLUMNS) + 1 - len(fields))
+    method, terrain_type, level, success, outcome = fields
+    return SuccessRecord(str(method), str(terrain_type), int(level), parse_success(success), str(outcome))
 
 
 def success_table(records: Iterable[RecordLike], confidence: float = 0.95) -> list[SuccessCell]:
@@ -191,13 +196,14 @@ def write_success_csv(path: str | Path, table: Iterable[SuccessCell]) -> None:
 
 
 def write_success_records_csv(path: str | Path, records: Iterable[RecordLike]) -> None:
-    """Write per-episode records (RECORD_COLUMNS); the evaluation's output format."""
-    write_csv(path, RECORD_COLUMNS, ((r.method, r.terrain_type, r.level, int(r.success))
-                                     for r in map(as_record, records)))
+    """Write per-episode records (RECORD_COLUMNS and OUTCOME_COLUMN); the evaluation's output format."""
+    write_csv(path, (*RECORD_COLUMNS, OUTCOME_COLUMN), ((r.method, r.terrain_type, r.level, int(r.success), r.outcome)
+                                                        for r in map(as_record, records)))
 
 
 def read_success_records_csv(path: str | Path) -> list[SuccessRecord]:
-    """Read per-episode records; the header must name RECORD_COLUMNS (extra columns ignored)."""
+    """Read per-episode records; the header must name RECORD_COLUMNS (OUTCOME_COLUMN is read where present,
+    other columns are ignored)."""
     with open_csv(path) as handle:
         reader = csv.DictReader(handle)
         missing = [name for name in RECORD_COLUMNS if name not in (reader.fieldnames or [])]
@@ -249,9 +255,11 @@ def read_episodes_as_records(path: str | Path, min_distance_m: float) -> tuple[l
         for row in reader:
             no_fall, distance, height = parse_success(row["success"]), float(row["distance_m"]), float(row["max_height_m"])
             success = score_episode(no_fall, distance, height, min_distance_m)
-            thrown += int(is_thrown(height))
-            stalled += int(no_fall and not is_thrown(height) and not success)
-            records.append(SuccessRecord(row["method"], row["terrain_type"], int(row["level"]), success))
+            outcome = ("thrown" if is_thrown(height) else "fell" if not no_fall else
+                       "success" if success else "stalled")
+            thrown += outcome == "thrown"
+            stalled += outcome == "stalled"
+            records.append(SuccessRecord(row["method"], row["terrain_type"], int(row["level"]), success, outcome))
     return records, thrown, stalled
 
 

@@ -73,7 +73,7 @@ class EpisodeOutcome:
 
     def record(self) -> SuccessRecord:
         success = score_episode(self.success, self.distance_m, self.max_height_m, self.min_distance_m)
-        return SuccessRecord(self.method, self.terrain_type, self.level, success)
+        return SuccessRecord(self.method, self.terrain_type, self.level, success, self.outcome)
 
 
 def footprint_clearance(base_xyz: torch.Tensor, ground_height: Callable[[torch.Tensor], torch.Tensor],

@@ -83,7 +83,8 @@ def test_cli_success_eval_counts_a_thrown_episode_as_a_named_failure(
     out = capsys.readouterr().out
     assert "1 of 2 episodes were thrown" in out and "counted as failures" in out and "('cpg', 'waves', 0)" in out
     assert calls[-1]["keep_on_block"] is True  # whole-episode blocks by default
-    assert [r.success for r in read_success_records_csv(prefix.with_name("fig7_records.csv"))] == [True, False]
+    records = read_success_records_csv(prefix.with_name("fig7_records.csv"))
+    assert [(r.success, r.outcome) for r in records] == [(True, "success"), (False, "thrown")]
     with prefix.with_name("fig7_episodes.csv").open() as handle:
         assert [(r["thrown"], r["outcome"]) for r in csv.DictReader(handle)] == [("0", "success"), ("1", "thrown")]
     with prefix.with_name("fig7.csv").open() as handle:

@@ -123,6 +123,19 @@ def test_success_csvs_round_trip(tmp_path: Path) -> None:
     assert float(rows[0]["ci_lo"]) == first.ci_lo
 
 
+def test_records_say_how_each_episode_ended_and_older_files_still_read(tmp_path: Path) -> None:
+    records = [SuccessRecord("cpg", "slopes", 9, False, "thrown"), SuccessRecord("cpg", "slopes", 9, True, "success"),
+               SuccessRecord("cpg", "slopes", 9, False)]
+    write_success_records_csv(tmp_path / "r.csv", records)
+    assert (tmp_path / "r.csv").read_text().splitlines()[:2] == ["method,terrain_type,level,success,outcome",
+                                                                 "cpg,slopes,9,0,thrown"]
+    assert read_success_records_csv(tmp_path / "r.csv") == records
+    (tmp_path / "old.csv").write_text("method,terrain_type,level,success\ncpg,waves,1,1\n")
+    assert read_success_records_csv(tmp_path / "old.csv") == [SuccessRecord("cpg", "waves", 1, True, "")]
+    (cell,) = success_table(records)
+    assert (cell.successes, cell.n) == (1, 3)  # the thrown episode is in the rate, as a failure
+
+
 def test_gzip_csv_closes_every_layer_and_round_trips(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """GzipFile leaves a file object it was given open: open_csv must close the raw file itself."""
     opened = []
