@@ -200,7 +200,8 @@ def select_methods(records: list[SuccessRecord], renames: dict[str, str] | None,
     missing = sorted(set(renames) - present)
     if missing:
         raise CliError(f"{path} has no method {', '.join(missing)}; it has: {', '.join(sorted(present))}")
-    return [SuccessRecord(renames[r.method], r.terrain_type, r.level, r.success, r.outcome) for r in records if r.method in renames]
+    return [SuccessRecord(renames[r.method], r.terrain_type, r.level, r.success, r.outcome)
+            for r in records if r.method in renames]
 
 
 def run_stress(args: argparse.Namespace) -> None:

@@ -253,7 +253,8 @@ def read_episodes_as_records(path: str | Path, min_distance_m: float) -> tuple[l
         if missing:
             raise ValueError(f"{path}: missing column(s) {missing}; expected an episodes CSV with {EPISODE_SCORE_COLUMNS}")
         for row in reader:
-            no_fall, distance, height = parse_success(row["success"]), float(row["distance_m"]), float(row["max_height_m"])
+            no_fall, distance = parse_success(row["success"]), float(row["distance_m"])
+            height = float(row["max_height_m"])
             success = score_episode(no_fall, distance, height, min_distance_m)
             outcome = ("thrown" if is_thrown(height) else "fell" if not no_fall else
                        "success" if success else "stalled")

@@ -22,7 +22,8 @@ from hexwarp.terrain import TerrainCfg, assign_column_types
 
 def test_cell_assignments_spread_over_columns() -> None:
     col_types = ("random_uniform", "random_uniform", "wave", "slope", "slope")
-    plan = cell_assignments(col_types, num_levels=3, terrain_types=("slope", "wave"), levels=(0, 2), robots_per_cell=3)
+    plan = cell_assignments(col_types, num_levels=3, terrain_types=("slope", "wave"), levels=(0, 2),
+                            robots_per_cell=3)
     assert len(plan) == 2 * 2 * 3
     assert Counter((a.terrain_type, a.level) for a in plan) == {(t, lv): 3 for t in ("slope", "wave") for lv in (0, 2)}
     assert [a.col for a in plan if a.terrain_type == "slope" and a.level == 0] == [3, 4, 3]  # hill, pit, hill
@@ -44,7 +45,8 @@ def test_terrain_types_by_map_name_or_figure_label() -> None:
 def test_slowest_speed_of_the_command_ranges() -> None:
     assert slowest_speed(CommandCfg()) == pytest.approx(0.8)
     assert slowest_speed(CommandCfg(lin_vel_x=(-1.0, 1.0))) == 0.0
-    assert slowest_speed(CommandCfg(lin_vel_x=(-1.0, -0.6), lin_vel_y=(0.3, 0.5))) == pytest.approx(math.hypot(0.6, 0.3))
+    sideways = CommandCfg(lin_vel_x=(-1.0, -0.6), lin_vel_y=(0.3, 0.5))
+    assert slowest_speed(sideways) == pytest.approx(math.hypot(0.6, 0.3))
 
 
 def test_border_keeps_a_full_episode_on_the_map() -> None:
@@ -65,7 +67,8 @@ def test_whole_episode_blocks_hold_the_reach() -> None:
     assert Counter(assign_column_types(big)) == {"random_uniform": 2, "wave": 2, "slope": 2}
     assert whole_episode_blocks(cfg, CommandCfg(), 1.0, EVAL_TERRAIN_TYPES) == {}  # 8 m already holds 1 s
     only_waves = whole_episode_blocks(cfg, CommandCfg(), 20.0, ("wave",))
-    assert Counter(assign_column_types(TerrainCfg(block_size=(side, side), num_cols=only_waves["terrain.num_cols"])))["wave"] >= 2
+    waves_map = TerrainCfg(block_size=(side, side), num_cols=only_waves["terrain.num_cols"])
+    assert Counter(assign_column_types(waves_map))["wave"] >= 2
 
 
 def test_the_evaluated_task_has_whole_episode_blocks_unless_told_otherwise() -> None:

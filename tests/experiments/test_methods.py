@@ -18,7 +18,8 @@ from hexwarp.tasks import get_task
 
 def test_parse_method_spec() -> None:
     assert parse_method_spec("cpg=hexapod_rough_cpg") == MethodSpec("cpg", "hexapod_rough_cpg", "-1", -1)
-    assert parse_method_spec("cpg_rl=hexapod_rough:*_seed2:300") == MethodSpec("cpg_rl", "hexapod_rough", "*_seed2", 300)
+    spec = parse_method_spec("cpg_rl=hexapod_rough:*_seed2:300")
+    assert spec == MethodSpec("cpg_rl", "hexapod_rough", "*_seed2", 300)
     for bad, message in (("hexapod_rough", "NAME=TASK"), ("x=nope", "unknown task 'nope'"),
                          ("x=hexapod_rough:run:last", "CKPT must be"), ("=hexapod_rough", "NAME=TASK"),
                          ("x=hexapod_rough:a:1:2", "NAME=TASK")):
@@ -35,7 +36,8 @@ def test_resolve_checkpoint_globs_and_newest(tmp_path: Path) -> None:
             (folder / f"model_{it}.pt").touch()
     newest_seed1 = resolve_checkpoint(parse_method_spec("a=hexapod_rough:*_seed1:-1"), tmp_path)
     assert newest_seed1.endswith("2026-01-02_00-00-00_seed1/model_50.pt")
-    assert resolve_checkpoint(parse_method_spec("a=hexapod_rough:2026-01-01_00-00-00_seed1:-1"), tmp_path).endswith("model_100.pt")
+    named = resolve_checkpoint(parse_method_spec("a=hexapod_rough:2026-01-01_00-00-00_seed1:-1"), tmp_path)
+    assert named.endswith("model_100.pt")
     assert resolve_checkpoint(parse_method_spec("a=hexapod_rough:*_seed1:50"), tmp_path).endswith("seed1/model_50.pt")
     assert resolve_checkpoint(parse_method_spec("cpg=hexapod_rough_cpg"), tmp_path) is None
     with pytest.raises(EvalCliError, match="matches"):
