@@ -5,8 +5,7 @@ import sys
 
 import torch
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import train  # noqa: E402
+from hexwarp import train
 
 if __name__ == "__main__":
     out = sys.argv[1]

@@ -20,7 +20,7 @@ def test_checkpoint_iteration_refuses_other_files(name: str) -> None:
 
 
 def test_find_checkpoint_takes_an_interrupted_checkpoint_by_its_iteration(tmp_path) -> None:
-    from train import find_checkpoint
+    from hexwarp.checkpoints import find_checkpoint
 
     run = tmp_path / "2026-01-01_00-00-00_seed1"
     run.mkdir()

@@ -12,8 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
-import play
-import train
+from hexwarp import play, train
 from hexwarp import runner as hexwarp_runner
 from hexwarp.checkpoints import CheckpointNotFoundError, find_checkpoint
 from hexwarp.cli import CliError, config_changes, holds_tracked_files, restore_config

@@ -16,7 +16,7 @@ import pytest
 import torch
 from torch import nn
 
-import train
+from hexwarp import train
 from hexwarp.checkpoints import checkpoint_iteration
 from hexwarp.envs.hexapod_env import HexapodEnv
 
@@ -171,7 +171,7 @@ def test_sigterm_to_the_command_saves_and_exits_with_128_plus_the_signal(tmp_pat
     argv = [sys.executable, "train.py", "--task", "hexapod_flat", "--num_envs", "2", "--device", "cpu",
             "--max_iterations", "500", "--save_interval", "1", "--log_root", str(tmp_path / "logs")]
     with open(tmp_path / "out.txt", "w") as out:
-        proc = subprocess.Popen(argv, cwd=Path(train.__file__).parent, stdout=out, stderr=subprocess.STDOUT)
+        proc = subprocess.Popen(argv, cwd=Path(__file__).resolve().parents[1], stdout=out, stderr=subprocess.STDOUT)
         try:
             give_up = time.monotonic() + 300
             while not list(tmp_path.glob("logs/hexapod_flat/*/model_1.pt")):

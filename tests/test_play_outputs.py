@@ -4,15 +4,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import sys
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # play.py lives at the root
-
-import play  # noqa: E402
+from hexwarp import play
 
 PNGS = ("gait_diagram.png", "velocity_tracking.png", "oscillator_phases.png", "joint_torques.png")
 SUMMARY_KEYS = ("num_envs", "steps", "seconds", "mean_forward_speed", "mean_command_speed", "forward_speed_error",

@@ -31,7 +31,7 @@ def test_crash_mid_save_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
 
 def test_device_episode_book_logs_the_same_numbers_as_rsl_rl(tmp_path, monkeypatch):
     """Train/mean_reward and mean_episode_length are identical with rsl_rl's own per-step bookkeeping."""
-    import train
+    from hexwarp import train
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     def scalars(run):

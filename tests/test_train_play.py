@@ -9,8 +9,7 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-import play
-import train
+from hexwarp import play, train
 from hexwarp.checkpoints import CheckpointNotFoundError
 from hexwarp.cli import CliError
 

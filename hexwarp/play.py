@@ -1,0 +1,233 @@
+"""Replay a trained policy (or the plain CPG) and report how it walks.
+
+    python -m hexwarp.play --task hexapod_flat      # newest run, newest checkpoint (in a checkout: python play.py)
+    python -m hexwarp.play --task hexapod_flat --load_run 2026-12-13_14-00-00 --checkpoint 500
+    python -m hexwarp.play --task hexapod_flat_cpg  # plain CPG, no checkpoint needed
+    python -m hexwarp.play --task hexapod_flat --video --camera follow --video_length 10
+    python -m hexwarp.play --task hexapod_flat --export  # + exported/controller.onnx for a robot
+
+The checkpoint is found (the newest run that holds one, unless named) and checked before the env is
+built, and the env config it was trained with is restored: its --env overrides need no retyping
+(an --env value that contradicts it is an error unless --allow_config_change).
+
+Prints commanded vs measured forward speed, tracking errors, distance walked and falls, writes
+play_summary.json into the run folder and exports the policy there (exported/policy.pt, .onnx).
+It also records one robot (--record_env) and writes gait_diagram.png, velocity_tracking.png,
+oscillator_phases.png, joint_torques.png and rollout_report.json (duty factors, cost of transport,
+tracking errors) next to it (--no_plots skips them). --video films the rollout headless into an MP4
+(needs the [video] extra); --export writes the whole controller (policy + CPG + mapping + IK) as
+exported/controller.onnx + controller.json (see docs/deploy.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+
+import torch
+
+from hexwarp.checkpoints import find_checkpoint
+from hexwarp.cli import (CliError, checkpoint_number, choose_device, configure_cpu_threads, holds_tracked_files,
+                         nonnegative_int, parse_overrides, play_config, positive_float, positive_int, resolve_task,
+                         run_main)
+from hexwarp.tasks import TASKS
+
+DEFAULT_LOG_ROOT = "logs"  # relative to the current directory, as train's
+PROG = "python -m hexwarp.play"
+
+
+def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog=prog, description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", default="hexapod_flat", help=f"one of: {', '.join(sorted(TASKS))}")
+    p.add_argument("--load_run", default="-1",
+                   help="run folder under <log_root>/<task>/, -1: the newest with a checkpoint")
+    p.add_argument("--checkpoint", type=checkpoint_number, default=-1, help="iteration to load, -1 for the newest")
+    p.add_argument("--num_envs", type=positive_int, default=None, help="default: 16 on a CPU, 1024 on a GPU")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--device", default=None)
+    p.add_argument("--seconds", type=positive_float, default=None, help="how long to play (default: one episode)")
+    p.add_argument("--log_root", default=DEFAULT_LOG_ROOT)
+    p.add_argument("--out", default=None, help="folder for the summary (default: the run folder; for a kept "
+                                                 "policy, logs/<task>/play/<run>)")
+    p.add_argument("--no_export", action="store_true")
+    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
+                   help="env config override; a checkpoint's own env config is restored without them")
+    p.add_argument("--allow_config_change", action="store_true",
+                   help="replay with --env values (or a task) other than the checkpoint was trained with")
+    p.add_argument("--video", action="store_true", help="film the rollout (headless) into an MP4 in the output folder")
+    p.add_argument("--video_length", type=positive_float, default=10.0, help="seconds of video (capped at the rollout)")
+    p.add_argument("--camera", choices=("follow", "fixed"), default="follow")
+    p.add_argument("--video_robots", type=positive_int, default=9,
+                   help="robots drawn in the video (nearest to the filmed one)")
+    p.add_argument("--export", action="store_true",
+                   help="also write exported/controller.onnx (+ .json): obs -> joint targets, CPG state in/out")
+    p.add_argument("--record_env", type=nonnegative_int, default=0,
+                   help="env whose time series is plotted (and filmed)")
+    p.add_argument("--no_plots", action="store_true", help="skip the figures and rollout_report.json")
+    return p.parse_args(argv)
+
+
+@torch.inference_mode()
+def rollout(env, policy, steps: int, recorder=None, video=None) -> dict:
+    """Run `steps` policy steps; per-env forward speed, tracking errors, distance and falls.
+
+    `recorder` (hexwarp.rollout_plots.RolloutRecorder) and `video` (hexwarp.video.VideoRecorder) are
+    optional observers, called after every step."""
+    n, dev = env.num_envs, env.device
+    speed_sum = torch.zeros(n, device=dev)
+    lin_err_sum = torch.zeros(n, device=dev)
+    yaw_err_sum = torch.zeros(n, device=dev)
+    cmd_sum = torch.zeros(n, device=dev)
+    dist = torch.zeros(n, device=dev)
+    falls = torch.zeros(n, device=dev)
+    episodes = torch.zeros(n, device=dev)
+    obs = env.get_observations()
+    last_xy = env.v.joint_q[:, :2].clone()
+    for _ in range(steps):
+        actions = policy(obs) if policy is not None else torch.zeros(n, env.num_actions, device=dev)
+        obs, _, dones, extras = env.step(actions)
+        s = env._read_state()
+        speed_sum += s["lin_vel"][:, 0]
+        cmd_sum += env.commands[:, 0]
+        lin_err_sum += torch.linalg.vector_norm(s["lin_vel"][:, :2] - env.commands[:, :2], dim=1)
+        yaw_err_sum += (s["ang_vel"][:, 2] - env.commands[:, 2]).abs()
+        xy = env.v.joint_q[:, :2]
+        dist += torch.where(dones, torch.zeros_like(dist), torch.linalg.vector_norm(xy - last_xy, dim=1))
+        last_xy = xy.clone()
+        fell = dones & ~extras["time_outs"]
+        falls += fell.float()
+        episodes += dones.float()
+        if recorder is not None:
+            recorder.record(s, dones, fell)
+        if video is not None and not video.done:
+            video.step(s)
+    return {
+        "num_envs": n, "steps": steps, "seconds": steps * env.policy_dt,
+        "mean_forward_speed": float((speed_sum / steps).mean()),
+        "mean_command_speed": float((cmd_sum / steps).mean()),
+        "forward_speed_error": float(((speed_sum - cmd_sum) / steps).abs().mean()),
+        "mean_lin_vel_tracking_error": float((lin_err_sum / steps).mean()),
+        "mean_yaw_rate_tracking_error": float((yaw_err_sum / steps).mean()),
+        "mean_distance_m": float(dist.mean()),
+        "falls": int(falls.sum()), "fall_rate_per_env": float(falls.mean()),
+        "episodes_ended": int(episodes.sum()),
+    }
+
+
+def load_runner(task, env, checkpoint_path: str, device: str):
+    """A runner holding the checkpoint's actor (task, sizes and weights checked; strict)."""
+    from hexwarp.runner import HexwarpRunner
+
+    runner = HexwarpRunner(env, task.train.rsl_rl_dict(), log_dir=None, device=device)
+    runner.describe(task.name, env.cfg)
+    runner.load(checkpoint_path, load_cfg={"actor": True}, strict=True, map_location=device)
+    return runner
+
+
+def output_folder(args: argparse.Namespace, task_name: str, checkpoint_path: str | None, slim: bool) -> str:
+    """Where play writes: --out, else the checkpoint's run folder; a kept policy's folder (slim, or
+    tracked in git) is never written to, its outputs go to logs/<task>/play/<run>."""
+    if args.out:
+        return args.out
+    if checkpoint_path is None:
+        return os.path.join(args.log_root, task_name, "play")
+    run_dir = os.path.dirname(checkpoint_path)
+    if slim or holds_tracked_files(run_dir):
+        return os.path.join(DEFAULT_LOG_ROOT, task_name, "play", os.path.basename(run_dir))
+    return run_dir
+
+
+def export_whole_controller(task, runner, export_dir: str, checkpoint: str | None) -> dict:
+    """exported/controller.onnx + controller.json: observation -> joint targets (docs/deploy.md)."""
+    from hexwarp.export import export_controller, policy_from_runner
+
+    policy = policy_from_runner(runner) if runner is not None else None
+    onnx_path, json_path = export_controller(task.env, policy, export_dir,
+                                             extra_metadata={"task": task.name, "checkpoint": checkpoint})
+    print(f"[hexwarp] exported the whole controller: {onnx_path} (+ {os.path.basename(json_path)})")
+    return {"controller_onnx": str(onnx_path), "controller_json": str(json_path)}
+
+
+def main(argv: list[str] | None = None, prog: str = PROG) -> dict:
+    """Replay as the command line says; returns the summary written to play_summary.json."""
+    args = parse_args(argv, prog=prog)
+    device = choose_device(args.device)
+    if device == "cpu":
+        configure_cpu_threads()
+    num_envs = args.num_envs or (16 if device == "cpu" else 1024)
+    if args.record_env >= num_envs:
+        raise CliError(f"--record_env {args.record_env}: there are {num_envs} envs (0..{num_envs - 1})")
+    overrides = parse_overrides(args.env)
+    task = resolve_task(args.task, num_envs=num_envs, seed=args.seed)
+    policy, runner, ckpt, slim = None, None, None, False
+    env_cfg = resolve_task(args.task, num_envs=num_envs, seed=args.seed, env_overrides=overrides).env
+    if task.trainable:  # the checkpoint is found and checked before any env is built
+        from hexwarp.runner import is_slim, read_checkpoint
+
+        ckpt = find_checkpoint(os.path.join(args.log_root, task.name), args.load_run, args.checkpoint)
+        print(f"[hexwarp] playing run {os.path.basename(os.path.dirname(ckpt))}, checkpoint {os.path.basename(ckpt)}")
+        stored = read_checkpoint(ckpt)
+        slim = is_slim(stored)
+        env_cfg = play_config(stored, ckpt, task, overrides, args.allow_config_change)
+        del stored
+    task = dataclasses.replace(task, env=env_cfg)
+    out_dir = output_folder(args, task.name, ckpt, slim)
+
+    from hexwarp.envs.hexapod_env import HexapodEnv
+
+    env = HexapodEnv(task.env, device=device)
+    if ckpt is not None:
+        runner = load_runner(task, env, ckpt, device)
+        if not args.no_export:
+            runner.export_policy_to_jit(os.path.join(out_dir, "exported"))
+            runner.export_policy_to_onnx(os.path.join(out_dir, "exported"))
+        policy = runner.get_inference_policy(device=device)
+    os.makedirs(out_dir, exist_ok=True)
+    files: dict[str, str] = {}
+    if args.export:
+        files.update(export_whole_controller(task, runner, os.path.join(out_dir, "exported"), ckpt))
+    steps = int(round((args.seconds or task.env.sim.episode_length_s) / env.policy_dt))
+
+    recorder = video = None
+    if not args.no_plots:
+        from hexwarp.rollout_plots import RolloutRecorder
+
+        recorder = RolloutRecorder(env, args.record_env, task=task.name)
+    if args.video:
+        from hexwarp.video import VideoRecorder
+
+        video = VideoRecorder(env, os.path.join(out_dir, f"play_{task.name}_{args.camera}.mp4"),
+                              seconds=min(args.video_length, steps * env.policy_dt), title=task.name,
+                              follow_env=args.record_env, camera=args.camera, max_robots=args.video_robots)
+    summary = {"task": task.name, "checkpoint": ckpt, "device": device,
+               **rollout(env, policy, steps, recorder=recorder, video=video)}
+    if video is not None:
+        files["video"] = str(video.close(speed_in_name=True))
+        print(f"[hexwarp] video: {files['video']} ({video.frames} frames at {video.fps:g} fps)")
+    if recorder is not None:
+        from hexwarp.rollout_plots import summarize, write_plots, write_report
+
+        series = recorder.series()
+        report = summarize(series)
+        files["report"] = str(write_report(report, os.path.join(out_dir, "rollout_report.json")))
+        files.update(write_plots(series, out_dir, report))
+        summary["recorded_env"] = {k: report[k] for k in (
+            "env_index", "tracking_error", "duty_factor", "duty_factor_mean", "cost_of_transport", "falls")}
+    summary["files"] = files
+    with open(os.path.join(out_dir, "play_summary.json"), "w") as f:
+        json.dump(summary, f, indent=2)
+    print(json.dumps(summary, indent=2))
+    return summary
+
+
+def cli(prog: str = PROG) -> None:
+    """The command line (this module's and the checkout's play.py): a user error is one
+    ``PROG: error: ...`` line and exit status 2."""
+    run_main(lambda: main(prog=prog), prog=prog)
+
+
+if __name__ == "__main__":
+    cli()
