@@ -17,6 +17,7 @@ Without a description the packaged convention applies (joints `LEG_PART`, a foot
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import json
 import math
 import xml.etree.ElementTree as ET
@@ -31,7 +32,18 @@ PARTS: tuple[str, ...] = ("coxa", "femur", "tibia")
 JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{part}" for leg in LEGS for part in PARTS)
 NUM_LEGS = len(LEGS)
 NUM_JOINTS = len(JOINT_NAMES)
-ROBOTS_DIR = Path(__file__).resolve().parent.parent / "robots"
+
+
+def _robots_dir() -> Path:
+    """The packaged robot files: robots/ is installed as the `hexwarp_robots` package (pyproject.toml),
+    so a wheel carries them; a checkout run without installing reads its robots/ folder directly."""
+    try:
+        return Path(str(importlib.resources.files("hexwarp_robots")))
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parent.parent / "robots"
+
+
+ROBOTS_DIR = _robots_dir()
 DEFAULT_URDF = ROBOTS_DIR / "hexapod.urdf"
 # the packaged convention, used for a URDF without a description
 _PACKAGED_AXES = {"coxa": "+z", "femur": "+y", "tibia": "+y"}
@@ -620,7 +632,8 @@ def resolve_gait(cfg: Any, spec: RobotSpec) -> Any:
 
     The config's defaults are the packaged robot's numbers; a field still at that default takes this
     robot's value (its description's, else GAIT_RULES), a field set to anything else is kept. On the
-    packaged robot nothing changes.
+    packaged robot nothing changes. A config cannot tell "left at the default" from "set to the default",
+    so to run another robot with exactly a packaged number, state it in that robot's description ("gait").
     """
     if spec.gait is None:
         return cfg
@@ -665,7 +678,10 @@ def stride_margins(spec: RobotSpec, cfg: Any) -> dict[str, np.ndarray]:
     q, reach = spec.ik(nom[None] + off)
     reach_margin = (spec.femur_length + spec.tibia_length - reach).min(axis=0)
     fold_margin = (reach - np.abs(spec.femur_length - spec.tibia_length)).min(axis=0)
-    limit_margin = np.minimum(q - spec.q_lower, spec.q_upper - q).min(axis=0)
+    # joint limits only where the leg can reach at all (an unreachable target has no angles to check)
+    reachable = np.repeat((reach <= spec.femur_length + spec.tibia_length)
+                          & (reach >= np.abs(spec.femur_length - spec.tibia_length)), 3, axis=-1)
+    limit_margin = np.where(reachable, np.minimum(q - spec.q_lower, spec.q_upper - q), np.inf).min(axis=0)
     return {"reach": np.minimum(reach_margin, fold_margin), "limit": limit_margin}
 
 

@@ -325,12 +325,12 @@ def test_stride_fits_itself_to_narrow_joint_limits(tmp_path):
 
 
 def test_stance_out_of_reach_fails_at_build_naming_each_leg_and_the_margin():
-    """The packaged robot's stance on the small robot: feet 0.28 m out on a 0.24 m leg."""
+    """A stance sized for the packaged robot on the small one: feet 0.26 m out and 0.17 m down on a 0.24 m leg."""
     from hexwarp.envs.hexapod_env import HexapodEnv
 
     spec = load_robot_spec(SMALL_URDF)
     cfg = with_overrides(EnvCfg(num_envs=1), {"robot.urdf": str(SMALL_URDF), "robot.stance_radius": 0.3,
-                                              "robot.stance_height": 0.18})
+                                              "robot.stance_height": 0.17})
     with pytest.raises(ValueError) as e:
         HexapodEnv(cfg, "cpu")
     msg = str(e.value)
