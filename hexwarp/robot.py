@@ -363,8 +363,8 @@ def load_robot_spec(path: str | Path | None = DEFAULT_URDF, description: str | P
 
 
 def spec_for(robot_cfg: Any) -> RobotSpec:
-    """The RobotSpec a RobotCfg names (robot.urdf and/or robot.description; both empty: the packaged robot)."""
-    return load_robot_spec(robot_cfg.urdf or None, getattr(robot_cfg, "description", "") or None)
+    """The RobotSpec a RobotCfg names (robot.urdf: a URDF or a description .json; empty: the packaged robot)."""
+    return load_robot_spec(robot_cfg.urdf or None)
 
 
 def _load_urdf(desc: _Description) -> RobotSpec:

@@ -88,8 +88,7 @@ class RolloutRecorder:
         self.env, self.i, self.task = env, int(env_index), task
         self.rows: list[torch.Tensor] = []
         spec = env.sim.spec
-        self.foot_offset = torch.zeros(NUM_LEGS, 3, device=env.device)
-        self.foot_offset[:, 0] = torch.as_tensor(spec.tibia_length, dtype=torch.float32, device=env.device)
+        self.foot_offset = torch.as_tensor(spec.foot_point, dtype=torch.float32, device=env.device)  # tibia frame
         self.foot_radius = float(spec.foot_radius)
         import warp as wp
 

@@ -43,14 +43,14 @@ def test_every_task_config_takes_the_small_robots_own_sizes(task, spec):
         check_stride(spec, cfg)
 
 
-@pytest.mark.parametrize("task,key", [
-    ("hexapod_flat", "robot.urdf"), ("hexapod_flat_reward2", "robot.description"),
-    ("hexapod_flat_foot_rl", "robot.urdf"), ("hexapod_flat_foot_rl_reward2", "robot.description"),
-    ("hexapod_flat_cpg", "robot.description"), ("hexapod_rough", "robot.urdf")])
-def test_tasks_build_and_step_the_small_robot(task, key, spec):
+@pytest.mark.parametrize("task,path", [
+    ("hexapod_flat", SMALL_URDF), ("hexapod_flat_reward2", SMALL_DESCRIPTION),
+    ("hexapod_flat_foot_rl", SMALL_URDF), ("hexapod_flat_foot_rl_reward2", SMALL_DESCRIPTION),
+    ("hexapod_flat_cpg", SMALL_DESCRIPTION), ("hexapod_rough", SMALL_URDF)])
+def test_tasks_build_and_step_the_small_robot(task, path, spec):
+    """robot.urdf names the URDF (its description is found beside it) or the description itself."""
     torch.set_num_threads(1)
-    path = SMALL_URDF if key == "robot.urdf" else SMALL_DESCRIPTION
-    env = make_env(task, num_envs=2, env_overrides={key: path, **(TINY_TERRAIN if "rough" in task else {})})
+    env = make_env(task, num_envs=2, env_overrides={"robot.urdf": path, **(TINY_TERRAIN if "rough" in task else {})})
     assert env.sim.spec.joint_names == spec.joint_names
     assert env.cfg.robot.stance_height == spec.gait.stance_height  # the env runs on the resolved config
     obs = None
@@ -72,6 +72,9 @@ def test_small_robot_stands_on_its_nominal_stance():
     h = env.v.joint_q[:, 2]
     assert (h > nominal - 0.015).all() and (h < nominal + 0.01).all(), f"base height {h} (nominal {nominal:.4f})"
     assert (env._read_state()["gravity"][:, 2] < -0.999).all(), "body tilted"
+    # the feet stand on the ground: their centres (the shank's foot point, along its -z) one radius above it
+    clearance = env.foot_positions()[..., 2] - env.sim.spec.foot_radius
+    assert (clearance.abs() < 0.003).all(), f"foot centre height - radius: {clearance}"
 
 
 def test_plain_cpg_walks_the_small_robot_forward():

@@ -113,10 +113,10 @@ class SimCfg:
 class RobotCfg:
     """The robot file, its nominal stance and the PD law (torques computed every physics step)."""
 
-    urdf: str = ""  # empty: the packaged robots/hexapod.urdf (or the one robot.description names)
-    # robot description JSON (robots/README.md); empty: <urdf stem>.json beside the URDF, if there is one.
-    # Stance and stride fields left at their defaults take the described robot's own sizes
-    description: str = ""
+    # empty: the packaged robots/hexapod.urdf. A URDF is read with its description <stem>.json beside it, if
+    # any; a description .json names its URDF (robots/README.md). Stance and stride fields left at their
+    # defaults take that robot's own sizes
+    urdf: str = ""
     stance_radius: float = 0.28  # foot distance from the coxa axis along the mount direction
     stance_height: float = 0.18  # h: foot centre below the hip
     kp: float = 100.0

@@ -289,12 +289,11 @@ class HexapodEnv(VecEnv):
                 "torque": self.v.torque, "contact_overflow": self.v.overflow, **self._state_views}
 
     def foot_positions(self) -> torch.Tensor:
-        """World positions of the foot-sphere centres (N, 6, 3): tibia_length along each tibia's x axis
-        (hexwarp.robot), from the body poses of the last physics step."""
+        """World positions of the foot centres (N, 6, 3): each tibia link's foot point (hexwarp.robot; the
+        packaged robot's is tibia_length along x), from the body poses of the last physics step."""
         body_q = wp.to_torch(self.sim.state.body_q).view(self.num_envs, BODIES_PER_WORLD, 7)[:, self._foot_idx]
         pos, qv, w = body_q[..., :3], body_q[..., 3:6], body_q[..., 6:7]
-        along = torch.zeros_like(pos)
-        along[..., 0] = torch.as_tensor(self.sim.spec.tibia_length, dtype=pos.dtype, device=pos.device)
+        along = torch.as_tensor(self.sim.spec.foot_point, dtype=pos.dtype, device=pos.device).expand_as(pos)
         t = 2.0 * torch.cross(qv, along, dim=-1)
         return pos + along + w * t + torch.cross(qv, t, dim=-1)
 
