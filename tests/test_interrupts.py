@@ -191,7 +191,7 @@ def test_sigterm_to_the_command_saves_and_exits_with_128_plus_the_signal(tmp_pat
 def test_two_ranks_stop_at_the_same_boundary(tmp_path):
     """Under torchrun every rank must leave the loop after the same iteration (the stop is agreed on
     with an all-reduce); otherwise the other rank waits forever in the next update's all-reduce."""
-    root = Path(train.__file__).parent
+    root = Path(__file__).resolve().parents[1]
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_port", "29541",
            str(root / "tests" / "distributed_worker.py"), str(tmp_path),
            "--task", "hexapod_flat", "--distributed", "--device", "cpu", "--num_envs", "2", "--max_iterations", "5",
