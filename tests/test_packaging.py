@@ -98,7 +98,8 @@ def test_the_installed_commands_run_from_any_directory(installed, tmp_path):
     line; the default log root is ``logs`` under the current directory."""
     train = _outside(installed, tmp_path, "-m", "hexwarp.train", "--task", "hexapod_nope")
     assert train.returncode == 2, train.stderr[-3000:]
-    assert train.stderr.strip().splitlines()[-1].startswith("python -m hexwarp.train: error: unknown task 'hexapod_nope'")
+    last = train.stderr.strip().splitlines()[-1]
+    assert last.startswith("python -m hexwarp.train: error: unknown task 'hexapod_nope'"), train.stderr[-2000:]
     play = _outside(installed, tmp_path, "-m", "hexwarp.play", "--task", "hexapod_flat", "--device", "cpu")
     assert play.returncode == 2, play.stderr[-3000:]
     expected = f"no run with a checkpoint under {Path('logs') / 'hexapod_flat'}"
