@@ -231,6 +231,7 @@ class _Description:
     foot_point: tuple[float, float, float] | None  # None: a sphere collision on the tibia link
     foot_radius: float | None
     gait: dict[str, Any]
+    foot_links: dict[str, str] | None = None  # env leg -> the link the description says carries the foot
 
 
 def description_beside(urdf: str | Path) -> Path | None:
@@ -304,9 +305,10 @@ def _read_description(path: Path, urdf: Path | None) -> _Description:
     for part in PARTS:
         per = _per_leg(axes_in.get(part, _PACKAGED_AXES[part]) if isinstance(axes_in, dict) else None,
                        f"axes.{part}", problems)
-        for leg, a in per.items():
-            if a not in _AXIS_NAMES:
-                problems.add(f"axes.{part} = {a!r} (leg {leg}): must be one of {list(_AXIS_NAMES)}")
+        for a in dict.fromkeys(v for v in per.values() if v not in _AXIS_NAMES):
+            legs_bad = [leg for leg, v in per.items() if v == a]
+            which = "" if len(legs_bad) == NUM_LEGS else f" (legs {', '.join(legs_bad)})"
+            problems.add(f"axes.{part} = {a!r}{which}: must be one of {list(_AXIS_NAMES)}")
         axes_by_part[part] = per
     axes = {leg: tuple(axes_by_part[p].get(leg, _PACKAGED_AXES[p]) for p in PARTS) for leg in LEGS}
     foot = data.get("foot", {"sphere": True})
@@ -323,15 +325,27 @@ def _read_description(path: Path, urdf: Path | None) -> _Description:
         if not isinstance(radius, (int, float)) or radius < 0:
             problems.add(f"foot.radius = {radius!r}: must be a number >= 0 (m)")
             radius = 0.0
+    foot_link = foot.get("link") if isinstance(foot, dict) else None
+    if foot_link is not None and not isinstance(foot_link, str):
+        problems.add(f"foot.link = {foot_link!r}: must be the tibia links' name pattern, e.g. '{{leg}}_shank'")
+        foot_link = None
     gait = data.get("gait", {})
     if not isinstance(gait, dict) or set(gait) - set(GAIT_FIELDS):
         problems.add(f"gait: unknown keys {sorted(set(gait) - set(GAIT_FIELDS)) if isinstance(gait, dict) else gait}"
                      f"; valid: {list(GAIT_FIELDS)}")
         gait = {}
+    for k, v in gait.items():
+        n = {"d_step_range": 2, "k1_range": 2, "foot_offset_scale": 3}.get(k, 0)
+        good = (isinstance(v, list) and len(v) == n and all(isinstance(x, (int, float)) and x >= 0 for x in v)) if n \
+            else (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0)
+        if not good:
+            problems.add(f"gait.{k} = {v!r}: must be " + (f"a list of {n} numbers >= 0 (m)" if n else "a number > 0 (m)"))
     problems.raise_if_any()
     gait = {k: tuple(float(x) for x in v) if isinstance(v, list) else float(v) for k, v in gait.items()}
     return _Description(path=path, urdf=urdf, leg_names=dict(legs), joint_names=names, axes=axes,
-                        foot_point=point, foot_radius=None if radius is None else float(radius), gait=gait)
+                        foot_point=point, foot_radius=None if radius is None else float(radius), gait=gait,
+                        foot_links=None if foot_link is None else
+                        {leg: foot_link.format(leg=legs[leg]) for leg in LEGS})
 
 
 def _packaged_description(urdf: Path) -> _Description:
@@ -459,6 +473,10 @@ def _load_urdf(desc: _Description) -> RobotSpec:
             continue
         tibia_link = parent_expected
         foot_links.append(tibia_link)
+        if desc.foot_links is not None and desc.foot_links[leg] != tibia_link:
+            problems.add(f"leg {label}: the description puts the foot on link {desc.foot_links[leg]!r}, but the "
+                         f"tibia joint {names[2]}'s child is {tibia_link!r}; the foot must be on the tibia link "
+                         "(give its point in that link's frame: fixed-joint foot links are not supported)")
         if desc.foot_point is not None:
             foot_point[li] = desc.foot_point
         else:

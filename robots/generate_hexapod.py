@@ -274,7 +274,7 @@ def small_description(d: SmallDimensions) -> dict:
         "legs": dict(SMALL_LEGS),
         "joints": {"pattern": "{leg}_{part}_joint", "parts": dict(SMALL_PARTS)},
         "axes": {"coxa": "+z", "femur": {"R": "+y", "L": "-y"}, "tibia": {"R": "+y", "L": "-y"}},
-        "foot": {"point": [0.0, 0.0, -d.shank_length], "radius": d.shank_radius},
+        "foot": {"link": "{leg}_shank", "point": [0.0, 0.0, -d.shank_length], "radius": d.shank_radius},
     }
 
 

@@ -376,11 +376,18 @@ def test_description_mistakes_are_reported_together(tmp_path):
         desc["axes"]["coxa"] = "z"
         desc["foot"] = {"point": [0, 0]}
         desc["color"] = "red"
+        desc["gait"] = {"stance_radius": -0.1, "d_step_range": [0.1]}
 
     with pytest.raises(RobotFileError) as e:
         load_robot_spec(_copy_small(tmp_path, description_edit=edit))
     msg = str(e.value)
-    assert "unknown keys ['color']" in msg and "axes.coxa = 'z'" in msg and "foot.point = [0, 0]" in msg
+    assert "5 problems" in msg and "unknown keys ['color']" in msg and "axes.coxa = 'z'" in msg
+    assert "foot.point = [0, 0]" in msg and "gait.stance_radius = -0.1: must be a number > 0 (m)" in msg
+    assert "gait.d_step_range = [0.1]: must be a list of 2 numbers >= 0 (m)" in msg
+    # the foot must sit on the tibia link
+    with pytest.raises(RobotFileError, match=r"leg RB \(RH\): the description puts the foot on link 'RH_foot', but "
+                                             r"the tibia joint RH_shank_joint's child is 'RH_shank'"):
+        load_robot_spec(_copy_small(tmp_path, description_edit=lambda d: d["foot"].update(link="{leg}_foot")))
     # once the description parses, the joint names it implies are checked against the URDF, all of them
     with pytest.raises(RobotFileError, match=r"missing joints \['RB_hip_joint', 'RB_thigh_joint', 'RB_shank_joint'\]"):
         load_robot_spec(_copy_small(tmp_path, description_edit=lambda d: d["legs"].update(RB="RB")))
