@@ -339,7 +339,8 @@ def _read_description(path: Path, urdf: Path | None) -> _Description:
         good = (isinstance(v, list) and len(v) == n and all(isinstance(x, (int, float)) and x >= 0 for x in v)) if n \
             else (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0)
         if not good:
-            problems.add(f"gait.{k} = {v!r}: must be " + (f"a list of {n} numbers >= 0 (m)" if n else "a number > 0 (m)"))
+            problems.add(f"gait.{k} = {v!r}: must be "
+                         + (f"a list of {n} numbers >= 0 (m)" if n else "a number > 0 (m)"))
     problems.raise_if_any()
     gait = {k: tuple(float(x) for x in v) if isinstance(v, list) else float(v) for k, v in gait.items()}
     return _Description(path=path, urdf=urdf, leg_names=dict(legs), joint_names=names, axes=axes,
@@ -714,7 +715,8 @@ def check_stride(spec: RobotSpec, cfg: Any) -> None:
         for pi, part in enumerate(PARTS):
             k = 3 * li + pi
             if m["limit"][k] < 0:
-                bad.append(f"leg {spec.leg_label(li)}: joint {spec.joint_names[k]} ({part}) goes {-m['limit'][k]:.4f} rad past "
+                bad.append(f"leg {spec.leg_label(li)}: joint {spec.joint_names[k]} ({part}) goes "
+                           f"{-m['limit'][k]:.4f} rad past "
                            f"its limits [{spec.q_lower[k]:.3f}, {spec.q_upper[k]:.3f}]")
     if bad:
         keys = {"cpg_rl": "action.d_step_range, action.k1_range", "cpg": "action.fixed_d_step, action.fixed_k1",

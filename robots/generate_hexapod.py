@@ -211,7 +211,10 @@ def small_limits(d: SmallDimensions, leg: str) -> dict[str, tuple[float, float]]
     return {"coxa": d.hip_limits, "femur": urdf(*d.thigh_limits, 0.0), "tibia": urdf(*d.knee_limits, math.pi / 2)}
 
 
-def small_link_inertial(d: SmallDimensions, part: str) -> tuple[float, tuple[float, float, float], tuple[float, float, float]]:
+Vec3 = tuple[float, float, float]
+
+
+def small_link_inertial(d: SmallDimensions, part: str) -> tuple[float, Vec3, Vec3]:
     """(mass, COM, principal inertia about the COM) of a leg link of the small robot."""
     if part == "coxa":
         return d.hip_mass, (d.hip_length / 2, 0.0, 0.0), rod_inertia_x(d.hip_mass, d.hip_radius, d.hip_length)

@@ -341,10 +341,9 @@ def test_stance_out_of_reach_fails_at_build_naming_each_leg_and_the_margin():
 
 def test_every_problem_of_a_robot_file_is_reported_at_once(tmp_path):
     def edit(t: str) -> str:
-        t = t.replace('<joint name="LM_thigh_joint" type="revolute">\n    <parent link="LM_hip"/>\n'
-                      '    <child link="LM_thigh"/>\n    <origin xyz="0.04 0 0" rpy="0 0 0"/>\n    <axis xyz="0 -1 0"/>',
-                      '<joint name="LM_thigh_joint" type="revolute">\n    <parent link="LM_hip"/>\n'
-                      '    <child link="LM_thigh"/>\n    <origin xyz="0.04 0 0" rpy="0 0 0"/>\n    <axis xyz="1 0 0"/>')
+        head = ('<joint name="LM_thigh_joint" type="revolute">\n    <parent link="LM_hip"/>\n'
+                '    <child link="LM_thigh"/>\n    <origin xyz="0.04 0 0" rpy="0 0 0"/>\n')
+        t = t.replace(head + '    <axis xyz="0 -1 0"/>', head + '    <axis xyz="1 0 0"/>')
         t = t.replace('effort="4.0"', "", 1)  # RF_hip_joint
         return t.replace('<origin xyz="0.1 0 0" rpy="0 0 0"/>', '<origin xyz="0.1 0.02 0" rpy="0 0 0"/>', 1)
 
