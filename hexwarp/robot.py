@@ -749,3 +749,64 @@ def add_hexapod(builder, spec: RobotSpec, xform, *, armature: float = 0.01, cont
         builder.joint_target_kd[d] = 0.0
         builder.joint_armature[d] = armature
         builder.joint_target_mode[d] = int(newton.JointTargetMode.EFFORT)
+
+
+# ------------------------------------------------------------------------------------------ report
+def summary(spec: RobotSpec, mode: str = "cpg_rl") -> str:
+    """What hexwarp made of a robot: geometry per leg, joint conventions, sizes (and where they came from),
+    and the stride margins of action mode `mode` with the sizes a default config gets."""
+    from hexwarp.envs.config import EnvCfg, with_overrides  # deferred: the config module does not need the robot
+
+    cfg = resolve_gait(with_overrides(EnvCfg(), {"robot.urdf": spec.urdf_path, "action.mode": mode}), spec)
+    lines = [f"robot {spec.urdf_path}" + (f" (description {spec.description_path})" if spec.description_path else
+                                         " (no description: the packaged convention)"),
+             f"mass {spec.total_mass:.3f} kg, base link {spec.base_link!r}, foot radius {spec.foot_radius:.4f} m",
+             "leg        hip x, y, z (m)        yaw (deg)  coxa    femur   tibia   signs     offsets (rad)"]
+
+    def nums(v, digits: int = 4) -> str:
+        return ", ".join(f"{x:+.{digits}f}" for x in np.atleast_1d(v))
+
+    for li in range(NUM_LEGS):
+        k = slice(3 * li, 3 * li + 3)
+        lines.append(f"{spec.leg_label(li):<10} {nums(spec.hip_positions[li], 3):<22} "
+                     f"{math.degrees(spec.mount_yaw[li]):>8.1f}  {spec.coxa_length[li]:.4f}  "
+                     f"{spec.femur_length[li]:.4f}  {spec.tibia_length[li]:.4f}  "
+                     f"{' '.join(f'{int(x):+d}' for x in spec.joint_sign[k]):<9} {nums(spec.joint_offset[k], 3)}")
+    for name, section in GAIT_FIELDS.items():
+        value = getattr(getattr(cfg, section), name)
+        source = "rules" if spec.gait and name in spec.gait.from_rules else "description"
+        shown = f"({', '.join(f'{x:.4f}' for x in value)})" if isinstance(value, tuple) else f"{value:.4f}"
+        lines.append(f"{section}.{name} = {shown} m ({source})")
+    m = stride_margins(spec, cfg)
+    lines.append(f"{mode}: the feet stay {m['reach'].min():.4f} m inside the reach and the joints "
+                 f"{m['limit'].min():.4f} rad inside their limits (worst leg and joint)")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m hexwarp.robot [ROBOT]`: load a robot (URDF or description), print what hexwarp made of it."""
+    import argparse
+
+    p = argparse.ArgumentParser(prog="python -m hexwarp.robot", description=main.__doc__)
+    p.add_argument("robot", nargs="?", default=str(DEFAULT_URDF), help="a URDF or a robot description .json")
+    p.add_argument("--mode", default="cpg_rl", choices=("cpg_rl", "foot_rl", "cpg"), help="action mode to check")
+    args = p.parse_args(argv)
+    try:
+        spec = load_robot_spec(args.robot)
+    except RobotFileError as e:
+        print(f"error: {e}")
+        return 2
+    print(summary(spec, args.mode))
+    from hexwarp.envs.config import EnvCfg, with_overrides
+
+    try:
+        check_stride(spec, resolve_gait(with_overrides(EnvCfg(), {"robot.urdf": spec.urdf_path,
+                                                                  "action.mode": args.mode}), spec))
+    except ValueError as e:
+        print(f"error: {e}")
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

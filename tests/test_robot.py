@@ -390,3 +390,15 @@ def test_description_mistakes_are_reported_together(tmp_path):
     # once the description parses, the joint names it implies are checked against the URDF, all of them
     with pytest.raises(RobotFileError, match=r"missing joints \['RB_hip_joint', 'RB_thigh_joint', 'RB_shank_joint'\]"):
         load_robot_spec(_copy_small(tmp_path, description_edit=lambda d: d["legs"].update(RB="RB")))
+
+
+def test_robot_report_command(capsys, tmp_path):
+    """`python -m hexwarp.robot ROBOT` prints the measured legs, conventions, sizes and margins; errors exit 2."""
+    from hexwarp.robot import main
+
+    assert main([str(SMALL_URDF)]) == 0
+    out = capsys.readouterr().out
+    assert "LB (LH)    -0.120, +0.070, +0.000" in out and "+1 -1 -1  +0.000, +0.000, +1.571" in out
+    assert "robot.stance_height = 0.0936 m (rules)" in out and "action.k1_range = (0.0000, 0.1500)" not in out
+    assert main([]) == 0 and "robot.stance_radius = 0.2800 m (description)" in capsys.readouterr().out
+    assert main([str(tmp_path / "none.urdf")]) == 2 and "error: robot file not found" in capsys.readouterr().out
