@@ -25,7 +25,7 @@ from hexwarp.tasks import get_task
 FOOT_RADIUS = 0.02
 FOOT_MASS = 0.22  # kg, the tibia link that carries the foot
 DT = 1e-3
-SOFT = ContactCfg(solref=(0.02, 1.0))  # MuJoCo's default, what the model had before
+SOFT = ContactCfg(solref=(0.02, 1.0), hfield_base=1e-4)  # MuJoCo's and Newton's defaults: the model before
 
 
 def _foot_model(ground: str, contact: ContactCfg) -> newton.Model:
@@ -132,5 +132,14 @@ def test_robot_dropped_on_a_flat_heightfield_stands_as_on_the_plane(backend):
     plane = _stand(_standing_env("plane", backend))
     assert np.abs(hfield["height"] - plane["height"]).max() < 1e-3, (hfield["height"], plane["height"])
     assert np.percentile(hfield["depth"], 99) < 5e-3
-    assert hfield["normal_z"].min() > 0.99
+    # on 1 m prisms a few of ~2,300 foot contacts tilt where a foot sits on a cell edge (min 0.966 measured)
+    assert hfield["normal_z"].min() > 0.95
     assert hfield["speed"].max() < 0.05 and plane["speed"].max() < 0.05  # at rest
+
+
+def test_newtons_thin_heightfield_base_gives_a_standing_foot_a_downward_normal():
+    """Why sim.contact.hfield_base is 1 m: on Newton's default 1e-4 m base a flat field is 0.2 mm thick
+    prisms, and MuJoCo-Warp now and then turns a standing foot's contact straight down (-1.0 measured)."""
+    thin = _stand(_standing_env("hfield", "mujoco_warp", contact=dataclasses.replace(EnvCfg().sim.contact,
+                                                                                    hfield_base=1e-4)))
+    assert thin["normal_z"].min() < 0.0
