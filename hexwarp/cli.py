@@ -41,36 +41,22 @@ def run_main(main: Callable[[], Any], prog: str) -> None:
 
 
 # ------------------------------------------------------------------------------ argparse types
-def positive_int(text: str) -> int:
-    """argparse type: an integer >= 1 (0 and negatives are errors, never 'use the default')."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+def _int_at_least(minimum: int, expected: str):
+    """An argparse type for integers >= `minimum`: out of range is an error, never 'use the default'."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {value}")
+        return value
+    return parse
 
 
-def nonnegative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
-
-
-def checkpoint_number(text: str) -> int:
-    """argparse type: an iteration >= 0, or -1 for the newest."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an iteration >= 0 or -1 (newest), got {text!r}") from None
-    if value < -1:
-        raise argparse.ArgumentTypeError(f"expected an iteration >= 0 or -1 (newest), got {value}")
-    return value
+positive_int = _int_at_least(1, "an integer >= 1")
+nonnegative_int = _int_at_least(0, "an integer >= 0")
+checkpoint_number = _int_at_least(-1, "an iteration >= 0 or -1 (newest)")
 
 
 def positive_float(text: str) -> float:

@@ -108,6 +108,18 @@ def _capsule_x(radius: float, length: float, x0: float, x1: float) -> str:
     )
 
 
+def _revolute_xml(name: str, parent: str, child: str, xyz: tuple[float, float, float], yaw: float, axis: str,
+                  limits: tuple[float, float], d) -> str:
+    """One revolute <joint>: both robots' generators write their joints through this."""
+    ox, oy, oz = xyz
+    return (f'  <joint name="{name}" type="revolute">\n'
+            f'    <parent link="{parent}"/>\n    <child link="{child}"/>\n'
+            f'    <origin xyz="{ox:.6g} {oy:.6g} {oz:.6g}" rpy="0 0 {yaw:.9g}"/>\n'
+            f'    <axis xyz="{axis}"/>\n'
+            f'    <limit lower="{limits[0]}" upper="{limits[1]}" effort="{d.effort}" velocity="{d.velocity}"/>\n'
+            "  </joint>\n")
+
+
 def urdf_text(d: Dimensions) -> str:
     sx, sy, sz = d.base_size
     out = ['<?xml version="1.0"?>\n<robot name="hexapod">\n',
@@ -138,14 +150,7 @@ def urdf_text(d: Dimensions) -> str:
                 out.append(f'    <collision name="{leg}_foot">\n      <origin xyz="{d.tibia_length:.6g} 0 0" rpy="0 0 0"/>\n'
                            f'      <geometry><sphere radius="{d.foot_radius:.6g}"/></geometry>\n    </collision>\n')
             out.append("  </link>\n")
-            out.append(
-                f'  <joint name="{leg}_{part}" type="revolute">\n'
-                f'    <parent link="{parent}"/>\n    <child link="{link}"/>\n'
-                f'    <origin xyz="{ox:.6g} {oy:.6g} {oz:.6g}" rpy="0 0 {yaw:.9g}"/>\n'
-                f'    <axis xyz="{axes[part]}"/>\n'
-                f'    <limit lower="{lo}" upper="{hi}" effort="{d.effort}" velocity="{d.velocity}"/>\n'
-                "  </joint>\n"
-            )
+            out.append(_revolute_xml(f"{leg}_{part}", parent, link, (ox, oy, oz), yaw, axes[part], (lo, hi), d))
             parent = link
     out.append("</robot>\n")
     return "".join(out)
@@ -257,14 +262,8 @@ def small_urdf_text(d: SmallDimensions) -> str:
                            f'      <geometry><capsule radius="{d.shank_radius:.6g}" height="{z0 - z1:.6g}"/>'
                            "</geometry>\n    </collision>\n")
             out.append("  </link>\n")
-            out.append(
-                f'  <joint name="{name}_{SMALL_PARTS[part]}_joint" type="revolute">\n'
-                f'    <parent link="{parent}"/>\n    <child link="{link}"/>\n'
-                f'    <origin xyz="{ox:.6g} {oy:.6g} {oz:.6g}" rpy="0 0 {yaw:.9g}"/>\n'
-                f'    <axis xyz="{axes[part]}"/>\n'
-                f'    <limit lower="{lo}" upper="{hi}" effort="{d.effort}" velocity="{d.velocity}"/>\n'
-                "  </joint>\n"
-            )
+            out.append(_revolute_xml(f"{name}_{SMALL_PARTS[part]}_joint", parent, link, (ox, oy, oz), yaw, axes[part],
+                                     (lo, hi), d))
             parent = link
     out.append("</robot>\n")
     return "".join(out)
