@@ -1,0 +1,69 @@
+"""Action terms: one object per action mode, chosen once at build, and the same physics as before.
+
+The two digests below were computed with the mode-string code that the action terms replaced; a
+term that maps, resets or orders its writes differently changes them.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import pytest
+import torch
+
+from hexwarp.envs.config import ACTION_MODES, EnvCfg, with_overrides
+from hexwarp.envs.hexapod_env import HexapodEnv
+
+# sha256 of joint_q after 20 steps of seeded random actions (4 envs, seed 3), per action mode
+ROLLOUT_DIGESTS = {
+    "cpg_rl": "13cc4bc763e5dff1468dcf1853b223761ed0bee17dd13c74c229577ade3b0424",
+    "foot_rl": "4220634ff44206790385a46ac43081e33c6413f68b4d05fb6bae61225890118c",
+    "cpg": "843cba65d41d34bdb90e56e069bca683af5304ea831dbc89c90101d0941fed72",
+}
+# sha256 of the actor's weights after 2 PPO iterations of hexapod_flat (4 envs, 4 steps per env, seed 5)
+TRAINING_DIGEST = "2a996fc339dd1459a22da23dd662544aebef60dac5c2845ea89f37a8256a30e9"
+
+
+def _digest(tensors: list[torch.Tensor]) -> str:
+    h = hashlib.sha256()
+    for t in tensors:
+        h.update(t.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def rollout_digest(mode: str) -> str:
+    env = HexapodEnv(with_overrides(EnvCfg(num_envs=4, seed=3), {"action.mode": mode}), "cpu")
+    g = torch.Generator().manual_seed(7)
+    for _ in range(20):
+        env.step(torch.rand(4, env.num_actions, generator=g) * 2.4 - 1.2)  # some beyond the clip
+    return _digest([env.sim.views.joint_q])
+
+
+def training_digest() -> str:
+    from hexwarp.runner import HexwarpRunner
+    from hexwarp.tasks import resolve_task
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # a reduction split over another thread count rounds differently
+    try:
+        task = resolve_task("hexapod_flat", num_envs=4, seed=5)
+        torch.manual_seed(task.env.seed)
+        env = HexapodEnv(task.env, device="cpu")
+        cfg = task.train.rsl_rl_dict()
+        cfg["num_steps_per_env"] = 4
+        cfg["algorithm"]["num_mini_batches"] = 2
+        runner = HexwarpRunner(env, cfg, log_dir=None, device="cpu")
+        runner.learn(num_learning_iterations=2)
+        state = runner.alg.actor.state_dict()
+        return _digest([state[k] for k in sorted(state)])
+    finally:
+        torch.set_num_threads(threads)
+
+
+@pytest.mark.parametrize("mode", ACTION_MODES)
+def test_rollout_is_bit_identical_to_the_mode_string_code(mode):
+    assert rollout_digest(mode) == ROLLOUT_DIGESTS[mode]
+
+
+def test_training_is_bit_identical_to_the_mode_string_code():
+    assert training_digest() == TRAINING_DIGEST
