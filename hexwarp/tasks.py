@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hexwarp.config_check import checked, iv, one_of
+from hexwarp.envs.actions import ACTION_TERMS, action_term_class
 from hexwarp.envs.config import REWARD_SETS, ActionCfg, EnvCfg, RewardCfg, with_overrides
 from hexwarp.terrain import TerrainCfg
 
@@ -21,6 +22,7 @@ from hexwarp.terrain import TerrainCfg
 ACTIVATIONS = ("elu", "selu", "relu", "crelu", "lrelu", "tanh", "sigmoid", "softplus", "gelu", "swish", "mish",
                "identity")
 SCHEDULES = ("adaptive", "fixed")
+LOGGERS = ("tensorboard", "wandb")  # wandb needs the [wandb] extra
 
 
 @dataclass(frozen=True)
@@ -29,7 +31,7 @@ SCHEDULES = ("adaptive", "fixed")
          entropy_coef=iv("[0, 1]"), gamma=iv("[0, 1]"), lam=iv("[0, 1]"), desired_kl=iv("(0, 1]"),
          learning_rate=iv("(0, 1]"), schedule=one_of(*SCHEDULES), value_loss_coef=iv("[0, 1000]"),
          max_grad_norm=iv("(0, 1000]"), hidden_dims=iv("[1, 65536]"), activation=one_of(*ACTIVATIONS),
-         init_std=iv("(0, 100]"), save_interval=iv("[1, 1000000]"))
+         init_std=iv("(0, 100]"), save_interval=iv("[1, 1000000]"), logger=one_of(*LOGGERS))
 class TrainCfg:
     """PPO settings of the paper's Table II (rsl-rl-lib 5.5.1 schema is built by `rsl_rl_dict`).
 
@@ -54,9 +56,19 @@ class TrainCfg:
     activation: str = "elu"
     init_std: float = 1.0
     save_interval: int = 50
-    experiment_name: str = ""
+    experiment_name: str = ""  # the log folder under --log_root (the task's name when empty)
+    logger: str = "tensorboard"
+    wandb_project: str = ""  # W&B project of --logger wandb (the experiment name when empty)
     # rsl_rl's NaN check syncs the host 4x per step; the env already returns finite obs/rewards (nan_guard)
     check_for_nan: bool = False
+
+    def _logger_cfg(self) -> str | dict[str, str]:
+        """rsl_rl's writer: the plain "tensorboard", or the dict form its W&B writer wants (the
+        string "wandb" is deprecated there)."""
+        if self.logger == "tensorboard":
+            return "tensorboard"
+        return {"class_name": "rsl_rl.utils.wandb_log_writer:WandbLogWriter",
+                "project_name": self.wandb_project or self.experiment_name}
 
     def rsl_rl_dict(self) -> dict[str, Any]:
         model = {"class_name": "MLPModel", "hidden_dims": list(self.hidden_dims), "activation": self.activation,
@@ -64,7 +76,7 @@ class TrainCfg:
         return {
             "num_steps_per_env": self.num_steps_per_env, "save_interval": self.save_interval,
             "check_for_nan": self.check_for_nan,
-            "obs_groups": {"actor": ["policy"], "critic": ["critic"]}, "logger": "tensorboard",
+            "obs_groups": {"actor": ["policy"], "critic": ["critic"]}, "logger": self._logger_cfg(),
             "algorithm": {"class_name": "PPO", "learning_rate": self.learning_rate, "schedule": self.schedule,
                           "desired_kl": self.desired_kl, "num_learning_epochs": self.num_learning_epochs,
                           "num_mini_batches": self.num_mini_batches, "clip_param": self.clip_param,
@@ -86,7 +98,7 @@ class Task:
 
     @property
     def trainable(self) -> bool:
-        return self.env.action.mode != "cpg"
+        return action_term_class(self.env.action.mode).uses_policy
 
 
 def _variant(name: str, mode: str, rough: bool, reward: str) -> Task:
@@ -94,8 +106,7 @@ def _variant(name: str, mode: str, rough: bool, reward: str) -> Task:
                  terrain=TerrainCfg() if rough else None, curriculum=rough)
     train = TrainCfg(max_iterations=1500 if rough else 1000, experiment_name=name)
     ground = "rough-terrain curriculum" if rough else "flat ground"
-    what = {"cpg_rl": "CPG + RL (the paper's method)", "foot_rl": "RL baseline outputting 18 foot positions",
-            "cpg": "plain CPG with fixed parameters (evaluation only)"}[mode]
+    what = action_term_class(mode).description
     return Task(name=name, env=env, train=train, description=f"{what}, {ground}, {reward}")
 
 
@@ -103,11 +114,11 @@ def _build_registry() -> dict[str, Task]:
     tasks = {}
     for rough in (False, True):
         ground = "rough" if rough else "flat"
-        for mode in ("cpg_rl", "foot_rl", "cpg"):
+        for mode, term in ACTION_TERMS.items():
             for reward in ("reward1", "reward2"):
-                if mode == "cpg" and reward == "reward2":
+                if not term.uses_policy and reward == "reward2":
                     continue  # the plain CPG does not learn: the reward set changes nothing
-                parts = ["hexapod", ground] + ([] if mode == "cpg_rl" else [mode]) + ([] if reward == "reward1" else [reward])
+                parts = ["hexapod", ground] + ([] if mode == ActionCfg.mode else [mode]) + ([] if reward == "reward1" else [reward])
                 name = "_".join(parts)
                 tasks[name] = _variant(name, mode, rough, reward)
     return tasks
@@ -124,8 +135,11 @@ def get_task(name: str) -> Task:
 
 
 def resolve_task(name: str, *, num_envs: int | None = None, seed: int | None = None,
-                 max_iterations: int | None = None, env_overrides: dict[str, Any] | None = None) -> Task:
-    """The task with command-line style overrides applied (validated: unknown keys are errors)."""
+                 max_iterations: int | None = None, env_overrides: dict[str, Any] | None = None,
+                 agent_overrides: dict[str, Any] | None = None) -> Task:
+    """The task with command-line style overrides applied (validated: unknown keys are errors).
+
+    `agent_overrides` are TrainCfg fields (`--agent KEY=VALUE`); `max_iterations` is applied after them."""
     task = get_task(name)
     env = task.env
     if num_envs is not None:
@@ -134,7 +148,14 @@ def resolve_task(name: str, *, num_envs: int | None = None, seed: int | None = N
         env = dataclasses.replace(env, seed=seed)
     if env_overrides:
         env = with_overrides(env, env_overrides)
-    train = task.train if max_iterations is None else dataclasses.replace(task.train, max_iterations=max_iterations)
+    train = task.train
+    for key, value in (agent_overrides or {}).items():
+        names = [f.name for f in dataclasses.fields(TrainCfg)]
+        if key not in names:
+            raise KeyError(f"--agent {key}={value!r}: TrainCfg has no field {key!r}; valid: {', '.join(names)}")
+        train = dataclasses.replace(train, **{key: value})
+    if max_iterations is not None:
+        train = dataclasses.replace(train, max_iterations=max_iterations)
     return dataclasses.replace(task, env=env, train=train)
 
 

@@ -125,20 +125,46 @@ class RobotCfg:
     spawn_clearance: float = 0.01  # feet start this far above the ground
 
 
+# Named gaits: each leg's phase lag (rad), legs RF RM RB LB LM LF; the one table `CPGCfg.gait` reads.
+# On each side the swing runs from the hind leg forward (a smaller lag swings earlier).
+_P = math.pi
+GAIT_PHASES: dict[str, tuple[float, float, float, float, float, float]] = {
+    # two groups of three legs {RF, RB, LM} / {RM, LB, LF}, half a cycle apart (the paper's gait)
+    "tripod": (_P, 0.0, _P, 0.0, _P, 0.0),
+    # three diagonal pairs {LF, RM}, {RF, LB}, {LM, RB}, a third of a cycle apart
+    "tetrapod": (2 * _P / 3, 0.0, 4 * _P / 3, 2 * _P / 3, 4 * _P / 3, 0.0),
+    # a third of a cycle between neighbours on one side, the two sides half a cycle apart
+    "ripple": (4 * _P / 3, 2 * _P / 3, 0.0, _P, 5 * _P / 3, _P / 3),
+    # one leg after another, a sixth of a cycle apart: RB RM RF, then LB LM LF
+    "wave": (2 * _P / 3, _P / 3, 0.0, _P, 4 * _P / 3, 5 * _P / 3),
+}
+
+
 @dataclass(frozen=True)
 @checked("cpg", alpha=iv("(0, 1000]"), beta=iv("(0, 1000]"), mu=iv("(0, 100]"), omega=iv("[0, 100]"),
-         coupling=iv("[0, 100]"), phases=PHASE)
+         coupling=iv("[0, 100]"), gait=one_of(*GAIT_PHASES), phases=PHASE)
 class CPGCfg:
-    """Hopf oscillator network (paper eqs. 2-3); phases are data: tripod by default."""
+    """Hopf oscillator network (paper eqs. 2-3); phases are data: tripod by default.
+
+    ``gait`` names a row of `GAIT_PHASES` and sets ``phases`` from it; ``phases`` given as a table of
+    one's own (not a named gait's row) is kept, so `--env cpg.phases=[...]` still works. The rule is
+    by value because overrides are applied one key at a time to a frozen copy that already holds
+    the previous gait's table.
+    """
 
     alpha: float = 100.0
     beta: float = 100.0
     mu: float = 1.0
     omega: float = 3.0 * math.pi  # with coupling 2 the locked tripod runs at ~2.0 Hz (measured)
     coupling: float = 2.0
+    gait: str = "tripod"
     # RF RM RB LB LM LF
-    phases: tuple[float, float, float, float, float, float] = (math.pi, 0.0, math.pi, 0.0, math.pi, 0.0)
+    phases: tuple[float, float, float, float, float, float] = GAIT_PHASES["tripod"]
     random_initial_phase: bool = True
+
+    def __post_init__(self) -> None:
+        if self.phases in GAIT_PHASES.values() and self.phases != GAIT_PHASES[self.gait]:
+            object.__setattr__(self, "phases", GAIT_PHASES[self.gait])
 
 
 @dataclass(frozen=True)
