@@ -114,6 +114,44 @@ def parse_overrides(pairs: list[str]) -> dict:
         raise CliError(_message(error)) from None
 
 
+def parse_agent_overrides(pairs: list[str]) -> dict:
+    """--agent KEY=VALUE pairs (TrainCfg fields, JSON values); a pair without '=' is a CliError.
+    The keys and values are checked when the task is resolved (:func:`resolve_task`)."""
+    from hexwarp.envs.config import parse_override_pairs
+
+    out: dict = {}
+    for pair in pairs:
+        try:
+            out.update(parse_override_pairs([pair]))
+        except ValueError:
+            raise CliError(f"--agent expects KEY=VALUE (a PPO setting, e.g. learning_rate=3e-4), got {pair!r}") from None
+    return out
+
+
+def experiment_dir(log_root: str, task: Any) -> str:
+    """<log_root>/<experiment name>: where a task's runs are written and found (legged_gym's
+    ``--experiment_name``; the task's name unless one is given)."""
+    return os.path.join(log_root, task.train.experiment_name or task.name)
+
+
+def check_logger(name: str) -> None:
+    """A logger whose package is missing is an error now, not after the env is built."""
+    import importlib.util
+
+    if name == "wandb" and importlib.util.find_spec("wandb") is None:
+        raise CliError('--logger wandb needs the wandb package, which is not installed: pip install -e ".[wandb]"')
+
+
+def print_config(task: Any, **extra: Any) -> None:
+    """The resolved env and agent (PPO) config as JSON on stdout (``--print_config``)."""
+    import json
+
+    from hexwarp.envs.config import to_dict
+
+    print(json.dumps({"task": task.name, **extra, "env": to_dict(task.env), "agent": to_dict(task.train),
+                      "rsl_rl": task.train.rsl_rl_dict()}, indent=2))
+
+
 def resolve_task(name: str, **kwargs: Any):
     """hexwarp.tasks.resolve_task; an unknown task, key or invalid value is a CliError naming it."""
     from hexwarp import tasks

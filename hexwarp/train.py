@@ -4,8 +4,12 @@
     python -m hexwarp.train --task hexapod_flat --num_envs 4096 --max_iterations 1000 --seed 1
     python -m hexwarp.train --task hexapod_flat --resume --load_run -1 --checkpoint -1
     python -m hexwarp.train --task hexapod_rough --max_wall_time 3000 [--resume]   # a time-limited job, repeated
+    python -m hexwarp.train --task hexapod_flat --agent learning_rate=3e-4 --agent num_mini_batches=8
+    python -m hexwarp.train --task hexapod_flat --env cpg.gait=tetrapod --experiment_name tetrapod
+    python -m hexwarp.train --task hexapod_flat --print_config      # the resolved env + PPO config, then exit
 
-Logs go to logs/<task>/<YYYY-mm-dd_HH-MM-SS>[_<run_name>]/ (TensorBoard events, model_<it>.pt,
+Logs go to logs/<experiment_name>/<YYYY-mm-dd_HH-MM-SS>[_<run_name>]/ (the experiment name is the task's
+unless --experiment_name gives one; TensorBoard events, or W&B with --logger wandb, model_<it>.pt,
 params/{env,train,provenance}.json), created with the first logged iteration. Without a GPU it runs
 on the CPU with small defaults that show progress in minutes.
 
@@ -33,8 +37,9 @@ import torch  # noqa: E402
 
 from hexwarp.checkpoints import INTERRUPTED_SUFFIX, find_checkpoint, remove_orphan_temp_files  # noqa: E402
 from hexwarp.cli import (  # noqa: E402
-    CliError, checked_resume, checkpoint_number, choose_device, configure_cpu_threads, holds_tracked_files,
-    parse_overrides, positive_float, positive_int, resolve_task, run_main)
+    CliError, check_logger, checked_resume, checkpoint_number, choose_device, configure_cpu_threads, experiment_dir,
+    holds_tracked_files, parse_agent_overrides, parse_overrides, positive_float, positive_int, print_config,
+    resolve_task, run_main)
 from hexwarp.envs.config import to_dict  # noqa: E402
 from hexwarp.tasks import TASKS  # noqa: E402
 
@@ -65,11 +70,14 @@ def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Name
     p.add_argument("--headless", action="store_true", help="accepted for legged_gym compatibility (always headless)")
     p.add_argument("--resume", action="store_true", help="resume from --load_run/--checkpoint")
     p.add_argument("--load_run", default="-1",
-                   help="run folder name under logs/<task>/, or -1 for the newest that holds a checkpoint")
+                   help="run folder name under <log_root>/<experiment_name>/, or -1 for the newest that holds "
+                        "a checkpoint")
     p.add_argument("--checkpoint", type=checkpoint_number, default=-1, help="iteration to load, -1 for the newest")
     p.add_argument("--allow_config_change", action="store_true",
                    help="resume although the task or env config differs from the checkpoint's")
     p.add_argument("--run_name", default="")
+    p.add_argument("--experiment_name", default=None,
+                   help="log folder under --log_root for this run and for --resume (default: the task's name)")
     p.add_argument("--log_root", default="logs")
     p.add_argument("--save_interval", type=positive_int, default=None, help="checkpoint every N iterations")
     p.add_argument("--max_wall_time", type=positive_float, default=None, metavar="S",
@@ -82,6 +90,15 @@ def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Name
     p.add_argument("--video_length", type=positive_float, default=4.0, help="seconds per clip")
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                    help="env config override, e.g. --env sim.dt=0.002 (repeatable; JSON values)")
+    p.add_argument("--agent", action="append", default=[], metavar="KEY=VALUE",
+                   help="PPO setting (a TrainCfg field of hexwarp/tasks.py), e.g. --agent learning_rate=3e-4 "
+                        "(repeatable; JSON values; --max_iterations, --save_interval, --experiment_name and "
+                        "--logger win over the same key here)")
+    p.add_argument("--logger", choices=("tensorboard", "wandb"), default=None,
+                   help="training curves: TensorBoard (default) or Weights & Biases (needs the [wandb] extra; "
+                        "project: --agent wandb_project=NAME, default the experiment name)")
+    p.add_argument("--print_config", action="store_true",
+                   help="print the resolved env and agent config as JSON and exit, building nothing")
     return p.parse_args(argv)
 
 
@@ -89,6 +106,8 @@ def main(argv: list[str] | None = None, started: float | None = None, prog: str 
     """Train as the command line says; returns the run's log folder. A signal's stop exits with
     status 128 + signal number after its checkpoint is saved; the wall-time limit's returns."""
     runner, log_dir = run(parse_args(argv, prog=prog), started=started)
+    if runner is None:  # --print_config
+        return log_dir
     if runner.stop_reason not in (None, "wall time"):
         import signal
 
@@ -110,7 +129,8 @@ def _iterations(args: argparse.Namespace, default: int, checkpoint: dict | None,
 
 
 def run(args: argparse.Namespace, started: float | None = None):
-    """Build env + runner, train, and return (runner, log_dir) (tests and torchrun workers use this)."""
+    """Build env + runner, train, and return (runner, log_dir) (tests and torchrun workers use this);
+    with --print_config, print the resolved config and return (None, None)."""
     started = time.monotonic() if started is None else started
     deadline = started + args.max_wall_time - exit_reserve_s(args.max_wall_time) if args.max_wall_time else None
     device = choose_device(args.device)
@@ -123,13 +143,18 @@ def run(args: argparse.Namespace, started: float | None = None):
     if on_cpu:
         configure_cpu_threads()
     num_envs = args.num_envs or (CPU_DEFAULT_NUM_ENVS if on_cpu else None)
-    max_it = args.max_iterations or (CPU_DEFAULT_MAX_ITERATIONS if on_cpu else None)
+    agent = _agent_overrides(args)
+    max_it = args.max_iterations or (CPU_DEFAULT_MAX_ITERATIONS if on_cpu and "max_iterations" not in agent else None)
     task = resolve_task(args.task, num_envs=num_envs, max_iterations=max_it, seed=args.seed,
-                        env_overrides=parse_overrides(args.env))
+                        env_overrides=parse_overrides(args.env), agent_overrides=agent)
+    if args.print_config:
+        print_config(task, device=device)
+        return None, None
     if not task.trainable:
         raise CliError(f"task {task.name!r} is the plain CPG (nothing to train); replay it with python -m hexwarp.play")
 
-    task_dir = os.path.join(args.log_root, task.name)
+    check_logger(task.train.logger)
+    task_dir = experiment_dir(args.log_root, task)
     if holds_tracked_files(args.log_root):
         raise CliError(f"--log_root {args.log_root} holds files kept in git (kept policies?): "
                        f"train into another folder, e.g. --log_root logs")
@@ -156,8 +181,6 @@ def run(args: argparse.Namespace, started: float | None = None):
 
     env = HexapodEnv(env_cfg, device=device)
     train_cfg = task.train.rsl_rl_dict()
-    if args.save_interval:
-        train_cfg["save_interval"] = args.save_interval
     train_cfg["run_name"] = args.run_name
     runner = HexwarpRunner(env, train_cfg, log_dir=log_dir if rank == 0 else None, device=device)
     runner.describe(task.name, task.env)  # rank 0's config: every rank resumes from rank 0's checkpoints
@@ -172,7 +195,7 @@ def run(args: argparse.Namespace, started: float | None = None):
             json.dump(to_dict(env_cfg), f, indent=2)
         with open(os.path.join(params, "train.json"), "w") as f:
             json.dump({"task": task.name, "device": device, "world_size": world,
-                       "total_envs": env_cfg.num_envs * world, "rsl_rl": train_cfg,
+                       "total_envs": env_cfg.num_envs * world, "agent": to_dict(task.train), "rsl_rl": train_cfg,
                        "resumed_from": resume_path, "argv": sys.argv}, f, indent=2)
         write_provenance(params, device)
 
@@ -190,6 +213,14 @@ def run(args: argparse.Namespace, started: float | None = None):
     runner.learn(num_learning_iterations=iterations, init_at_random_ep_len=not resume_path, deadline=deadline)
     _report_stop(runner, args, started)
     return runner, log_dir
+
+
+def _agent_overrides(args: argparse.Namespace) -> dict:
+    """--agent pairs, then the dedicated flags (which win: they are the documented way to set them)."""
+    overrides = parse_agent_overrides(args.agent)
+    flags = {"save_interval": args.save_interval, "experiment_name": args.experiment_name, "logger": args.logger}
+    overrides.update({k: v for k, v in flags.items() if v is not None})
+    return overrides
 
 
 def _report_stop(runner, args: argparse.Namespace, started: float) -> None:
