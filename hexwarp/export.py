@@ -37,6 +37,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from hexwarp.envs.actions import ActionTerm, action_term_class, make_action_term
 from hexwarp.envs.config import EnvCfg, to_dict
 from hexwarp.kernels.cpg import R_EPS
 from hexwarp.kernels.ik import _TINY, IK_EPS
@@ -65,9 +66,13 @@ def _wrap_to_pi(a: torch.Tensor) -> torch.Tensor:
     return torch.atan2(torch.sin(a), torch.cos(a))
 
 
-def _affine(a: torch.Tensor, r: tuple[float, float]) -> torch.Tensor:
-    lo, hi = r
-    return lo + (a + 1.0) * (0.5 * (hi - lo))
+def controller_io(term: ActionTerm | type[ActionTerm]) -> tuple[list[str], list[str]]:
+    """(input names, output names) of the controller of an action term: obs and actions where a policy
+    acts, the oscillator state in and out where the CPG runs."""
+    inputs = (["obs"] if term.uses_policy else []) + (["cpg_x", "cpg_y"] if term.uses_cpg else [])
+    outputs = ["q_target", "q_targets"] + (["cpg_x_out", "cpg_y_out"] if term.uses_cpg else []) + \
+        (["actions"] if term.uses_policy else [])
+    return inputs, outputs
 
 
 class HopfCPG(nn.Module):
@@ -185,10 +190,11 @@ class HexapodController(nn.Module):
                  spec: RobotSpec | None = None) -> None:
         super().__init__()
         self.mode = env_cfg.action.mode
-        if (policy is None) != (self.mode == "cpg"):
-            raise ValueError(f"mode {self.mode!r} {'needs' if self.mode != 'cpg' else 'takes no'} policy")
+        if (policy is None) == action_term_class(self.mode).uses_policy:
+            raise ValueError(f"mode {self.mode!r} {'takes no' if policy is not None else 'needs a'} policy")
         self.spec = spec or spec_for(env_cfg.robot)
         env_cfg = resolve_gait(env_cfg, self.spec)  # the robot's own stance and stride sizes, as the sim
+        self.term = make_action_term(env_cfg.action)
         self.acfg = env_cfg.action
         self.obs_clip = float(env_cfg.obs.clip)
         self.substeps = int(substeps or env_cfg.sim.substeps)
@@ -202,13 +208,11 @@ class HexapodController(nn.Module):
 
     @property
     def input_names(self) -> list[str]:
-        return {"cpg_rl": ["obs", "cpg_x", "cpg_y"], "foot_rl": ["obs"], "cpg": ["cpg_x", "cpg_y"]}[self.mode]
+        return controller_io(self.term)[0]
 
     @property
     def output_names(self) -> list[str]:
-        return {"cpg_rl": ["q_target", "q_targets", "cpg_x_out", "cpg_y_out", "actions"],
-                "foot_rl": ["q_target", "q_targets", "actions"],
-                "cpg": ["q_target", "q_targets", "cpg_x_out", "cpg_y_out"]}[self.mode]
+        return controller_io(self.term)[1]
 
     def _actions(self, obs: torch.Tensor) -> torch.Tensor:
         obs = torch.clamp(torch.nan_to_num(obs, nan=0.0), -self.obs_clip, self.obs_clip)  # as the env's obs
@@ -225,32 +229,25 @@ class HexapodController(nn.Module):
         return q_targets[:, -1], q_targets, x, y
 
     def forward(self, *inputs: torch.Tensor):
-        if self.mode == "cpg_rl":
-            obs, x, y = inputs
-            actions = self._actions(obs)
+        """Inputs and outputs as ``input_names`` and ``output_names``; the action term maps the actions."""
+        term = self.term
+        actions = a = None
+        if term.uses_policy:
+            actions = self._actions(inputs[0])
             a = actions / float(self.acfg.clip)
-            k1 = _affine(a[:, :NUM_LEGS], self.acfg.k1_range)
-            d_step = _affine(a[:, NUM_LEGS:NUM_LEGS + 1], self.acfg.d_step_range)
-            phi = _affine(a[:, NUM_LEGS + 1:NUM_LEGS + 2], self.acfg.phi_range)
-            q, q_targets, x, y = self._oscillate(x, y, k1, d_step, phi)
-            return q, q_targets, x, y, actions
-        if self.mode == "cpg":
-            x, y = inputs
-            k1 = torch.full_like(x, float(self.acfg.fixed_k1))
-            d_step = torch.full_like(x[:, :1], float(self.acfg.fixed_d_step))
-            phi = torch.full_like(x[:, :1], float(self.acfg.fixed_phi))
-            return self._oscillate(x, y, k1, d_step, phi)
-        (obs,) = inputs
-        actions = self._actions(obs)
-        a = (actions / float(self.acfg.clip)).view(-1, NUM_LEGS, 3)
-        q = self.ik(self.mapping.nominal + a * self.foot_offset_scale)
-        return q, q.unsqueeze(1).expand(-1, self.substeps, -1), actions
+        if term.uses_cpg:
+            x, y = inputs[-2:]
+            out = self._oscillate(x, y, *term.export_gait(a, x))
+        else:
+            q = self.ik(term.export_feet(a, self.mapping.nominal, self.foot_offset_scale))
+            out = (q, q.unsqueeze(1).expand(-1, self.substeps, -1))
+        return out if actions is None else (*out, actions)
 
     def dummy_inputs(self, batch: int = 2) -> tuple[torch.Tensor, ...]:
         obs = torch.zeros(batch, observation_dim(self.acfg.num_actions))
         ang = torch.linspace(0.0, 2 * math.pi, NUM_LEGS)
         x, y = torch.cos(ang).expand(batch, -1).contiguous(), torch.sin(ang).expand(batch, -1).contiguous()
-        return {"cpg_rl": (obs, x, y), "foot_rl": (obs,), "cpg": (x, y)}[self.mode]
+        return ((obs,) if self.term.uses_policy else ()) + ((x, y) if self.term.uses_cpg else ())
 
 
 def build_controller(env_cfg: EnvCfg, policy: nn.Module | None = None, substeps: int | None = None) -> HexapodController:
@@ -301,14 +298,12 @@ def controller_metadata(env_cfg: EnvCfg, *, substeps: int | None = None, nominal
         ik = LegIK(spec)
         with torch.no_grad():
             nominal_q = ik(torch.as_tensor(nominal_feet, dtype=torch.float32)[None])[0].numpy()
-    has_policy, has_cpg = mode != "cpg", mode != "foot_rl"
+    has_policy = action_term_class(mode).uses_policy
     inputs = {"obs": ["batch", observation_dim(a.num_actions)], "cpg_x": ["batch", NUM_LEGS],
               "cpg_y": ["batch", NUM_LEGS]}
     outputs = {"q_target": ["batch", NUM_JOINTS], "q_targets": ["batch", substeps, NUM_JOINTS],
                "cpg_x_out": ["batch", NUM_LEGS], "cpg_y_out": ["batch", NUM_LEGS], "actions": ["batch", a.num_actions]}
-    in_names = (["obs"] if has_policy else []) + (["cpg_x", "cpg_y"] if has_cpg else [])
-    out_names = ["q_target", "q_targets"] + (["cpg_x_out", "cpg_y_out"] if has_cpg else []) + \
-        (["actions"] if has_policy else [])
+    in_names, out_names = controller_io(action_term_class(mode))
     meta: dict[str, Any] = {
         "format": "hexwarp_controller", "format_version": FORMAT_VERSION, "mode": mode,
         "inputs": {k: inputs[k] for k in in_names}, "outputs": {k: outputs[k] for k in out_names},

@@ -1,7 +1,7 @@
 """controller.onnx (onnxruntime) against the simulator's own Warp path, on random inputs.
 
 The reference is what ``HexapodSim`` does in one policy step: the env's action clipping and
-``apply_actions``, then ``substeps`` × (``cpg_step`` → ``foot_mapping`` → ``inverse_kinematics``),
+the action term, then ``substeps`` × (``cpg_step`` → ``foot_mapping`` → ``inverse_kinematics``),
 with the same Warp kernels. The policy is a small, randomly initialised rsl_rl ``MLPModel`` built
 from the task's config (no training needed), exported through rsl_rl's own ``as_jit()`` module.
 """
@@ -22,7 +22,7 @@ import warp as wp
 from rsl_rl.models import MLPModel
 from tensordict import TensorDict
 
-from hexwarp.envs.actions import apply_actions, set_fixed_cpg_parameters
+from hexwarp.envs.actions import make_action_term
 from hexwarp.export import METADATA_KEY, OnnxController, export_controller, load_metadata
 from hexwarp.kernels import LegGeometry, cpg_step, foot_mapping, inverse_kinematics
 from hexwarp.kernels.cpg import CPGParams
@@ -82,16 +82,15 @@ def _warp_reference(env_cfg, actions: torch.Tensor | None, x0: np.ndarray, y0: n
     q_target = wp.zeros((n, NUM_JOINTS), dtype=wp.float32, device=d)
     views = SimpleNamespace(k1=wp.to_torch(k1), d_step=wp.to_torch(d_step), phi=wp.to_torch(phi),
                             foot_targets=wp.to_torch(feet).view(n, 6, 3))
-    mode = env_cfg.action.mode
-    if mode == "cpg":
-        set_fixed_cpg_parameters(env_cfg.action, views)
-    else:  # HexapodEnv.step: nan_to_num + clamp, then apply_actions
+    term = make_action_term(env_cfg.action)
+    term.start(views)
+    if term.uses_policy:  # HexapodEnv.step: nan_to_num + clamp, then the action term
         clip = env_cfg.action.clip
         clipped = torch.clamp(torch.nan_to_num(actions, nan=0.0, posinf=clip, neginf=-clip), -clip, clip)
-        apply_actions(env_cfg.action, clipped, views, torch.as_tensor(nominal_feet, dtype=torch.float32))
+        term.apply(clipped, views, torch.as_tensor(nominal_feet, dtype=torch.float32))
     qs = []
     for _ in range(env_cfg.sim.substeps):  # HexapodSim._substeps, controller part
-        if mode != "foot_rl":
+        if term.uses_cpg:
             cpg_step(x, y, phases, params, env_cfg.sim.dt)
             foot_mapping(x, y, k1, d_step, phi, env_cfg.action.k2, nominal, feet)
         inverse_kinematics(feet, geometry, q_lower, q_upper, q_target)

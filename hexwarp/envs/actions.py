@@ -1,59 +1,146 @@
-"""Action modes: how a clipped policy output becomes the controller's inputs.
+"""Action terms: how a clipped policy output becomes the controller's inputs, one object per mode.
 
 - cpg_rl (the paper's method): 8 numbers → k1 per leg, d_step, φ of the foot mapping.
 - foot_rl (the paper's RL baseline): 18 numbers → foot offsets around the nominal stance.
 - cpg (plain CPG): fixed mapping parameters; the policy output is ignored.
 Each range is affine in the clipped output: a = -1 gives the low end, +1 the high end.
+
+The sim, the env, the task registry and the ONNX export pick the term once from ``cfg.action.mode``
+(``make_action_term``) and ask it what the mode does, instead of comparing mode strings.
 """
 
 from __future__ import annotations
 
-import functools
+from typing import TYPE_CHECKING, ClassVar
 
 import torch
 
 from hexwarp.envs.config import ActionCfg
-from hexwarp.envs.sim import TorchViews
+
+if TYPE_CHECKING:
+    from hexwarp.envs.sim import TorchViews
 
 
-@functools.lru_cache(maxsize=16)
-def _cpg_rl_affine(cfg: ActionCfg, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
-    """Offset and slope of the map a in [-clip, clip] -> [lo, hi] for each of the 8 outputs, so that
-    the whole map is one fused multiply-add: value = offset + a * slope. Made once per config and
-    device: a tensor built from a list every step is a blocking host-to-device copy."""
-    ranges = (cfg.k1_range,) * 6 + (cfg.d_step_range, cfg.phi_range)
-    lo = torch.tensor([r[0] for r in ranges], dtype=torch.float64)
-    hi = torch.tensor([r[1] for r in ranges], dtype=torch.float64)
-    half = 0.5 * (hi - lo)
-    return (lo + half).float().to(device), (half / cfg.clip).float().to(device)
+class ActionTerm:
+    """One action mode: its size, whether the oscillator runs, and its writes into the sim's buffers.
 
-
-@functools.lru_cache(maxsize=16)
-def _foot_offset_slope(cfg: ActionCfg, device: torch.device) -> torch.Tensor:
-    """foot_rl: metres of offset per unit of (clipped) action, per axis; made once like the above."""
-    return torch.tensor([s / cfg.clip for s in cfg.foot_offset_scale], device=device)
-
-
-def apply_actions(cfg: ActionCfg, actions: torch.Tensor, views: TorchViews, nominal_feet: torch.Tensor) -> None:
-    """Write the controller inputs for the next policy step into the sim's buffers (in place).
-
-    Actions arrive clipped to ±clip; each range is defined on [-1, 1] of actions / clip.
+    apply/reset write in place into preallocated views, so both can run inside a captured CUDA graph.
     """
-    if cfg.mode == "cpg_rl":
-        offset, slope = _cpg_rl_affine(cfg, actions.device)
-        mapped = torch.addcmul(offset, actions, slope)
+
+    mode: ClassVar[str]
+    description: ClassVar[str]
+    num_actions: ClassVar[int]
+    uses_cpg: ClassVar[bool]  # the Hopf oscillators and the foot mapping run every substep
+    uses_policy: ClassVar[bool] = True  # a policy produces the actions (the task is trainable)
+
+    def __init__(self, cfg: ActionCfg, device: torch.device | str = "cpu") -> None:
+        if cfg.mode != self.mode:
+            raise ValueError(f"action.mode = {cfg.mode!r} given to the {self.mode!r} action term")
+        self.cfg = cfg
+        self.device = torch.device(device)
+
+    def start(self, views: TorchViews) -> None:
+        """Once after build: the controller inputs that stay fixed for the whole run (none by default)."""
+
+    def apply(self, actions: torch.Tensor, views: TorchViews, nominal_feet: torch.Tensor) -> None:
+        """Write the controller inputs for the next policy step; actions arrive clipped to ±clip."""
+        raise NotImplementedError
+
+    def reset(self, mask: torch.Tensor, views: TorchViews, nominal_feet: torch.Tensor) -> None:
+        """After the masked worlds were reset: clear what this term carries between steps (nothing by default)."""
+
+
+class CpgRlTerm(ActionTerm):
+    mode = "cpg_rl"
+    description = "CPG + RL (the paper's method)"
+    num_actions = 8
+    uses_cpg = True
+
+    def __init__(self, cfg: ActionCfg, device: torch.device | str = "cpu") -> None:
+        super().__init__(cfg, device)
+        # offset and slope of a in [-clip, clip] -> [lo, hi] for each of the 8 outputs, so the whole map is
+        # one fused multiply-add; made once on the device (a tensor built from a list every step would be
+        # a blocking host-to-device copy)
+        ranges = (cfg.k1_range,) * 6 + (cfg.d_step_range, cfg.phi_range)
+        lo = torch.tensor([r[0] for r in ranges], dtype=torch.float64)
+        hi = torch.tensor([r[1] for r in ranges], dtype=torch.float64)
+        half = 0.5 * (hi - lo)
+        self.offset, self.slope = (lo + half).float().to(self.device), (half / cfg.clip).float().to(self.device)
+
+    def apply(self, actions: torch.Tensor, views: TorchViews, nominal_feet: torch.Tensor) -> None:
+        mapped = torch.addcmul(self.offset, actions, self.slope)
         views.k1.copy_(mapped[:, :6])
         views.d_step.copy_(mapped[:, 6])
         views.phi.copy_(mapped[:, 7])
-    elif cfg.mode == "foot_rl":
-        views.foot_targets.copy_(nominal_feet + actions.view(-1, 6, 3) * _foot_offset_slope(cfg, actions.device))
-    # "cpg": parameters were set once by set_fixed_cpg_parameters
+
+    def export_gait(self, a: torch.Tensor | None, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """ONNX export: (k1 [B, 6], d_step [B, 1], phi [B, 1]) from a = clipped actions / clip."""
+        return (_affine(a[:, :6], self.cfg.k1_range), _affine(a[:, 6:7], self.cfg.d_step_range),
+                _affine(a[:, 7:8], self.cfg.phi_range))
 
 
-def set_fixed_cpg_parameters(cfg: ActionCfg, views: TorchViews) -> None:
-    views.k1.fill_(cfg.fixed_k1)
-    views.d_step.fill_(cfg.fixed_d_step)
-    views.phi.fill_(cfg.fixed_phi)
+class FootRlTerm(ActionTerm):
+    mode = "foot_rl"
+    description = "RL baseline outputting 18 foot positions"
+    num_actions = 18
+    uses_cpg = False
+
+    def __init__(self, cfg: ActionCfg, device: torch.device | str = "cpu") -> None:
+        super().__init__(cfg, device)
+        # metres of offset per unit of (clipped) action, per axis; made once like CpgRlTerm's map
+        self.slope = torch.tensor([s / cfg.clip for s in cfg.foot_offset_scale], device=self.device)
+
+    def apply(self, actions: torch.Tensor, views: TorchViews, nominal_feet: torch.Tensor) -> None:
+        views.foot_targets.copy_(nominal_feet + actions.view(-1, 6, 3) * self.slope)
+
+    def reset(self, mask: torch.Tensor, views: TorchViews, nominal_feet: torch.Tensor) -> None:
+        """A reset world stands on the nominal stance until its first action."""
+        views.foot_targets.copy_(torch.where(mask[:, None, None], nominal_feet.expand_as(views.foot_targets),
+                                             views.foot_targets))
+
+    def export_feet(self, a: torch.Tensor, nominal: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+        """ONNX export: foot targets [B, 6, 3] from a = clipped actions / clip and the offset scale."""
+        return nominal + a.view(-1, 6, 3) * scale
+
+
+class CpgTerm(ActionTerm):
+    mode = "cpg"
+    description = "plain CPG with fixed parameters (evaluation only)"
+    num_actions = 8  # the env keeps cpg_rl's action size; the actions are ignored
+    uses_cpg = True
+    uses_policy = False
+
+    def start(self, views: TorchViews) -> None:
+        views.k1.fill_(self.cfg.fixed_k1)
+        views.d_step.fill_(self.cfg.fixed_d_step)
+        views.phi.fill_(self.cfg.fixed_phi)
+
+    def apply(self, actions: torch.Tensor, views: TorchViews, nominal_feet: torch.Tensor) -> None:
+        """Nothing: the parameters were written once by start."""
+
+    def export_gait(self, a: torch.Tensor | None, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        return (torch.full_like(x, float(self.cfg.fixed_k1)), torch.full_like(x[:, :1], float(self.cfg.fixed_d_step)),
+                torch.full_like(x[:, :1], float(self.cfg.fixed_phi)))
+
+
+def _affine(a: torch.Tensor, r: tuple[float, float]) -> torch.Tensor:
+    lo, hi = r
+    return lo + (a + 1.0) * (0.5 * (hi - lo))
+
+
+ACTION_TERMS: dict[str, type[ActionTerm]] = {t.mode: t for t in (CpgRlTerm, FootRlTerm, CpgTerm)}
+
+
+def action_term_class(mode: str) -> type[ActionTerm]:
+    """The term class of an action mode (no device work: the task registry asks it without building)."""
+    if mode not in ACTION_TERMS:
+        raise ValueError(f"action.mode = {mode!r} is not an action mode; valid: {', '.join(ACTION_TERMS)}")
+    return ACTION_TERMS[mode]
+
+
+def make_action_term(cfg: ActionCfg, device: torch.device | str = "cpu") -> ActionTerm:
+    """The term of ``cfg.mode``, with its per-step constants on ``device``."""
+    return action_term_class(cfg.mode)(cfg, device)
 
 
 def validate_actions(actions: torch.Tensor, num_envs: int, num_actions: int, device: torch.device) -> None:

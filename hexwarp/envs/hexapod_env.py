@@ -16,7 +16,7 @@ import warp as wp
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from hexwarp.envs.actions import apply_actions, set_fixed_cpg_parameters, validate_actions
+from hexwarp.envs.actions import validate_actions
 from hexwarp.envs.config import EnvCfg, to_dict
 from hexwarp.envs.episode_stats import EpisodeStats
 from hexwarp.envs.rewards import RewardInputs, compute_rewards
@@ -45,6 +45,7 @@ class HexapodEnv(VecEnv):
         self.sim = HexapodSim(cfg, str(self.device))
         self.cfg = cfg = self.sim.cfg  # with the robot's own stance and stride sizes (hexwarp.robot)
         self.v = self.sim.views
+        self.action_term = self.sim.action_term  # the action mode's term, chosen once by the sim
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(cfg.seed)
         dev = self.device
@@ -93,8 +94,7 @@ class HexapodEnv(VecEnv):
         self.flat_origins = self._flat_grid_origins()
         self._alloc_state_buffers()
         self._alloc_reset_inputs()
-        if cfg.action.mode == "cpg":
-            set_fixed_cpg_parameters(cfg.action, self.v)
+        self.action_term.start(self.v)
         self.extras: dict = {"time_outs": torch.zeros(n, dtype=torch.bool, device=dev), "log": {}}
         self._capture_step = self.device.type == "cuda" and cfg.sim.capture_env_step
         if self._capture_step and not (hasattr(torch.cuda.CUDAGraph, "register_generator_state")
@@ -167,7 +167,7 @@ class HexapodEnv(VecEnv):
         clip = self.cfg.action.clip
         self.last_actions.copy_(self.actions)
         self.actions.copy_(torch.clamp(torch.nan_to_num(actions, nan=0.0, posinf=clip, neginf=-clip), -clip, clip))
-        apply_actions(self.cfg.action, self.actions, self.v, self.nominal_feet)
+        self.action_term.apply(self.actions, self.v, self.nominal_feet)
 
         self.sim.step(inline=inline)
         self.episode_length_buf += 1
@@ -357,9 +357,7 @@ class HexapodEnv(VecEnv):
             r[name].copy_(value)
         self._reset_launch.launch()
         self.sim.reset_worlds(mask, phase0, inline=inline)
-        if self.cfg.action.mode == "foot_rl":
-            self.v.foot_targets.copy_(torch.where(mask[:, None, None], self.nominal_feet.expand_as(self.v.foot_targets),
-                                                  self.v.foot_targets))
+        self.action_term.reset(mask, self.v, self.nominal_feet)
 
     def _alloc_reset_inputs(self) -> None:
         """Warp views of everything the reset kernel writes, made once (rsl_rl may swap

@@ -19,6 +19,7 @@ import newton
 from newton.sensors import SensorContact
 from newton._src.solvers.mujoco.constants import SOLREF_MODE_RAW
 
+from hexwarp.envs.actions import ActionTerm, make_action_term
 from hexwarp.envs.config import ContactCfg, EnvCfg
 from hexwarp.kernels import cpg_reset, cpg_step, foot_mapping, inverse_kinematics, pd_torque
 from hexwarp.kernels.cpg import CPGParams
@@ -140,7 +141,8 @@ class HexapodSim:
                              "use device 'cpu' (or sim.backend=mujoco_warp on a GPU)")
         self.device = wp.get_device(device)
         self.num_envs = n = cfg.num_envs
-        self.uses_cpg = cfg.action.mode in ("cpg_rl", "cpg")
+        # the action mode, chosen once: what the substep loop and the resets run for it
+        self.action_term: ActionTerm = make_action_term(cfg.action, wp.device_to_torch(self.device))
         # MuJoCo C cannot be recorded: its step is host code, so a replayed graph would skip the physics
         self.use_graph = cfg.sim.use_cuda_graph and not self.mujoco_c
         self.terrain: TerrainMap | None = generate_terrain(cfg.terrain) if cfg.terrain is not None else None
@@ -228,7 +230,7 @@ class HexapodSim:
         last = self.cfg.sim.substeps - 1
         for i in range(self.cfg.sim.substeps):
             observables = self.observables if i == last else self.overflow_observables
-            if self.uses_cpg:
+            if self.action_term.uses_cpg:
                 cpg_step(self.cpg_x, self.cpg_y, self.phases, self.cpg_params, dt)
                 foot_mapping(self.cpg_x, self.cpg_y, self.k1, self.d_step, self.phi, self.cfg.action.k2,
                              self.nominal, self.foot_targets)
@@ -284,7 +286,7 @@ class HexapodSim:
                 buffer.reshape(self.num_envs, DOFS_PER_WORLD)[rows] = 0.0
         else:
             self.solver.reset(self.state, world_mask=self.world_mask, flags=newton.StateFlags.NONE)
-        if self.uses_cpg:
+        if self.action_term.uses_cpg:
             cpg_reset(self.cpg_x, self.cpg_y, self.reset_mask_i32, self.phase0, self.phases, self.cfg.cpg.mu)
 
     # ---------------------------------------------------------------- diagnostics

@@ -11,7 +11,8 @@ import hashlib
 import pytest
 import torch
 
-from hexwarp.envs.config import ACTION_MODES, EnvCfg, with_overrides
+from hexwarp.envs.actions import ACTION_TERMS, make_action_term
+from hexwarp.envs.config import ACTION_MODES, ActionCfg, EnvCfg, with_overrides
 from hexwarp.envs.hexapod_env import HexapodEnv
 
 # sha256 of joint_q after 20 steps of seeded random actions (4 envs, seed 3), per action mode
@@ -67,3 +68,42 @@ def test_rollout_is_bit_identical_to_the_mode_string_code(mode):
 
 def test_training_is_bit_identical_to_the_mode_string_code():
     assert training_digest() == TRAINING_DIGEST
+
+
+def test_every_config_mode_has_a_term_of_the_configs_size():
+    assert tuple(ACTION_TERMS) == ACTION_MODES
+    for mode, term in ACTION_TERMS.items():
+        assert term.num_actions == ActionCfg(mode=mode).num_actions
+    assert [m for m, t in ACTION_TERMS.items() if t.uses_cpg] == ["cpg_rl", "cpg"]
+    assert [m for m, t in ACTION_TERMS.items() if not t.uses_policy] == ["cpg"]
+
+
+def test_the_env_and_sim_hold_the_term_of_their_mode():
+    env = HexapodEnv(with_overrides(EnvCfg(num_envs=2), {"action.mode": "foot_rl"}), "cpu")
+    assert type(env.action_term) is ACTION_TERMS["foot_rl"] and env.sim.action_term is env.action_term
+
+
+def test_a_term_refuses_another_modes_config():
+    with pytest.raises(ValueError, match="action.mode = 'cpg'"):
+        ACTION_TERMS["cpg_rl"](ActionCfg(mode="cpg"))
+
+
+def test_cpg_rl_maps_the_clip_ends_to_the_range_ends():
+    cfg = ActionCfg(mode="cpg_rl")
+    term = make_action_term(cfg)
+    views = type("Views", (), {})()
+    views.k1, views.d_step, views.phi = torch.zeros(2, 6), torch.zeros(2), torch.zeros(2)
+    term.apply(torch.tensor([[-cfg.clip] * 8, [cfg.clip] * 8]), views, torch.zeros(6, 3))
+    torch.testing.assert_close(views.k1, torch.tensor([[cfg.k1_range[0]] * 6, [cfg.k1_range[1]] * 6]))
+    torch.testing.assert_close(views.d_step, torch.tensor(cfg.d_step_range, dtype=torch.float32))
+    torch.testing.assert_close(views.phi, torch.tensor(cfg.phi_range, dtype=torch.float32))
+
+
+def test_foot_rl_reset_puts_only_the_reset_worlds_back_on_the_stance():
+    term = make_action_term(ActionCfg(mode="foot_rl"))
+    views = type("Views", (), {})()
+    views.foot_targets = torch.ones(3, 6, 3)
+    nominal = torch.full((6, 3), 0.25)
+    term.reset(torch.tensor([True, False, True]), views, nominal)
+    assert torch.equal(views.foot_targets[1], torch.ones(6, 3))
+    assert torch.equal(views.foot_targets[0], nominal) and torch.equal(views.foot_targets[2], nominal)
