@@ -5,6 +5,11 @@
     python -m hexwarp.play --task hexapod_flat_cpg  # plain CPG, no checkpoint needed
     python -m hexwarp.play --task hexapod_flat --video --camera follow --video_length 10
     python -m hexwarp.play --task hexapod_flat --export  # + exported/controller.onnx for a robot
+    python -m hexwarp.play --task hexapod_flat_cpg --env cpg.gait=ripple    # the plain CPG in another gait
+    python -m hexwarp.play --task hexapod_flat --experiment_name tetrapod --print_config
+
+It always runs headless (--headless is accepted, as in legged_gym): no interactive viewer is built
+here; --video films the rollout instead.
 
 The checkpoint is found (the newest run that holds one, unless named) and checked before the env is
 built, and the env config it was trained with is restored: its --env overrides need no retyping
@@ -29,9 +34,9 @@ import os
 import torch
 
 from hexwarp.checkpoints import find_checkpoint
-from hexwarp.cli import (CliError, checkpoint_number, choose_device, configure_cpu_threads, holds_tracked_files,
-                         nonnegative_int, parse_overrides, play_config, positive_float, positive_int, resolve_task,
-                         run_main)
+from hexwarp.cli import (CliError, checkpoint_number, choose_device, configure_cpu_threads, experiment_dir,
+                         holds_tracked_files, nonnegative_int, parse_agent_overrides, parse_overrides, play_config,
+                         positive_float, positive_int, print_config, resolve_task, restore_config, run_main)
 from hexwarp.tasks import TASKS
 
 DEFAULT_LOG_ROOT = "logs"  # relative to the current directory, as train's
@@ -43,7 +48,12 @@ def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Name
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="hexapod_flat", help=f"one of: {', '.join(sorted(TASKS))}")
     p.add_argument("--load_run", default="-1",
-                   help="run folder under <log_root>/<task>/, -1: the newest with a checkpoint")
+                   help="run folder under <log_root>/<experiment_name>/, -1: the newest with a checkpoint")
+    p.add_argument("--experiment_name", default=None,
+                   help="folder under --log_root that holds the runs (default: the task's name), as train's")
+    p.add_argument("--headless", action="store_true",
+                   help="accepted for legged_gym compatibility: play is always headless (no viewer is built; "
+                        "use --video)")
     p.add_argument("--checkpoint", type=checkpoint_number, default=-1, help="iteration to load, -1 for the newest")
     p.add_argument("--num_envs", type=positive_int, default=None, help="default: 16 on a CPU, 1024 on a GPU")
     p.add_argument("--seed", type=int, default=None)
@@ -67,6 +77,10 @@ def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Name
     p.add_argument("--record_env", type=nonnegative_int, default=0,
                    help="env whose time series is plotted (and filmed)")
     p.add_argument("--no_plots", action="store_true", help="skip the figures and rollout_report.json")
+    p.add_argument("--agent", action="append", default=[], metavar="KEY=VALUE",
+                   help="PPO/network setting (TrainCfg field); a run's own params/train.json is restored without them")
+    p.add_argument("--print_config", action="store_true",
+                   help="print the resolved env and agent config as JSON and exit, building nothing")
     return p.parse_args(argv)
 
 
@@ -129,7 +143,8 @@ def load_runner(task, env, checkpoint_path: str, device: str):
 
 def output_folder(args: argparse.Namespace, task_name: str, checkpoint_path: str | None, slim: bool) -> str:
     """Where play writes: --out, else the checkpoint's run folder; a kept policy's folder (slim, or
-    tracked in git) is never written to, its outputs go to logs/<task>/play/<run>."""
+    tracked in git) is never written to, its outputs go to logs/<task>/play/<run>. `task_name` is
+    the experiment's folder name (the task's unless --experiment_name)."""
     if args.out:
         return args.out
     if checkpoint_path is None:
@@ -151,6 +166,24 @@ def export_whole_controller(task, runner, export_dir: str, checkpoint: str | Non
     return {"controller_onnx": str(onnx_path), "controller_json": str(json_path)}
 
 
+def _run_agent_config(task, checkpoint_path: str, agent: dict):
+    """The PPO/network config the run was trained with (its params/train.json, when there is one:
+    a network of other sizes would not load), with this command's --agent values on top."""
+    stored_path = os.path.join(os.path.dirname(checkpoint_path), "params", "train.json")
+    try:
+        with open(stored_path) as f:
+            stored = json.load(f).get("agent")
+    except (OSError, ValueError):
+        stored = None
+    if not stored:
+        return task.train
+    try:
+        train = restore_config(task.train, {**stored, **agent})
+    except (ValueError, TypeError, KeyError) as error:
+        raise CliError(f"{stored_path}: its agent config is not valid here: {error}") from None
+    return dataclasses.replace(train, experiment_name=task.train.experiment_name)
+
+
 def main(argv: list[str] | None = None, prog: str = PROG) -> dict:
     """Replay as the command line says; returns the summary written to play_summary.json."""
     args = parse_args(argv, prog=prog)
@@ -161,20 +194,27 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> dict:
     if args.record_env >= num_envs:
         raise CliError(f"--record_env {args.record_env}: there are {num_envs} envs (0..{num_envs - 1})")
     overrides = parse_overrides(args.env)
-    task = resolve_task(args.task, num_envs=num_envs, seed=args.seed)
+    agent = parse_agent_overrides(args.agent)
+    if args.experiment_name is not None:
+        agent["experiment_name"] = args.experiment_name
+    task = resolve_task(args.task, num_envs=num_envs, seed=args.seed, agent_overrides=agent)
     policy, runner, ckpt, slim = None, None, None, False
     env_cfg = resolve_task(args.task, num_envs=num_envs, seed=args.seed, env_overrides=overrides).env
     if task.trainable:  # the checkpoint is found and checked before any env is built
         from hexwarp.runner import is_slim, read_checkpoint
 
-        ckpt = find_checkpoint(os.path.join(args.log_root, task.name), args.load_run, args.checkpoint)
+        ckpt = find_checkpoint(experiment_dir(args.log_root, task), args.load_run, args.checkpoint)
+        task = dataclasses.replace(task, train=_run_agent_config(task, ckpt, agent))
         print(f"[hexwarp] playing run {os.path.basename(os.path.dirname(ckpt))}, checkpoint {os.path.basename(ckpt)}")
         stored = read_checkpoint(ckpt)
         slim = is_slim(stored)
         env_cfg = play_config(stored, ckpt, task, overrides, args.allow_config_change)
         del stored
     task = dataclasses.replace(task, env=env_cfg)
-    out_dir = output_folder(args, task.name, ckpt, slim)
+    if args.print_config:
+        print_config(task, device=device, checkpoint=ckpt)
+        return {}
+    out_dir = output_folder(args, task.train.experiment_name or task.name, ckpt, slim)
 
     from hexwarp.envs.hexapod_env import HexapodEnv
 
