@@ -133,7 +133,7 @@ GAIT_PHASES: dict[str, tuple[float, float, float, float, float, float]] = {
     "tripod": (_P, 0.0, _P, 0.0, _P, 0.0),
     # three diagonal pairs {LF, RM}, {RF, LB}, {LM, RB}, a third of a cycle apart
     "tetrapod": (2 * _P / 3, 0.0, 4 * _P / 3, 2 * _P / 3, 4 * _P / 3, 0.0),
-    # a third of a cycle between neighbours on one side, the two sides half a cycle apart
+    # a third of a cycle between neighbours on one side, the two sides half a cycle apart (swings overlap)
     "ripple": (4 * _P / 3, 2 * _P / 3, 0.0, _P, 5 * _P / 3, _P / 3),
     # one leg after another, a sixth of a cycle apart: RB RM RF, then LB LM LF
     "wave": (2 * _P / 3, _P / 3, 0.0, _P, 4 * _P / 3, 5 * _P / 3),
