@@ -81,9 +81,7 @@ class PhysicsCeiling:
         self.graph = capture.graph
 
     def _physics_steps(self) -> None:
-        sim = self.sim
-        for _ in range(sim.cfg.sim.substeps):
-            sim.solver.step(sim.state, sim.state, sim.control, sim.contacts, sim.cfg.sim.dt)
+        self.sim.physics_steps()
 
     def replay(self) -> None:
         wp.capture_launch(self.graph)
@@ -99,8 +97,7 @@ class StateSnapshot:
     """
 
     def __init__(self, env: Any) -> None:
-        warmstart = wp.to_torch(env.sim.solver.mjw_data.qacc_warmstart)
-        self.targets = (env.v.joint_q, env.v.joint_qd, warmstart, env.v.cpg_x, env.v.cpg_y)
+        self.targets = tuple(env.sim.carried_tensors().values())
         self.saved = [t.clone() for t in self.targets]
 
     def restore(self) -> None:
@@ -132,29 +129,21 @@ def restarted_seconds_per_call(fn: Callable[[], Any], snapshot: StateSnapshot, c
 class ContactMeter:
     """Per-world MuJoCo contact and constraint-row counts after each policy step, kept on the device.
 
-    mjw_data holds one contact list for all worlds (`nacon` used of `naconmax`, each with its
-    `worldid`) and `nefc` rows per world; nconmax/njmax are per-world budgets, so those are the
-    numbers to size them by. Only the state after the last substep of each policy step is seen.
+    The counts are `env.sim.contact_counts()` (nconmax/njmax are per-world budgets, so those are the
+    numbers to size them by). Only the state after the last substep of each policy step is seen.
     """
 
     def __init__(self, env: Any) -> None:
-        data = env.sim.solver.mjw_data
+        self.sim = env.sim
         self.num_envs = n = env.num_envs
-        self.nacon = wp.to_torch(data.nacon)
-        self.worldid = wp.to_torch(data.contact.worldid)
-        self.nefc = wp.to_torch(data.nefc)
-        self.slot = torch.arange(self.worldid.shape[0], device=self.nacon.device)
-        self.contact_max = torch.zeros(n, device=self.nacon.device)
-        self.contact_sum = torch.zeros(n, device=self.nacon.device)
-        self.nefc_max = torch.zeros(n, device=self.nacon.device)
-        self.nefc_sum = torch.zeros(n, device=self.nacon.device)
+        self.contact_max = torch.zeros(n, device=env.device)
+        self.contact_sum = torch.zeros(n, device=env.device)
+        self.nefc_max = torch.zeros(n, device=env.device)
+        self.nefc_sum = torch.zeros(n, device=env.device)
         self.samples = 0
 
     def sample(self) -> None:
-        valid = (self.slot < self.nacon[0]).float()
-        world = self.worldid.long().clamp(0, self.num_envs - 1)
-        per_world = torch.zeros_like(self.contact_sum).index_add_(0, world, valid)
-        rows = self.nefc.float()
+        per_world, rows = self.sim.contact_counts()
         self.contact_max = torch.maximum(self.contact_max, per_world)
         self.contact_sum += per_world
         self.nefc_max = torch.maximum(self.nefc_max, rows)
@@ -274,9 +263,9 @@ def bench_one(task: Task, device: torch.device, steps: int, repeats: int, warmup
     snapshot = StateSnapshot(env)
     blocks["sim_step"] = restarted_seconds_per_call(env.sim.step, snapshot, steps, repeats, device, RESTART_EVERY)
     snapshot.restore()
-    blocks["torch_observations"] = seconds_per_call(env._observations, steps, repeats, device)
-    no_reset = torch.zeros(n, dtype=torch.bool, device=device)
-    blocks["torch_reset"] = seconds_per_call(lambda: env._reset(no_reset), steps, repeats, device)
+    blocks["torch_observations"] = seconds_per_call(env.compute_observations, steps, repeats, device)
+    no_reset = torch.zeros(n, dtype=torch.bool, device=device)  # the masked reset every step runs, plus its obs
+    blocks["torch_reset"] = seconds_per_call(lambda: env.reset(no_reset), steps, repeats, device)
     memory.sample()
 
     meter = ContactMeter(env)

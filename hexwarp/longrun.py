@@ -21,6 +21,7 @@ import warp as wp
 
 from hexwarp.bench import write_json
 from hexwarp.envs.config import parse_override_pairs
+from hexwarp.rollout import Observer, Step, rollout
 
 
 def loaded_warp_modules() -> dict[str, str]:
@@ -46,6 +47,27 @@ def memory_sample(device: torch.device) -> dict[str, float]:
     return sample
 
 
+class MemorySampler(Observer):
+    """Samples memory every ``sample_every`` steps and at the last; rewrites ``progress_path`` each time."""
+
+    def __init__(self, task: str, steps: int, sample_every: int, progress_path: str | None) -> None:
+        self.task, self.steps, self.sample_every, self.progress_path = task, steps, sample_every, progress_path
+
+    def start(self, env) -> None:
+        self.env, self.samples = env, [{"step": 0, **memory_sample(env.device)}]
+        self.started = time.perf_counter()
+
+    def observe(self, step: Step) -> None:
+        i, dev = step.index + 1, self.env.device
+        if i % self.sample_every == 0 or i == self.steps:
+            wp.synchronize_device(str(dev))
+            self.samples.append({"step": i, **memory_sample(dev)})
+            if self.progress_path:
+                write_json(self.progress_path, {"task": self.task, "num_envs": self.env.num_envs, "steps_done": i,
+                                                "steps": self.steps, "wall_s": time.perf_counter() - self.started,
+                                                "memory_samples": self.samples, "partial": True})
+
+
 def run(task: str, num_envs: int, steps: int, device: str, warmup: int = 20, sample_every: int = 1000,
         seed: int = 0, env_overrides: dict | None = None, progress_path: str | None = None) -> dict:
     """progress_path: rewritten with the samples so far after each one, so a run cut short keeps them."""
@@ -56,32 +78,21 @@ def run(task: str, num_envs: int, steps: int, device: str, warmup: int = 20, sam
     gen = torch.Generator(device=dev).manual_seed(seed)
     actions = torch.empty(num_envs, env.num_actions, device=dev)
 
-    def step() -> None:
-        actions.uniform_(-1.0, 1.0, generator=gen)
-        env.step(actions)
+    def random_actions(obs) -> torch.Tensor:
+        return actions.uniform_(-1.0, 1.0, generator=gen)
 
-    for _ in range(warmup):
-        step()
+    rollout(env, random_actions, warmup)
     wp.synchronize_device(str(dev))
     modules_before = loaded_warp_modules()
-    samples = [{"step": 0, **memory_sample(dev)}]
-    start = time.perf_counter()
-    for i in range(1, steps + 1):
-        step()
-        if i % sample_every == 0 or i == steps:
-            wp.synchronize_device(str(dev))
-            samples.append({"step": i, **memory_sample(dev)})
-            if progress_path:
-                write_json(progress_path, {"task": task, "num_envs": num_envs, "steps_done": i, "steps": steps,
-                                       "wall_s": time.perf_counter() - start, "memory_samples": samples,
-                                       "partial": True})
-    wall = time.perf_counter() - start
+    sampler = MemorySampler(task, steps, sample_every, progress_path)
+    rollout(env, random_actions, steps, [sampler])
+    samples, wall = sampler.samples, time.perf_counter() - sampler.started
     modules_after = loaded_warp_modules()
     changed = sorted(k for k in modules_after if modules_before.get(k) != modules_after[k])
     growth = {k: samples[-1][k] - samples[0][k] for k in samples[0] if k != "step"}
     return {
         "task": task, "num_envs": num_envs, "steps": steps, "device": str(dev), "env_overrides": env_overrides or {},
-        "captured_env_step": env._step_graph is not None,
+        "captured_env_step": env.step_is_captured,
         "card": torch.cuda.get_device_name(dev) if dev.type == "cuda" else "cpu",
         "wall_s": wall, "env_steps_per_s": steps * num_envs / wall,
         "warp_modules_loaded_after_warmup": changed, "memory_samples": samples, "memory_growth_mib": growth,

@@ -31,12 +31,11 @@ import dataclasses
 import json
 import os
 
-import torch
-
 from hexwarp.checkpoints import find_checkpoint
 from hexwarp.cli import (CliError, checkpoint_number, choose_device, configure_cpu_threads, experiment_dir,
                          holds_tracked_files, nonnegative_int, parse_agent_overrides, parse_overrides, play_config,
                          positive_float, positive_int, print_config, resolve_task, restore_config, run_main)
+from hexwarp.rollout import PlaySummary, rollout
 from hexwarp.tasks import TASKS
 
 DEFAULT_LOG_ROOT = "logs"  # relative to the current directory, as train's
@@ -82,53 +81,6 @@ def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Name
     p.add_argument("--print_config", action="store_true",
                    help="print the resolved env and agent config as JSON and exit, building nothing")
     return p.parse_args(argv)
-
-
-@torch.inference_mode()
-def rollout(env, policy, steps: int, recorder=None, video=None) -> dict:
-    """Run `steps` policy steps; per-env forward speed, tracking errors, distance and falls.
-
-    `recorder` (hexwarp.rollout_plots.RolloutRecorder) and `video` (hexwarp.video.VideoRecorder) are
-    optional observers, called after every step."""
-    n, dev = env.num_envs, env.device
-    speed_sum = torch.zeros(n, device=dev)
-    lin_err_sum = torch.zeros(n, device=dev)
-    yaw_err_sum = torch.zeros(n, device=dev)
-    cmd_sum = torch.zeros(n, device=dev)
-    dist = torch.zeros(n, device=dev)
-    falls = torch.zeros(n, device=dev)
-    episodes = torch.zeros(n, device=dev)
-    obs = env.get_observations()
-    last_xy = env.v.joint_q[:, :2].clone()
-    for _ in range(steps):
-        actions = policy(obs) if policy is not None else torch.zeros(n, env.num_actions, device=dev)
-        obs, _, dones, extras = env.step(actions)
-        s = env._read_state()
-        speed_sum += s["lin_vel"][:, 0]
-        cmd_sum += env.commands[:, 0]
-        lin_err_sum += torch.linalg.vector_norm(s["lin_vel"][:, :2] - env.commands[:, :2], dim=1)
-        yaw_err_sum += (s["ang_vel"][:, 2] - env.commands[:, 2]).abs()
-        xy = env.v.joint_q[:, :2]
-        dist += torch.where(dones, torch.zeros_like(dist), torch.linalg.vector_norm(xy - last_xy, dim=1))
-        last_xy = xy.clone()
-        fell = dones & ~extras["time_outs"]
-        falls += fell.float()
-        episodes += dones.float()
-        if recorder is not None:
-            recorder.record(s, dones, fell)
-        if video is not None and not video.done:
-            video.step(s)
-    return {
-        "num_envs": n, "steps": steps, "seconds": steps * env.policy_dt,
-        "mean_forward_speed": float((speed_sum / steps).mean()),
-        "mean_command_speed": float((cmd_sum / steps).mean()),
-        "forward_speed_error": float(((speed_sum - cmd_sum) / steps).abs().mean()),
-        "mean_lin_vel_tracking_error": float((lin_err_sum / steps).mean()),
-        "mean_yaw_rate_tracking_error": float((yaw_err_sum / steps).mean()),
-        "mean_distance_m": float(dist.mean()),
-        "falls": int(falls.sum()), "fall_rate_per_env": float(falls.mean()),
-        "episodes_ended": int(episodes.sum()),
-    }
 
 
 def load_runner(task, env, checkpoint_path: str, device: str):
@@ -242,8 +194,9 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> dict:
         video = VideoRecorder(env, os.path.join(out_dir, f"play_{task.name}_{args.camera}.mp4"),
                               seconds=min(args.video_length, steps * env.policy_dt), title=task.name,
                               follow_env=args.record_env, camera=args.camera, max_robots=args.video_robots)
-    summary = {"task": task.name, "checkpoint": ckpt, "device": device,
-               **rollout(env, policy, steps, recorder=recorder, video=video)}
+    play_summary = PlaySummary()
+    rollout(env, policy, steps, [o for o in (play_summary, recorder, video) if o is not None])
+    summary = {"task": task.name, "checkpoint": ckpt, "device": device, **play_summary.summary()}
     if video is not None:
         files["video"] = str(video.close(speed_in_name=True))
         print(f"[hexwarp] video: {files['video']} ({video.frames} frames at {video.fps:g} fps)")

@@ -26,16 +26,15 @@ import torch
 
 from hexwarp.experiments.gait import cost_of_transport, duty_factor, foot_clearance, rms_roll_pitch
 from hexwarp.robot import LEGS, NUM_JOINTS, NUM_LEGS, PARTS
+from hexwarp.rollout import Observer, Step
 
 __all__ = ["RolloutRecorder", "RolloutSeries", "summarize", "write_plots", "write_report", "GRAVITY"]
 
 GRAVITY = 9.81
-FOOT_BODIES = [3 + 3 * leg for leg in range(NUM_LEGS)]  # tibia links, per world (as HexapodEnv)
-BODIES_PER_WORLD = 1 + NUM_JOINTS
 
 # one row per policy step: (name, width)
 _FIELDS: tuple[tuple[str, int], ...] = (
-    ("cmd", 3), ("lin_vel", 3), ("ang_vel", 3), ("world_vel", 3), ("base_pos", 3), ("quat", 4),
+    ("cmd", 3), ("lin_vel", 3), ("ang_vel", 3), ("world_vel", 3), ("base_pos", 3), ("roll", 1), ("pitch", 1),
     ("cpg_x", NUM_LEGS), ("cpg_y", NUM_LEGS), ("torque", NUM_JOINTS), ("joint_vel", NUM_JOINTS),
     ("contact_force", NUM_LEGS), ("foot_z", NUM_LEGS), ("done", 1), ("fell", 1),
 )
@@ -68,18 +67,11 @@ class RolloutSeries:
         return int(self.t.shape[0])
 
 
-def _quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    """Rotate v [..., 3] by unit quaternions q [..., 4] (xyzw)."""
-    qv, w = q[..., :3], q[..., 3:4]
-    t = 2.0 * torch.cross(qv, v, dim=-1)
-    return v + w * t + torch.cross(qv, t, dim=-1)
-
-
-class RolloutRecorder:
+class RolloutRecorder(Observer):
     """Record env ``env_index`` of a :class:`~hexwarp.envs.hexapod_env.HexapodEnv` once per policy step.
 
-    Call :meth:`record` right after ``env.step`` (pass the state dict of ``env._read_state()`` if you
-    have it, plus that step's ``dones`` and terminations); :meth:`series` returns the numpy arrays.
+    A :func:`hexwarp.rollout.rollout` observer (its ``env.signals()``, the step's ``dones`` and falls);
+    :meth:`series` returns the numpy arrays.
     """
 
     def __init__(self, env, env_index: int = 0, task: str = "") -> None:
@@ -87,42 +79,25 @@ class RolloutRecorder:
             raise ValueError(f"env_index {env_index} outside 0..{env.num_envs - 1}")
         self.env, self.i, self.task = env, int(env_index), task
         self.rows: list[torch.Tensor] = []
-        spec = env.sim.spec
-        self.foot_offset = torch.as_tensor(spec.foot_point, dtype=torch.float32, device=env.device)  # tibia frame
-        self.foot_radius = float(spec.foot_radius)
-        import warp as wp
 
-        self._body_q = wp.to_torch(env.sim.state.body_q).view(env.num_envs, BODIES_PER_WORLD, 7)
-
-    @torch.inference_mode()
-    def record(self, state: dict[str, torch.Tensor] | None = None, dones: torch.Tensor | None = None,
-               fell: torch.Tensor | None = None) -> None:
-        env, i = self.env, self.i
-        s = state if state is not None else env._read_state()
-        v = env.v
-        feet = self._body_q[i, FOOT_BODIES]  # (6, 7) tibia frames
-        foot_world = feet[:, :3] + _quat_rotate(feet[:, 3:], self.foot_offset)
-        if env.sampler is not None:
-            ground = env.sampler.sample(foot_world[:, :2])
-        else:
-            ground = torch.zeros(NUM_LEGS, device=env.device)
-        foot_z = foot_world[:, 2] - ground - self.foot_radius
-        zero = torch.zeros(1, device=env.device)
+    def observe(self, step: Step) -> None:
+        s, i = step.signals, self.i
         row = torch.cat([
-            env.commands[i], s["lin_vel"][i], s["ang_vel"][i], v.joint_qd[i, :3], s["base_pos"][i], s["quat"][i],
-            v.cpg_x[i], v.cpg_y[i], v.torque[i], s["joint_vel"][i], s["contact_norm"][i, FOOT_BODIES], foot_z,
-            dones[i:i + 1].float() if dones is not None else zero, fell[i:i + 1].float() if fell is not None else zero,
+            self.env.commands[i], s.base_lin_vel[i], s.base_ang_vel[i], s.base_lin_vel_world[i], s.base_pos[i],
+            s.roll[i:i + 1], s.pitch[i:i + 1], s.cpg_x[i], s.cpg_y[i], s.torque[i], s.joint_vel[i], s.foot_force[i],
+            s.foot_height[i], step.dones[i:i + 1].float(), step.fell[i:i + 1].float(),
         ])
         self.rows.append(row.clone())
 
     def series(self) -> RolloutSeries:
         if not self.rows:
-            raise ValueError("nothing recorded: call record() after each env.step")
+            raise ValueError("nothing recorded: pass the recorder to hexwarp.rollout.rollout as an observer")
         arr = torch.stack(self.rows).cpu().numpy().astype(np.float64)
         data, col = {}, 0
         for name, width in _FIELDS:
             data[name] = arr[:, col:col + width]
             col += width
+        data["roll"], data["pitch"] = data["roll"][:, 0], data["pitch"][:, 0]
         data["done"] = data["done"][:, 0] > 0.5
         data["fell"] = data["fell"][:, 0] > 0.5
         cfg = self.env.cfg
@@ -136,13 +111,6 @@ class RolloutRecorder:
 
 
 # ----------------------------------------------------------------------------- numbers
-def _roll_pitch(quat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    x, y, z, w = quat.T
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
-    return roll, pitch
-
-
 def _wrap(a: np.ndarray) -> np.ndarray:
     return np.angle(np.exp(1j * a))
 
@@ -190,8 +158,7 @@ def summarize(s: RolloutSeries, settle_s: float = 0.2) -> dict[str, Any]:
     contact = s.contact[sl]
     power = np.abs(s["torque"][sl] * s["joint_vel"][sl]).sum(axis=1)
     speed = np.linalg.norm(s["world_vel"][sl, :2], axis=1)
-    roll, pitch = _roll_pitch(s["quat"][sl])
-    roll_rms, pitch_rms = rms_roll_pitch(roll, pitch)
+    roll_rms, pitch_rms = rms_roll_pitch(s["roll"][sl], s["pitch"][sl])
     duty = duty_factor(contact)
     clearance = foot_clearance(s["foot_z"][sl], contact)
     groups = phase_groups(s.phases)

@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hexwarp.rollout import Observer, Step, rollout
+
 __all__ = [
     "DEFAULT_FPS",
     "SceneRenderer",
@@ -42,7 +44,6 @@ __all__ = [
 
 DEFAULT_FPS = 25.0
 DEFAULT_SIZE = (640, 480)
-BODIES_PER_WORLD = 19
 
 
 def ensure_headless() -> None:
@@ -148,8 +149,8 @@ class SceneRenderer:
             colors[np.asarray(self.model.shape_body.numpy()) < 0] = terrain_color
             self.model.shape_color.assign(colors)
         self.state = self.model.state()
-        self._render_body_q = wp.to_torch(self.state.body_q).view(len(self.env_ids), BODIES_PER_WORLD, 7)
-        self._sim_body_q = wp.to_torch(env.sim.state.body_q).view(env.num_envs, BODIES_PER_WORLD, 7)
+        self._sim_body_q = env.body_poses()
+        self._render_body_q = wp.to_torch(self.state.body_q).view(len(self.env_ids), self._sim_body_q.shape[1], 7)
         self._ids = torch.as_tensor(self.env_ids, device=self._sim_body_q.device)
         with wp.ScopedDevice("cpu"):
             self.viewer = newton.viewer.ViewerGL(width=size[0], height=size[1], headless=True)
@@ -167,9 +168,10 @@ class SceneRenderer:
         return q[0, 0].numpy()  # the followed robot's base pose (pos, quat xyzw)
 
     def _update_camera(self, base: np.ndarray) -> None:
+        from hexwarp.kernels.signals import attitude
+
         pos = base[:3].astype(np.float64)
-        qx, qy, qz, qw = base[3:7]
-        yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+        yaw = float(attitude(torch.from_numpy(base[3:7]))[2])
         if self._target is None:
             self._target, self._heading = pos.copy(), yaw
         elif self.camera_mode == "follow":
@@ -234,8 +236,8 @@ def draw_overlay(frame: np.ndarray, lines: list[str]) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- one clip
-class VideoRecorder:
-    """Write an MP4 of a rollout: call :meth:`step` after every ``env.step``, then :meth:`close`.
+class VideoRecorder(Observer):
+    """Write an MP4 of a rollout: a :func:`hexwarp.rollout.rollout` observer, then :meth:`close`.
 
     Frames are taken every ``round(1 / (fps * policy_dt))`` policy steps, so the video plays in real
     time (25 fps at the default 200 Hz policy). ``seconds`` caps the clip length.
@@ -271,14 +273,13 @@ class VideoRecorder:
     def done(self) -> bool:
         return self.max_frames is not None and self.frames >= self.max_frames
 
-    def step(self, state: dict | None = None) -> None:
-        """After each env.step; ``state`` = ``env._read_state()`` if the caller already has it."""
+    def observe(self, step: Step) -> None:
+        """After each env.step: keep the overlay's speeds, and render a frame every ``every`` steps."""
         if self.done:
             return
         self._steps += 1
-        env, i = self.env, self._i
-        s = state if state is not None else env._read_state()
-        vals = torch.stack([env.commands[i, 0], s["lin_vel"][i, 0], env.commands[i, 2], s["ang_vel"][i, 2]])
+        env, i, s = self.env, self._i, step.signals
+        vals = torch.stack([env.commands[i, 0], s.base_lin_vel[i, 0], env.commands[i, 2], s.base_ang_vel[i, 2]])
         self._window.append(vals)
         if self._steps % self.every:
             return
@@ -321,15 +322,10 @@ class VideoRecorder:
         return self.path
 
 
-@torch.inference_mode()
 def record_rollout_video(env, policy, path: str | os.PathLike, seconds: float, **kwargs) -> Path:
     """Roll ``policy`` (TensorDict obs → actions, or None for zeros) out on ``env`` and film it."""
     rec = VideoRecorder(env, path, seconds=seconds, **kwargs)
-    obs = env.get_observations()
-    while not rec.done:
-        actions = policy(obs) if policy is not None else torch.zeros(env.num_envs, env.num_actions, device=env.device)
-        obs, _, _, _ = env.step(actions.to(env.device))
-        rec.step()
+    rollout(env, policy, rec.max_frames * rec.every, [rec])
     return rec.close()
 
 
@@ -368,8 +364,7 @@ class TrainingVideo:
         if self.env is None:
             self._setup()
         env = self.env
-        env._reset(torch.ones(env.num_envs, dtype=torch.bool, device=env.device))  # each clip from a fresh start
-        env.obs = env._observations()
+        env.reset()  # each clip from a fresh start
         actor, dev = runner.alg.get_policy(), runner.device
         policy = lambda obs: actor(obs.to(dev))  # noqa: E731 - deterministic (mean) actions
         path = record_rollout_video(env, policy, self.folder / f"iter_{it:05d}.mp4", self.seconds,

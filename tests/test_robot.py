@@ -140,7 +140,7 @@ def test_stands_on_flat_ground_under_pd_for_two_seconds():
     nominal = cfg.robot.stance_height + 0.02
     assert (h[-1] > nominal - 0.03).all() and (h[-1] < nominal + 0.01).all(), f"base height {h[-1]}"
     assert (torch.linalg.vector_norm(env.v.joint_q[:, :2] - xy0, dim=1) < 0.01).all()
-    gravity = env._read_state()["gravity"]
+    gravity = env.read_state()["gravity"]
     assert (gravity[:, 2] < -0.999).all(), "body tilted"
 
 

@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-import warp as wp
 
 from hexwarp.envs.config import SimCfg
 from hexwarp.envs.hexapod_env import HexapodEnv
@@ -90,7 +89,7 @@ def test_rough_map_spawns_each_robot_at_its_origin_once_and_agrees():
     envs = {b: _env("hexapod_rough_cpg", b, 4, **SMALL_MAP) for b in ("mujoco_warp", "mujoco_c")}
     spawn = {b: e.read_state()["base_pos"].clone() for b, e in envs.items()}
     assert torch.equal(spawn["mujoco_c"], spawn["mujoco_warp"])
-    body_base = wp.to_torch(envs["mujoco_c"].sim.state.body_q).view(4, 19, 7)[:, 0, :3]
+    body_base = envs["mujoco_c"].body_poses()[:, 0, :3]
     assert torch.allclose(body_base, spawn["mujoco_c"], atol=1e-6)  # the world pose is not offset again
     assert torch.cdist(spawn["mujoco_c"][:, :2], spawn["mujoco_c"][:, :2]).fill_diagonal_(1.0).min() > 0.05
     results = {b: rollout(e, None, 200) for b, e in envs.items()}

@@ -11,9 +11,9 @@ import dataclasses
 import imageio.v2 as imageio
 import numpy as np
 import pytest
-import torch
 import warp as wp
 
+from hexwarp.rollout import rollout
 from hexwarp.video import VideoRecorder, attach_training_video, build_render_model, record_rollout_video
 
 SIZE = (320, 240)
@@ -50,13 +50,9 @@ def test_ten_frames_to_mp4(env, tmp_path):
     rec = VideoRecorder(env, tmp_path / "clip.mp4", seconds=10 / 25, fps=25, size=SIZE, shadows=False,
                         title="test")
     assert rec.every == 8 and rec.max_frames == 10  # 200 Hz policy, 25 fps
-    obs = env.get_observations()
-    zeros = torch.zeros(env.num_envs, env.num_actions)
-    while not rec.done:
-        obs, *_ = env.step(zeros)
-        rec.step()
+    assert rollout(env, None, 1000, [rec]) == 80  # ends when the only observer, the video, is done
     # the render copy shows exactly the sim's bodies (copied from body_q each frame)
-    sim_q = wp.to_torch(env.sim.state.body_q).view(env.num_envs, 19, 7)[rec.renderer.env_ids]
+    sim_q = env.body_poses()[rec.renderer.env_ids]
     np.testing.assert_array_equal(rec.renderer._render_body_q.numpy(), sim_q.numpy())
     path = rec.close(speed_in_name=True)
     assert path.exists() and path.name.startswith("clip_cmd") and path.stat().st_size > 2000

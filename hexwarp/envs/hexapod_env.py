@@ -20,6 +20,7 @@ from hexwarp.envs.actions import validate_actions
 from hexwarp.envs.config import EnvCfg, to_dict
 from hexwarp.envs.episode_stats import EpisodeStats
 from hexwarp.envs.rewards import RewardInputs, compute_rewards
+from hexwarp.envs.signals import Signals
 from hexwarp.envs.sim import BODIES_PER_WORLD, COORDS_PER_WORLD, DOFS_PER_WORLD, HexapodSim
 from hexwarp.kernels.observations import assemble_observation, base_state
 from hexwarp.kernels.resets import reset_envs
@@ -296,6 +297,32 @@ class HexapodEnv(VecEnv):
         along = torch.as_tensor(self.sim.spec.foot_point, dtype=pos.dtype, device=pos.device).expand_as(pos)
         t = 2.0 * torch.cross(qv, along, dim=-1)
         return pos + along + w * t + torch.cross(qv, t, dim=-1)
+
+    def signals(self) -> Signals:
+        """Base pose and velocities, attitude, feet, torques and oscillators of every robot (hexwarp.envs.signals).
+
+        The state kernel plus one more launch, no host sync (CPU, CUDA, inside a graph capture). The
+        buffers are made on the first call, so call it once before capturing a graph that calls it."""
+        reader = self.__dict__.get("_signal_reader")
+        if reader is None:
+            from hexwarp.envs.signals import SignalReader
+
+            reader = self._signal_reader = SignalReader(self)
+        return reader.read()
+
+    def body_poses(self) -> torch.Tensor:
+        """Every body's world pose after the last physics step, (N, bodies per world, 7): pos + quat xyzw.
+        A zero-copy view of the sim's state (the next step rewrites it)."""
+        return wp.to_torch(self.sim.state.body_q).view(self.num_envs, BODIES_PER_WORLD, 7)
+
+    def compute_observations(self) -> TensorDict:
+        """The observations of the current state, recomputed (what step and reset return; a copy)."""
+        return self._observations()
+
+    @property
+    def step_is_captured(self) -> bool:
+        """Whether env.step now replays a recorded CUDA graph (sim.capture_env_step, after its first steps)."""
+        return self._step_graph is not None
 
     _read_state = read_state  # the name the first tools used
 

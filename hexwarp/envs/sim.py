@@ -290,6 +290,43 @@ class HexapodSim:
             cpg_reset(self.cpg_x, self.cpg_y, self.reset_mask_i32, self.phase0, self.phases, self.cfg.cpg.mu)
 
     # ---------------------------------------------------------------- diagnostics
+    def physics_steps(self) -> None:
+        """`substeps` bare solver steps in place, with the torques and contacts as they are: the
+        physics alone, without controller or sensor (the benchmark's ceiling records this)."""
+        for _ in range(self.cfg.sim.substeps):
+            self.solver.step(self.state, self.state, self.control, self.contacts, self.cfg.sim.dt)
+
+    def carried_tensors(self) -> dict[str, torch.Tensor]:
+        """Zero-copy views of what one physics step carries to the next: joint state, the solver's warm
+        start (MuJoCo-Warp only) and the oscillators; writing them restores a snapshot."""
+        out = {"joint_q": self.views.joint_q, "joint_qd": self.views.joint_qd}
+        if not self.mujoco_c:
+            out["qacc_warmstart"] = wp.to_torch(self.solver.mjw_data.qacc_warmstart)
+        out.update(cpg_x=self.views.cpg_x, cpg_y=self.views.cpg_y)
+        return out
+
+    def contact_counts(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(contacts, constraint rows) per world after the last physics step, float (N,), on the device with
+        no host sync: the numbers nconmax and njmax (per-world budgets) are sized by. MuJoCo-Warp only."""
+        if self.mujoco_c:
+            raise ValueError("contact_counts() reads MuJoCo-Warp's buffers; sim.backend is 'mujoco_c'")
+        if getattr(self, "_count_views", None) is None:
+            data = self.solver.mjw_data
+            worldid = wp.to_torch(data.contact.worldid)
+            self._count_views = (wp.to_torch(data.nacon), worldid, wp.to_torch(data.nefc),
+                                 torch.arange(worldid.shape[0], device=worldid.device))
+        nacon, worldid, nefc, slot = self._count_views
+        valid = (slot < nacon[0]).float()
+        world = worldid.long().clamp(0, self.num_envs - 1)
+        per_world = torch.zeros(self.num_envs, device=valid.device).index_add_(0, world, valid)
+        return per_world, nefc.float()
+
+    def solver_time(self) -> np.ndarray:
+        """Each world's simulated time as the solver counts it, s (host copy: a diagnostic, it syncs)."""
+        if self.mujoco_c:
+            return np.full(self.num_envs, float(self.solver.mj_data.time))
+        return self.solver.mjw_data.time.numpy()
+
     def foot_ground_contacts(self) -> dict[str, np.ndarray]:
         """The last physics step's foot-ground contacts as host arrays (a diagnostic: it syncs).
 

@@ -42,25 +42,15 @@ class GaitRollout:
 
 
 def roll_pitch(quat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Roll and pitch (ZYX Euler) of base quaternions [N, 4] (xyzw), radians."""
-    import torch
+    """Roll and pitch (ZYX Euler) of base quaternions [N, 4] (xyzw), radians (hexwarp.kernels.signals)."""
+    from hexwarp.kernels.signals import roll_pitch as attitude_roll_pitch
 
-    x, y, z, w = quat.unbind(dim=-1)
-    roll = torch.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = torch.asin(torch.clamp(2.0 * (w * y - z * x), -1.0, 1.0))
-    return roll, pitch
+    return attitude_roll_pitch(quat)
 
 
 def foot_heights(env: HexapodEnv) -> torch.Tensor:
-    """Bottom of each foot sphere above the ground right below it [N, 6]."""
-    import torch
-
-    feet = env.foot_positions()
-    if env.sampler is None:
-        ground = torch.zeros(feet.shape[:2], device=feet.device)
-    else:
-        ground = env.sampler.sample(feet[..., :2].reshape(-1, 2)).view(env.num_envs, -1)
-    return feet[..., 2] - ground - env.sim.spec.foot_radius
+    """Bottom of each foot sphere above the ground right below it [N, 6] (a copy of the env's signal)."""
+    return env.signals().foot_height.clone()
 
 
 def rollout_gait(

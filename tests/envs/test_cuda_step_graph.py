@@ -65,7 +65,7 @@ def test_captured_step_matches_eager(case: str) -> None:
         assert _mean_abs(rew_g, rew_e) <= 1e-4 + 4.0 * eager_drift + 1e-3 * float(rew_e.abs().mean())
         resets += int(done_g.sum())
     print(f"{case}: (step, graph-vs-eager, eager-vs-eager) mean |obs diff|, last 3: {worst[-3:]}")
-    assert graphed._step_graph is not None, "the captured env never recorded its graph"
+    assert graphed.step_is_captured, "the captured env never recorded its graph"
     assert resets >= 2 * graphed.num_envs, "resets must happen inside the compared steps"
     assert torch.isfinite(graphed.v.joint_q).all()
 

@@ -51,7 +51,7 @@ def test_observation_layout():
     actions = torch.tensor([[0.5] * 8, [-0.25] * 8])
     obs, *_ = env.step(actions)
     o = obs["policy"]
-    s = env._read_state()
+    s = env.read_state()
     torch.testing.assert_close(o[:, 0:3], s["lin_vel"])
     torch.testing.assert_close(o[:, 3:6], s["ang_vel"])
     torch.testing.assert_close(o[:, 6:24], s["joint_pos"])
@@ -120,7 +120,7 @@ def test_resets_touch_only_the_masked_envs():
     for _ in range(5):
         env.step(torch.zeros(3, 8))
     before = env.v.joint_q.clone(), env.v.cpg_x.clone(), env.commands.clone()
-    env._reset(torch.tensor([False, True, False]))
+    env.reset(torch.tensor([False, True, False]))
     for t_before, t_after in zip(before, (env.v.joint_q, env.v.cpg_x, env.commands)):
         assert torch.equal(t_before[[0, 2]], t_after[[0, 2]])
         assert not torch.equal(t_before[1], t_after[1])

@@ -93,7 +93,7 @@ def test_one_graph_step_is_one_policy_step() -> None:
         eager_sim.step()
         wp.synchronize_device("cpu")
         for sim in (graph_sim, eager_sim):
-            sim_time = sim.solver.mjw_data.time.numpy()
+            sim_time = sim.solver_time()
             np.testing.assert_allclose(sim_time, call * cfg.substeps * cfg.dt, rtol=1e-5,
                                        err_msg=f"after {call} step() calls")
         _assert_same(graph_sim.views.joint_q, eager_sim.views.joint_q, "joint_q", call)

@@ -5,18 +5,12 @@ from __future__ import annotations
 import torch
 
 from hexwarp.envs.config import EnvCfg, with_overrides
-from hexwarp.envs.hexapod_env import FOOT_BODIES, HexapodEnv
+from hexwarp.envs.hexapod_env import HexapodEnv
 from hexwarp.terrain import TerrainCfg
 
 torch.set_num_threads(1)
 SMALL_MAP = TerrainCfg(num_levels=3, num_cols=4, border_size=2.0, seed=4, type_proportions=(
     ("flat", 0.0), ("random_uniform", 0.25), ("wave", 0.25), ("slope", 0.5)))
-
-
-def _quat_rotate(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-    qv, w = q[..., :3], q[..., 3:4]
-    t = 2.0 * torch.cross(qv, v, dim=-1)
-    return v + w * t + torch.cross(qv, t, dim=-1)
 
 
 def test_robots_on_every_block_rest_on_the_surface_for_two_seconds():
@@ -26,24 +20,18 @@ def test_robots_on_every_block_rest_on_the_surface_for_two_seconds():
                          {"action.mode": "foot_rl", "sim.episode_length_s": 5.0})
     env = HexapodEnv(cfg, "cpu")
     assert set(env.sim.terrain.col_types) == {"random_uniform", "wave", "slope"}
-    env.curriculum.levels.copy_(torch.arange(n) // cols)
-    env.curriculum.cols.copy_(torch.arange(n) % cols)
-    env._reset(torch.ones(n, dtype=torch.bool))
-    lt = float(env.sim.spec.tibia_length[0])
+    env.reset(levels=torch.arange(n) // cols, cols=torch.arange(n) % cols)
     zeros = torch.zeros(n, env.num_actions)
     worst_base, worst_foot = float("inf"), float("inf")
     for step in range(int(2.0 / env.policy_dt)):
         _, _, dones, _ = env.step(zeros)
         assert not dones.any(), f"a robot fell at step {step}: {dones.nonzero().flatten().tolist()}"
         if step % 20 == 0:
-            body = env.sim.state.body_q.numpy().reshape(n, 19, 7)
-            body = torch.as_tensor(body)
-            base_ground = env.sampler.sample(body[:, 0, :2])
-            worst_base = min(worst_base, float((body[:, 0, 2] - base_ground).min()))
-            tib = body[:, FOOT_BODIES]
-            feet = tib[..., :3] + _quat_rotate(tib[..., 3:], torch.tensor([lt, 0.0, 0.0]).expand(n, 6, 3))
-            foot_ground = env.sampler.sample(feet[..., :2].reshape(-1, 2)).view(n, 6)
-            worst_foot = min(worst_foot, float((feet[..., 2] - foot_ground).min()))
+            s = env.signals()
+            base_ground = env.sampler.sample(s.base_pos[:, :2])
+            worst_base = min(worst_base, float((s.base_pos[:, 2] - base_ground).min()))
+            foot_centre = s.foot_height + env.sim.spec.foot_radius  # above the ground right below it
+            worst_foot = min(worst_foot, float(foot_centre.min()))
     assert worst_base > 0.10, f"base came within {worst_base:.3f} m of the terrain"
     assert worst_foot > 0.0, f"a foot centre went {worst_foot:.3f} m below the surface (fall-through)"
     # the terrain parameters grow with the level in every column

@@ -1,0 +1,126 @@
+"""One rollout loop for every tool that walks a policy: observers see each step.
+
+    rollout(env, policy, steps, [PlaySummary(), RolloutRecorder(env), VideoRecorder(env, "a.mp4")])
+
+``policy`` maps the observation TensorDict to actions (None: zero actions, i.e. the plain CPG or
+the nominal stance). After every ``env.step`` each observer's ``observe(step)`` gets a :class:`Step`
+(the step's outputs and, read on first use, ``env.signals()``). The loop ends after ``steps`` steps,
+or earlier once every observer that has a ``done`` flag says it is done (a video of a set length).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+import torch
+from tensordict import TensorDict
+
+if TYPE_CHECKING:
+    from hexwarp.envs.hexapod_env import HexapodEnv
+    from hexwarp.envs.signals import Signals
+
+Policy = Callable[[TensorDict], torch.Tensor]
+
+
+class Step:
+    """One policy step as the observers see it (tensors are the env's: clone what must outlive it)."""
+
+    __slots__ = ("env", "index", "obs", "reward", "dones", "extras", "_signals")
+
+    def __init__(self, env: HexapodEnv, index: int, obs: TensorDict, reward: torch.Tensor, dones: torch.Tensor,
+                 extras: dict) -> None:
+        self.env, self.index, self.obs, self.reward, self.dones, self.extras = env, index, obs, reward, dones, extras
+        self._signals: Signals | None = None
+
+    @property
+    def time_outs(self) -> torch.Tensor:
+        return self.extras["time_outs"]
+
+    @property
+    def fell(self) -> torch.Tensor:
+        """Episodes that ended this step by termination (a fall), not by a time-out."""
+        return self.dones & ~self.extras["time_outs"]
+
+    @property
+    def signals(self) -> Signals:
+        """``env.signals()`` after this step, read once however many observers ask."""
+        if self._signals is None:
+            self._signals = self.env.signals()
+        return self._signals
+
+
+class Observer:
+    """Base of the rollout observers: ``start`` before the first step, ``observe`` after each one."""
+
+    def start(self, env: HexapodEnv) -> None:
+        """Called once, before the first step (the env is as the rollout found it)."""
+
+    def observe(self, step: Step) -> None:
+        raise NotImplementedError
+
+
+def zero_actions(env: HexapodEnv) -> torch.Tensor:
+    return torch.zeros(env.num_envs, env.num_actions, device=env.device)
+
+
+def rollout(env: HexapodEnv, policy: Policy | None, steps: int, observers: Sequence[Any] = ()) -> int:
+    """Step ``env`` with ``policy`` up to ``steps`` times, from its current observations; returns the
+    number of steps run. Runs under ``torch.inference_mode``."""
+    if steps < 0:
+        raise ValueError(f"rollout steps must be >= 0, got {steps}")
+    stoppable = [o for o in observers if hasattr(o, "done")]
+    with torch.inference_mode():
+        for o in observers:
+            if hasattr(o, "start"):
+                o.start(env)
+        obs = env.get_observations()
+        for i in range(steps):
+            if stoppable and all(o.done for o in stoppable):
+                return i
+            actions = policy(obs) if policy is not None else zero_actions(env)
+            obs, reward, dones, extras = env.step(actions.to(env.device))
+            step = Step(env, i, obs, reward, dones, extras)
+            for o in observers:
+                o.observe(step)
+    return steps
+
+
+class PlaySummary(Observer):
+    """Per-env forward speed, tracking errors, distance walked and falls: play's summary numbers."""
+
+    def start(self, env: HexapodEnv) -> None:
+        n, dev = env.num_envs, env.device
+        self.env, self.steps = env, 0
+        self.speed_sum, self.cmd_sum = torch.zeros(n, device=dev), torch.zeros(n, device=dev)
+        self.lin_err_sum, self.yaw_err_sum = torch.zeros(n, device=dev), torch.zeros(n, device=dev)
+        self.dist, self.falls, self.episodes = (torch.zeros(n, device=dev) for _ in range(3))
+        self.last_xy = env.signals().base_pos[:, :2].clone()
+
+    def observe(self, step: Step) -> None:
+        s, cmd = step.signals, self.env.commands
+        self.steps += 1
+        self.speed_sum += s.base_lin_vel[:, 0]
+        self.cmd_sum += cmd[:, 0]
+        self.lin_err_sum += torch.linalg.vector_norm(s.base_lin_vel[:, :2] - cmd[:, :2], dim=1)
+        self.yaw_err_sum += (s.base_ang_vel[:, 2] - cmd[:, 2]).abs()
+        xy = s.base_pos[:, :2]
+        self.dist += torch.where(step.dones, torch.zeros_like(self.dist),
+                                 torch.linalg.vector_norm(xy - self.last_xy, dim=1))
+        self.last_xy = xy.clone()
+        self.falls += step.fell.float()
+        self.episodes += step.dones.float()
+
+    def summary(self) -> dict:
+        steps = self.steps
+        return {
+            "num_envs": self.env.num_envs, "steps": steps, "seconds": steps * self.env.policy_dt,
+            "mean_forward_speed": float((self.speed_sum / steps).mean()),
+            "mean_command_speed": float((self.cmd_sum / steps).mean()),
+            "forward_speed_error": float(((self.speed_sum - self.cmd_sum) / steps).abs().mean()),
+            "mean_lin_vel_tracking_error": float((self.lin_err_sum / steps).mean()),
+            "mean_yaw_rate_tracking_error": float((self.yaw_err_sum / steps).mean()),
+            "mean_distance_m": float(self.dist.mean()),
+            "falls": int(self.falls.sum()), "fall_rate_per_env": float(self.falls.mean()),
+            "episodes_ended": int(self.episodes.sum()),
+        }
