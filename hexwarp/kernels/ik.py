@@ -33,6 +33,11 @@ output is always finite and inside the joint limits:
   the physics.
 * Finally every angle is clamped to q_lower/q_upper.
 
+A target is *clamped* when any of these changed the answer (the foot will not reach it): a
+non-finite target or angle, the coxa or a final angle held at its limit, or the planar distance
+outside [dmin, dmax] (the femur-joint case included). ``inverse_kinematics`` can count them per
+world, so a policy that drives feet out of reach shows in the logs instead of only in the gait.
+
 Robots whose joints follow other conventions (negated axes, a tibia that points down at angle 0)
 give per-joint signs and offsets: the robot's angle q and the planar model's angle above relate as
 canonical = sign * q + offset (hexwarp.robot measures both from the URDF). The kernels take and
@@ -54,6 +59,7 @@ __all__ = [
     "wrap_to_pi",
     "leg_fk",
     "leg_ik",
+    "leg_ik_clamped",
     "leg_fk_kernel",
     "leg_ik_kernel",
     "forward_kinematics",
@@ -138,7 +144,7 @@ def leg_fk(
 
 
 @wp.func
-def leg_ik(
+def leg_ik_clamped(
     p: wp.vec3,
     psi: wp.float32,
     lc: wp.float32,
@@ -146,16 +152,20 @@ def leg_ik(
     lt: wp.float32,
     lo: wp.vec3,
     hi: wp.vec3,
-) -> wp.vec3:
-    """Joint angles (q0, q1, q2) for hip-frame target p, always finite and within [lo, hi]."""
+):
+    """(q, clamped): the joint angles of ``leg_ik`` and 1 where the target was clamped (module docstring)."""
     q0 = wp.float32(0.0)
     q1 = wp.float32(0.0)
     q2 = wp.float32(0.0)
+    clamped = wp.int32(1)  # a non-finite target falls back
     if wp.isfinite(p):
+        clamped = wp.int32(0)
         px = p[0]
         py = p[1]
         if wp.abs(px) + wp.abs(py) > wp.float32(_TINY):
             q0 = wrap_to_pi(wp.atan2(py, px) - psi)
+        if q0 < lo[0] or q0 > hi[0]:
+            clamped = wp.int32(1)
         q0 = wp.clamp(q0, lo[0], hi[0])
         a = psi + q0
         # planar coordinates in the (clamped) leg plane: rp along the leg, zz = -z (down = +)
@@ -174,6 +184,10 @@ def leg_ik(
             d = m * n
             u = u / n
             w = w / n
+            if d < dmin or d > dmax:
+                clamped = wp.int32(1)
+        else:
+            clamped = wp.int32(1)  # at the femur joint: closer than the leg can fold
         d = wp.clamp(d, dmin, dmax)
         rp = u * d
         zz = w * d
@@ -190,11 +204,30 @@ def leg_ik(
             q0 = wp.float32(0.0)
             q1 = wp.float32(0.0)
             q2 = wp.float32(0.0)
-    return wp.vec3(
+            clamped = wp.int32(1)
+        elif q1 < lo[1] or q1 > hi[1] or q2 < lo[2] or q2 > hi[2]:
+            clamped = wp.int32(1)
+    q = wp.vec3(
         wp.clamp(q0, lo[0], hi[0]),
         wp.clamp(q1, lo[1], hi[1]),
         wp.clamp(q2, lo[2], hi[2]),
     )
+    return q, clamped
+
+
+@wp.func
+def leg_ik(
+    p: wp.vec3,
+    psi: wp.float32,
+    lc: wp.float32,
+    lf: wp.float32,
+    lt: wp.float32,
+    lo: wp.vec3,
+    hi: wp.vec3,
+) -> wp.vec3:
+    """Joint angles (q0, q1, q2) for hip-frame target p, always finite and within [lo, hi]."""
+    q, clamped = leg_ik_clamped(p, psi, lc, lf, lt, lo, hi)
+    return q
 
 
 @wp.kernel
@@ -221,8 +254,10 @@ def leg_ik_kernel(
     q_lower: wp.array(dtype=wp.float32),
     q_upper: wp.array(dtype=wp.float32),
     q_target: wp.array2d(dtype=wp.float32),
+    clamped: wp.array(dtype=wp.int32),
 ):
-    """Hip-frame targets (N, 6) -> joint targets (N, 18); one thread per (env, leg)."""
+    """Hip-frame targets (N, 6) -> joint targets (N, 18); one thread per (env, leg). Where ``clamped``
+    is given (N,), each clamped target adds 1 to its world's entry (a null array counts nothing)."""
     e, leg = wp.tid()
     j = 3 * leg
     s = wp.vec3(geom.sign[j], geom.sign[j + 1], geom.sign[j + 2])
@@ -232,7 +267,10 @@ def leg_ik_kernel(
     b = wp.cw_mul(s, wp.vec3(q_upper[j], q_upper[j + 1], q_upper[j + 2])) + o
     lo = wp.min(a, b)
     hi = wp.max(a, b)
-    q = leg_ik(targets[e, leg], geom.mount_yaw[leg], geom.coxa[leg], geom.femur[leg], geom.tibia[leg], lo, hi)
+    q, was_clamped = leg_ik_clamped(targets[e, leg], geom.mount_yaw[leg], geom.coxa[leg], geom.femur[leg],
+                                    geom.tibia[leg], lo, hi)
+    if was_clamped != 0 and clamped.shape[0] > 0:
+        wp.atomic_add(clamped, e, 1)
     q = wp.cw_mul(s, q - o)  # back to the robot's angles (s = +-1 is its own inverse)
     q_target[e, j] = q[0]
     q_target[e, j + 1] = q[1]
@@ -245,19 +283,21 @@ def inverse_kinematics(
     q_lower: wp.array,
     q_upper: wp.array,
     q_target: wp.array2d,
+    clamped: wp.array | None = None,
 ) -> None:
     """Write joint targets q_target (N, 18), columns 3*leg + {0,1,2}, from hip-frame foot targets.
 
-    The output buffer comes from the caller, so the launch allocates nothing, syncs nothing
+    The output buffers come from the caller, so the launch allocates nothing, syncs nothing
     and can be graph-captured. Out-of-workspace or non-finite targets still give finite,
-    in-limit angles (see the module docstring).
+    in-limit angles (see the module docstring); ``clamped`` (N,) int32, if given, gains the
+    number of this call's clamped targets per world (the caller zeroes it when it wants).
     """
     n = targets.shape[0]
     wp.launch(
         leg_ik_kernel,
         dim=(n, 6),
         inputs=[targets, geom, q_lower, q_upper],
-        outputs=[q_target],
+        outputs=[q_target, clamped],
         device=targets.device,
     )
 

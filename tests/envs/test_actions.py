@@ -107,3 +107,20 @@ def test_foot_rl_reset_puts_only_the_reset_worlds_back_on_the_stance():
     term.reset(torch.tensor([True, False, True]), views, nominal)
     assert torch.equal(views.foot_targets[1], torch.ones(6, 3))
     assert torch.equal(views.foot_targets[0], nominal) and torch.equal(views.foot_targets[2], nominal)
+
+
+def test_feet_driven_out_of_reach_are_counted_and_logged():
+    """The IK's clamp counter reaches the env's log: zero for the plain CPG's gait, each robot-step
+    with a foot out of reach for foot_rl actions that push every foot far past the leg's length."""
+    cpg = HexapodEnv(with_overrides(EnvCfg(num_envs=2), {"action.mode": "cpg"}), "cpu")
+    for _ in range(3):
+        _, _, _, extras = cpg.step(torch.zeros(2, cpg.num_actions))
+    assert cpg.counters["ik_clamped_steps"].item() == 0 and extras["log"]["ik_clamped_steps"].item() == 0
+    env = HexapodEnv(with_overrides(EnvCfg(num_envs=2), {"action.mode": "foot_rl",
+                                                         "action.foot_offset_scale": [1.0, 1.0, 1.0]}), "cpu")
+    actions = torch.zeros(2, env.num_actions)
+    actions[1] = env.cfg.action.clip  # robot 1: every foot 1 m out in x, y and z
+    for _ in range(3):
+        _, _, _, extras = env.step(actions)
+        assert env.sim.views.ik_clamped.tolist() == [0, 6 * env.cfg.sim.substeps]
+    assert env.counters["ik_clamped_steps"].item() == 3 and extras["log"]["ik_clamped_steps"].item() == 3

@@ -31,8 +31,14 @@ def ref_fk(q):
 
 def ref_ik(p):
     """float64 version of the documented IK (coxa clamp, plane projection, reach clamp, limits)."""
+    return ref_ik_clamped(p)[0]
+
+
+def ref_ik_clamped(p):
+    """(ref_ik(p), clamped (..., 6) bool): which targets the documented IK could not reach exactly."""
     p = np.asarray(p, np.float64)
     out = np.zeros(p.shape[:-1] + (3,))
+    clamped = np.ones(p.shape[:-1], bool)
     lo = Q_LO.reshape(6, 3)
     hi = Q_HI.reshape(6, 3)
     for idx in np.ndindex(p.shape[:-1]):
@@ -44,12 +50,14 @@ def ref_ik(p):
             q0 = 0.0
             if abs(x) + abs(y) > 1e-9:
                 q0 = math.atan2(math.sin(math.atan2(y, x) - PSI[leg]), math.cos(math.atan2(y, x) - PSI[leg]))
+            hit = lo[leg, 0] <= q0 <= hi[leg, 0]
             q0 = min(max(q0, lo[leg, 0]), hi[leg, 0])
             a = PSI[leg] + q0
             rp = x * math.cos(a) + y * math.sin(a) - LC
             zz = -z
             dmin, dmax = abs(LF - LT) + IK_EPS, LF + LT - IK_EPS
             d = math.hypot(rp, zz)
+            hit = hit and dmin <= d <= dmax
             if d < 1e-9:
                 rp, zz, d = dmin, 0.0, dmin
             dc = min(max(d, dmin), dmax)
@@ -59,8 +67,9 @@ def ref_ik(p):
             q1 = math.atan2(zz, rp) - math.atan2(LT * math.sin(q2), LF + LT * math.cos(q2))
             q1 = math.atan2(math.sin(q1), math.cos(q1))
             q = np.array([q0, q1, q2])
+            clamped[idx] = not (hit and np.all((q >= lo[leg]) & (q <= hi[leg])))
         out[idx] = np.clip(q, lo[leg], hi[leg])
-    return out.reshape(*p.shape[:-2], 18)
+    return out.reshape(*p.shape[:-2], 18), clamped
 
 
 def sample_reachable_q(rng, n):
@@ -91,6 +100,11 @@ def _setup(device):
 
 
 def run_ik(targets, device):
+    return run_ik_counted(targets, device)[0]
+
+
+def run_ik_counted(targets, device):
+    """(q, clamped targets per world) from the kernel; the counter adds to what it holds (here 5)."""
     g, lo, hi = _setup(device)
     n = targets.shape[0]
     t = wp.array(np.asarray(targets, np.float32), dtype=wp.vec3, device=device)
@@ -101,7 +115,10 @@ def run_ik(targets, device):
         inverse_kinematics(t, g, lo, hi, q)
         results.append(q.numpy())
     assert np.array_equal(results[0], results[1])
-    return results[0].astype(np.float64)
+    counts = wp.full(n, 5, dtype=wp.int32, device=device)
+    inverse_kinematics(t, g, lo, hi, q, counts)
+    assert np.array_equal(q.numpy(), results[0]), "counting changes the angles"
+    return results[0].astype(np.float64), counts.numpy() - 5
 
 
 def run_fk(q, device):
@@ -248,3 +265,36 @@ def test_signed_and_offset_joints_match_the_reference(device):
 def test_signs_must_be_unit():
     with pytest.raises(ValueError, match="sign"):
         LegGeometry(GEOM.mount_yaw, GEOM.coxa, GEOM.femur, GEOM.tibia, (2.0,) * 18, (0.0,) * 18)
+
+
+# ----------------------------------------------------------------------- the clamp counter
+def test_clamp_counter_matches_the_reference_per_world(device):
+    rng = np.random.default_rng(1)
+    p = rng.uniform(-0.7, 0.7, (N, 6, 3))  # the box of test_ik_matches_reference: both kinds of target
+    _, counts = run_ik_counted(p, device)
+    _, clamped = ref_ik_clamped(p)
+    assert 0 < clamped.sum() < clamped.size
+    np.testing.assert_array_equal(counts, clamped.sum(axis=1))
+
+
+def test_reachable_targets_count_nothing(device):
+    rng = np.random.default_rng(2)
+    q = sample_reachable_q(rng, N)
+    q.reshape(N, 6, 3)[..., 1] *= 0.98  # femur off its limits: FK(IK) rounding must not land on one
+    _, counts = run_ik_counted(ref_fk(q).astype(np.float32), device)
+    np.testing.assert_array_equal(counts, 0)
+
+
+def test_unreachable_and_nonfinite_targets_are_counted_per_world(device):
+    nom = np.stack([0.28 * np.cos(PSI), 0.28 * np.sin(PSI), np.full(6, -0.18)], axis=1)
+    p = np.tile(nom, (5, 1, 1))
+    p[1, 2] *= 10.0  # one leg out of reach
+    p[2, :, 2] = np.nan  # all six legs NaN
+    p[3, 0] = [np.inf, 0.0, 0.0]
+    p[3, 4] = [0.0, 0.0, 0.0]  # at the coxa joint: closer than the leg folds
+    p[4, 1] = [0.3 * math.cos(PSI[1] + 1.5), 0.3 * math.sin(PSI[1] + 1.5), -0.15]  # past the coxa limit
+    with np.errstate(invalid="ignore"):
+        _, counts = run_ik_counted(p.astype(np.float32), device)
+        _, clamped = ref_ik_clamped(p)
+    np.testing.assert_array_equal(counts, [0, 1, 6, 2, 1])
+    np.testing.assert_array_equal(clamped.sum(axis=1), counts)
