@@ -26,7 +26,7 @@ ROOTS: tuple[Any, ...] = (EnvCfg(num_envs=2, terrain=TerrainCfg(), curriculum=Tr
 
 # Strings without a fixed set of values: a path, a run name, and reward-term names (checked against
 # the reward registry by RewardCfg itself; see test_unknown_reward_term_names_the_key).
-FREE_STRINGS = {"robot.urdf", "train.experiment_name", "rewards.terms[][0]", "rewards.joint_sets[][0]"}
+FREE_STRINGS = {"robot.urdf", "train.experiment_name", "train.wandb_project", "rewards.terms[][0]", "rewards.joint_sets[][0]"}
 
 
 def _optional_of(tp: Any) -> Any:
@@ -168,7 +168,7 @@ def test_the_walk_reaches_every_config_class_and_tries_both_kinds_of_bad_value()
     ranged = {k for _, k, _, w in CASES if w == "range"}
     unranged = {_key(cls, name) for _, cls, name, tp, _ in _leaves()
                 if tp is bool or dataclasses.is_dataclass(_optional_of(tp) or tp)}
-    unranged |= {"robot.urdf", "train.experiment_name"}  # free-form strings
+    unranged |= {"robot.urdf", "train.experiment_name", "train.wandb_project"}  # free-form strings
     assert ranged == keys - unranged  # and every field with a range an out-of-range value
     assert len(CASES) > 500
 
