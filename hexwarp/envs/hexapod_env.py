@@ -74,7 +74,8 @@ class HexapodEnv(VecEnv):
         self.episode_sums = torch.zeros(len(self.term_names), n, device=dev)
         self.stats = EpisodeStats([f"rew_{t}" for t in self.term_names], capacity=max(n, 256), device=dev)
         # one tensor (logged with one cast), addressed by name through 0-dim views of it
-        counter_names = ("contact_overflow_steps", "nonfinite_resets", "nonfinite_actions", "thrown_resets")
+        counter_names = ("contact_overflow_steps", "nonfinite_resets", "nonfinite_actions", "thrown_resets",
+                         "ik_clamped_steps")
         self._counter_values = torch.zeros(len(counter_names), dtype=torch.long, device=dev)
         self.counters = {k: self._counter_values[i] for i, k in enumerate(counter_names)}
         self.curriculum = None
@@ -202,6 +203,7 @@ class HexapodEnv(VecEnv):
         self.episode_sums += torch.nan_to_num(torch.stack([parts[t] for t in self.term_names]))
         self.last_joint_vel.copy_(torch.nan_to_num(s["joint_vel"]))
         self.counters["contact_overflow_steps"] += (self.v.overflow != 0).sum()
+        self.counters["ik_clamped_steps"] += (self.v.ik_clamped != 0).sum()  # robots with a foot out of reach
         self.counters["nonfinite_resets"] += nonfinite.sum()
         self.counters["thrown_resets"] += thrown.sum()
 

@@ -50,6 +50,7 @@ class TorchViews:
     d_step: torch.Tensor  # (N,)
     phi: torch.Tensor  # (N,)
     overflow: torch.Tensor  # (N,) int32 bitmask ORed over the substeps of the last policy step
+    ik_clamped: torch.Tensor  # (N,) int32 targets the IK clamped, over legs and substeps of the last policy step
 
 
 def share_cuda_stream(device: wp.Device) -> None:
@@ -200,6 +201,7 @@ class HexapodSim:
         self.q_target = wp.zeros((n, NUM_JOINTS), dtype=f32, device=d)
         self.torque = wp.zeros((n, NUM_JOINTS), dtype=f32, device=d)
         self.overflow = wp.zeros(n, dtype=wp.int32, device=d)
+        self.ik_clamped = wp.zeros(n, dtype=wp.int32, device=d)
         self.reset_mask_i32 = wp.zeros(n, dtype=wp.int32, device=d)
         self.phase0 = wp.zeros(n, dtype=f32, device=d)
         self.fk_mask = wp.zeros(n, dtype=wp.bool, device=d)
@@ -214,7 +216,8 @@ class HexapodSim:
             torque=wp.to_torch(self.torque), q_target=wp.to_torch(self.q_target),
             foot_targets=wp.to_torch(self.foot_targets).view(n, NUM_LEGS, 3),
             cpg_x=wp.to_torch(self.cpg_x), cpg_y=wp.to_torch(self.cpg_y), k1=wp.to_torch(self.k1),
-            d_step=wp.to_torch(self.d_step), phi=wp.to_torch(self.phi), overflow=wp.to_torch(self.overflow))
+            d_step=wp.to_torch(self.d_step), phi=wp.to_torch(self.phi), overflow=wp.to_torch(self.overflow),
+            ik_clamped=wp.to_torch(self.ik_clamped))
         self.nominal_q = self._nominal_joint_angles()
 
     def _nominal_joint_angles(self) -> torch.Tensor:
@@ -227,6 +230,7 @@ class HexapodSim:
         """The 1 kHz controller + physics loop of one policy step (Warp launches only)."""
         dt = self.cfg.sim.dt
         self.overflow.zero_()
+        self.ik_clamped.zero_()
         last = self.cfg.sim.substeps - 1
         for i in range(self.cfg.sim.substeps):
             observables = self.observables if i == last else self.overflow_observables
@@ -234,7 +238,8 @@ class HexapodSim:
                 cpg_step(self.cpg_x, self.cpg_y, self.phases, self.cpg_params, dt)
                 foot_mapping(self.cpg_x, self.cpg_y, self.k1, self.d_step, self.phi, self.cfg.action.k2,
                              self.nominal, self.foot_targets)
-            inverse_kinematics(self.foot_targets, self.geometry, self.q_lower, self.q_upper, self.q_target)
+            inverse_kinematics(self.foot_targets, self.geometry, self.q_lower, self.q_upper, self.q_target,
+                               self.ik_clamped)
             pd_torque(self.state.joint_q, self.state.joint_qd, self.q_target, self.kp, self.kd, self.effort,
                       self.control.joint_f, self.torque, COORDS_PER_WORLD, 7, DOFS_PER_WORLD, 6)
             self.solver.step(self.state, self.state, self.control, self.contacts, dt, observables=observables)
