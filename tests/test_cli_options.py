@@ -128,3 +128,56 @@ def test_experiment_name_is_where_runs_go_and_are_found(tmp_path, capsys):
     summary = play.main(["--task", "hexapod_flat", "--device", "cpu", "--num_envs", "2", "--log_root", str(tmp_path),
                          "--experiment_name", "small_net", "--seconds", "0.05", "--no_plots", "--no_export"])
     assert summary["checkpoint"] == str(resumed / "model_1.pt") and summary["steps"] == 10
+
+
+class FakeWandb:
+    """Stands in for the wandb package: records what rsl_rl's W&B writer sends it."""
+
+    def __init__(self) -> None:
+        self.inits: list[dict] = []
+        self.logged: dict[str, float] = {}
+        self.config: dict = {}
+        self.saved: list[str] = []
+        self.finished = False
+        fake = self
+
+        class Config:
+            def update(self, values: dict) -> None:
+                fake.config.update(values)
+
+        self.config_obj = Config()
+
+    def init(self, **kwargs) -> None:
+        self.inits.append(kwargs)
+
+    def log(self, values: dict, step=None) -> None:
+        self.logged.update(values)
+
+    def save(self, path: str, base_path=None) -> None:
+        self.saved.append(path)
+
+    def finish(self) -> None:
+        self.finished = True
+
+
+def test_wandb_logger_trains_through_rsl_rl_writer(tmp_path, monkeypatch):
+    """With a stand-in wandb package, --logger wandb reaches rsl_rl's W&B writer: the run is named
+    after the log folder, the project after the experiment, and the training curves go to it."""
+    import importlib.machinery
+    import types
+
+    from rsl_rl.utils import wandb_log_writer
+
+    fake = FakeWandb()
+    module = types.ModuleType("wandb")
+    module.__spec__ = importlib.machinery.ModuleSpec("wandb", None)
+    monkeypatch.setitem(sys.modules, "wandb", module)
+    monkeypatch.setattr(wandb_log_writer, "wandb", types.SimpleNamespace(
+        init=fake.init, log=fake.log, save=fake.save, finish=fake.finish, config=fake.config_obj))
+    run = Path(train.main([*ARGS, "--log_root", str(tmp_path), "--logger", "wandb", "--experiment_name", "exp",
+                           "--max_iterations", "1", "--agent", "num_steps_per_env=4", "--agent", "hidden_dims=[16]"]))
+    assert fake.inits == [{"project": "exp", "entity": os.environ.get("WANDB_USERNAME"), "name": run.name,
+                           "config": {"log_dir": str(run)}}]
+    assert any(tag.startswith("Loss/") for tag in fake.logged), sorted(fake.logged)
+    assert fake.config["train_cfg"]["logger"]["project_name"] == "exp"
+    assert any(path.endswith("model_0.pt") for path in fake.saved)
