@@ -124,7 +124,8 @@ def parse_agent_overrides(pairs: list[str]) -> dict:
         try:
             out.update(parse_override_pairs([pair]))
         except ValueError:
-            raise CliError(f"--agent expects KEY=VALUE (a PPO setting, e.g. learning_rate=3e-4), got {pair!r}") from None
+            raise CliError(f"--agent expects KEY=VALUE (a PPO setting, e.g. learning_rate=3e-4), "
+                           f"got {pair!r}") from None
     return out
 
 

@@ -103,7 +103,8 @@ def test_wandb_logger_config_selects_rsl_rl_wandb_writer():
     logger = TrainCfg(logger="wandb", experiment_name="exp").rsl_rl_dict()["logger"]
     assert resolve_callable(logger["class_name"]) is WandbLogWriter
     assert logger["project_name"] == "exp"
-    assert TrainCfg(logger="wandb", experiment_name="exp", wandb_project="p").rsl_rl_dict()["logger"]["project_name"] == "p"
+    named = TrainCfg(logger="wandb", experiment_name="exp", wandb_project="p")
+    assert named.rsl_rl_dict()["logger"]["project_name"] == "p"
 
 
 def test_experiment_name_is_where_runs_go_and_are_found(tmp_path, capsys):
