@@ -11,6 +11,8 @@ For every (task, N), in one process and one after the other, it builds the task'
 - `env.sim.step()` alone (controller + physics + contact sensor graph) and the whole `env.step`,
   with actions from one fixed random tensor; their difference is the torch part of the step
   (the ceiling and sim.step run in short runs restarted from a snapshot of the env's states);
+- two pieces of that torch part: `env.compute_observations()` and `env.reset` with an empty mask
+  (the masked reset every step runs, plus the observations it returns);
 - PPO end to end: `HexwarpRunner.learn` with log_dir=None, one untimed warm-up iteration first;
 - memory (torch peak, Warp's memory pool, whole-device use; host RSS on a CPU), contacts and
   constraint rows per world (to size nconmax/njmax), and, on CUDA, host syncs per env.step.
