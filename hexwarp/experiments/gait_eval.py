@@ -15,6 +15,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hexwarp.experiments.methods import Policy, PolicyFactory, build_policy, policy_actions
+from hexwarp.rollout import Observer, Step
+from hexwarp.rollout import rollout as run_rollout
 
 if TYPE_CHECKING:
     import torch
@@ -53,6 +55,53 @@ def foot_heights(env: HexapodEnv) -> torch.Tensor:
     return env.signals().foot_height.clone()
 
 
+class GaitRecorder(Observer):
+    """Records every step after ``warmup`` steps into a :class:`GaitRollout`; flags robots that
+    terminated at any step (warm-up included) as fallen."""
+
+    def __init__(self, contact_threshold: float, warmup: int = 0) -> None:
+        self.threshold, self.warmup = contact_threshold, warmup
+
+    def start(self, env: HexapodEnv) -> None:
+        import torch
+
+        self.env = env
+        self.fell = torch.zeros(env.num_envs, dtype=torch.bool, device=env.device)
+        self.signals: dict[str, list[torch.Tensor]] = {
+            k: [] for k in ("contact", "foot", "roll", "pitch", "power", "speed", "yaw_rate", "command", "base_xy")}
+
+    def observe(self, step: Step) -> None:
+        import torch
+
+        from hexwarp.envs.hexapod_env import FOOT_BODIES
+
+        self.fell |= step.dones
+        if step.index < self.warmup:
+            return
+        s, signals = self.env.read_state(), self.signals
+        roll, pitch = roll_pitch(s["quat"])
+        signals["contact"].append(s["contact_norm"][:, FOOT_BODIES] > self.threshold)
+        signals["foot"].append(step.signals.foot_height.clone())
+        signals["roll"].append(roll)
+        signals["pitch"].append(pitch)
+        signals["power"].append((s["torque"] * s["joint_vel"]).abs().sum(dim=1))
+        signals["speed"].append(torch.linalg.vector_norm(s["base_vel_world"][:, :2], dim=1))
+        signals["yaw_rate"].append(s["ang_vel"][:, 2].clone())
+        signals["command"].append(self.env.commands.clone())
+        signals["base_xy"].append(s["base_pos"][:, :2].clone())
+
+    def result(self, method: str) -> GaitRollout:
+        import torch
+
+        if not self.signals["contact"]:
+            raise RuntimeError("the gait recorder saw no step after its warm-up")
+        stacked = {k: torch.stack(v).cpu().numpy() for k, v in self.signals.items()}
+        return GaitRollout(method, self.env.policy_dt, stacked["contact"], stacked["foot"], stacked["roll"],
+                           stacked["pitch"], stacked["power"], stacked["speed"], self.fell.cpu().numpy(),
+                           float(self.env.sim.spec.total_mass), stacked["yaw_rate"], stacked["command"],
+                           stacked["base_xy"])
+
+
 def rollout_gait(
     task: str,
     method: str,
@@ -73,7 +122,7 @@ def rollout_gait(
     """
     import torch
 
-    from hexwarp.envs.hexapod_env import FOOT_BODIES, HexapodEnv
+    from hexwarp.envs.hexapod_env import HexapodEnv
     from hexwarp.tasks import resolve_task
 
     if seconds <= 0 or warmup_s < 0:
@@ -84,33 +133,11 @@ def rollout_gait(
     overrides = {"sim.episode_length_s": (warmup + steps + 2) * dt, **(env_overrides or {})}
     resolved = resolve_task(task, num_envs=num_envs, seed=seed, env_overrides=overrides)
     env = HexapodEnv(resolved.env, device=device)
-    threshold = resolved.env.rewards.contact_threshold
-    fell = torch.zeros(env.num_envs, dtype=torch.bool, device=env.device)
-    signals: dict[str, list[torch.Tensor]] = {
-        k: [] for k in ("contact", "foot", "roll", "pitch", "power", "speed", "yaw_rate", "command", "base_xy")}
     with torch.inference_mode():
         actor = build_policy(resolved, env, policy, make_policy)
-        obs = env.get_observations()
-        for step in range(warmup + steps):
-            obs, _, dones, _ = env.step(policy_actions(env, actor, obs))
-            fell |= dones
-            if step < warmup:
-                continue
-            s = env.read_state()
-            roll, pitch = roll_pitch(s["quat"])
-            signals["contact"].append(s["contact_norm"][:, FOOT_BODIES] > threshold)
-            signals["foot"].append(foot_heights(env))
-            signals["roll"].append(roll)
-            signals["pitch"].append(pitch)
-            signals["power"].append((s["torque"] * s["joint_vel"]).abs().sum(dim=1))
-            signals["speed"].append(torch.linalg.vector_norm(s["base_vel_world"][:, :2], dim=1))
-            signals["yaw_rate"].append(s["ang_vel"][:, 2].clone())
-            signals["command"].append(env.commands.clone())
-            signals["base_xy"].append(s["base_pos"][:, :2].clone())
-    stacked = {k: torch.stack(v).cpu().numpy() for k, v in signals.items()}
-    return GaitRollout(method, dt, stacked["contact"], stacked["foot"], stacked["roll"], stacked["pitch"],
-                       stacked["power"], stacked["speed"], fell.cpu().numpy(), float(env.sim.spec.total_mass),
-                       stacked["yaw_rate"], stacked["command"], stacked["base_xy"])
+    recorder = GaitRecorder(resolved.env.rewards.contact_threshold, warmup)
+    run_rollout(env, lambda obs: policy_actions(env, actor, obs), warmup + steps, [recorder])
+    return recorder.result(method)
 
 
 def gait_metrics(rollout: GaitRollout) -> dict[str, Any]:
