@@ -49,7 +49,7 @@ CPU_DEFAULT_MAX_ITERATIONS = 50
 
 def exit_reserve_s(max_wall_time: float) -> float:
     """Seconds of --max_wall_time kept for the interpreter's exit after the last checkpoint: tearing
-    down torch, Warp and Newton took 4-5 s on a busy 2-core CPU (measured), more than a tight limit
+    down torch, Warp and Newton took 4-5 s on a busy CPU (measured), more than a tight limit
     can lose; 2 % of long limits, at least 10 s and at most 60 s."""
     return min(max(10.0, 0.02 * max_wall_time), 60.0)
 
