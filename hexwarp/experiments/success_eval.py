@@ -18,12 +18,13 @@ from typing import TYPE_CHECKING, Any
 
 from hexwarp.experiments.maps import (EVAL_TERRAIN_TYPES, TERRAIN_LABELS, cell_assignments, eval_task,
                                       map_terrain_type, slowest_speed)
-from hexwarp.experiments.methods import Policy, PolicyFactory, build_policy, policy_actions
+from hexwarp.experiments.methods import Policy, PolicyFactory, build_policy
 from hexwarp.experiments.stats import SuccessRecord, is_thrown, min_walk_distance, score_episode
+from hexwarp.rollout import Observer, Step
+from hexwarp.rollout import rollout as run_rollout
 
 if TYPE_CHECKING:
     import torch
-    from tensordict import TensorDict
 
     from hexwarp.envs.hexapod_env import HexapodEnv
 
@@ -89,47 +90,66 @@ def footprint_clearance(base_xyz: torch.Tensor, ground_height: Callable[[torch.T
     return base_xyz[:, 2] - ground
 
 
-def run_single_episode(env: HexapodEnv, policy: Policy | None, obs: TensorDict) -> dict[str, torch.Tensor]:
-    """Step every env through exactly one episode from the reset that gave ``obs``; later auto-resets
-    are ignored. Returns per-env tensors: success (no base contact), fall_step, on_block, distance,
-    max_height, overflow_steps."""
-    import torch
+class SingleEpisode(Observer):
+    """Follows every env through exactly one episode from the reset before the rollout; later
+    auto-resets are ignored. :meth:`result` gives per-env tensors: success (no base contact),
+    fall_step, on_block, distance, max_height, overflow_steps."""
 
-    n, dev = env.num_envs, env.device
-    half_block = torch.tensor(env.cfg.terrain.block_size, device=dev) * 0.5
-    centre = env.curriculum.env_origins()[:, :2].clone()
-    spawn = env.read_state()["base_pos"][:, :2].clone()
-    last_xy = spawn.clone()
-    ended = torch.zeros(n, dtype=torch.bool, device=dev)
-    failed = torch.zeros_like(ended)
-    fall_step = torch.full((n,), -1, dtype=torch.long, device=dev)
-    on_block = torch.zeros(n, device=dev)
-    recorded = torch.zeros(n, device=dev)
-    max_height = torch.full((n,), -math.inf, device=dev)
-    overflow_steps = torch.zeros(n, dtype=torch.long, device=dev)
-    for step in range(env.max_episode_length):
-        obs, _, dones, extras = env.step(policy_actions(env, policy, obs))
-        state = env.read_state()
-        live = ~ended
+    def start(self, env: HexapodEnv) -> None:
+        import torch
+
+        n, dev = env.num_envs, env.device
+        self.env = env
+        self.half_block = torch.tensor(env.cfg.terrain.block_size, device=dev) * 0.5
+        self.centre = env.curriculum.env_origins()[:, :2].clone()
+        self.spawn = env.read_state()["base_pos"][:, :2].clone()
+        self.last_xy = self.spawn.clone()
+        self.ended = torch.zeros(n, dtype=torch.bool, device=dev)
+        self.failed = torch.zeros_like(self.ended)
+        self.fall_step = torch.full((n,), -1, dtype=torch.long, device=dev)
+        self.on_block = torch.zeros(n, device=dev)
+        self.recorded = torch.zeros(n, device=dev)
+        self.max_height = torch.full((n,), -math.inf, device=dev)
+        self.overflow_steps = torch.zeros(n, dtype=torch.long, device=dev)
+
+    def observe(self, step: Step) -> None:
+        import torch
+
+        dones, state = step.dones, self.env.read_state()
+        live = ~self.ended
         # an env that just ended was already re-spawned: its position now is the next episode's
         counted = live & ~dones
         base = state["base_pos"]
-        last_xy = torch.where(counted[:, None], base[:, :2], last_xy)
-        inside = ((base[:, :2] - centre).abs() <= half_block).all(dim=1)
-        on_block += (counted & inside).float()
-        height = footprint_clearance(base, env.sampler.sample)
-        max_height = torch.where(counted, torch.maximum(max_height, height), max_height)
-        recorded += counted.float()
-        overflow_steps += (live & (state["contact_overflow"] != 0)).long()  # the step that ended an episode counts too
-        newly_failed = live & dones & ~extras["time_outs"]
-        failed |= newly_failed
-        fall_step = torch.where(newly_failed, torch.full_like(fall_step, step + 1), fall_step)
-        ended |= dones
-    if not bool(ended.all()):
-        raise RuntimeError("some envs did not reach the end of their episode: episode length bookkeeping is off")
-    return {"success": ~failed, "fall_step": fall_step, "on_block": on_block / recorded.clamp(min=1.0),
-            "distance": torch.linalg.vector_norm(last_xy - spawn, dim=1), "max_height": max_height,
-            "overflow_steps": overflow_steps}
+        self.last_xy = torch.where(counted[:, None], base[:, :2], self.last_xy)
+        inside = ((base[:, :2] - self.centre).abs() <= self.half_block).all(dim=1)
+        self.on_block += (counted & inside).float()
+        height = footprint_clearance(base, self.env.sampler.sample)
+        self.max_height = torch.where(counted, torch.maximum(self.max_height, height), self.max_height)
+        self.recorded += counted.float()
+        # the step that ended an episode counts too
+        self.overflow_steps += (live & (state["contact_overflow"] != 0)).long()
+        newly_failed = live & step.fell
+        self.failed |= newly_failed
+        self.fall_step = torch.where(newly_failed, torch.full_like(self.fall_step, step.index + 1), self.fall_step)
+        self.ended |= dones
+
+    def result(self) -> dict[str, torch.Tensor]:
+        import torch
+
+        if not bool(self.ended.all()):
+            raise RuntimeError("some envs did not reach the end of their episode: episode length bookkeeping is off")
+        return {"success": ~self.failed, "fall_step": self.fall_step,
+                "on_block": self.on_block / self.recorded.clamp(min=1.0),
+                "distance": torch.linalg.vector_norm(self.last_xy - self.spawn, dim=1),
+                "max_height": self.max_height, "overflow_steps": self.overflow_steps}
+
+
+def run_single_episode(env: HexapodEnv, policy: Policy | None) -> dict[str, torch.Tensor]:
+    """Step every env for one episode length from its current observations (right after a reset)
+    and return :class:`SingleEpisode`'s per-env results."""
+    episode = SingleEpisode()
+    run_rollout(env, policy, env.max_episode_length, [episode])
+    return episode.result()
 
 
 def evaluate_success_episodes(
@@ -184,9 +204,9 @@ def evaluate_success_episodes(
         for start in range(0, len(plan), batch):
             chunk = plan[start:start + batch]
             padded = chunk + plan[: batch - len(chunk)]  # the last batch is topped up; extras are dropped
-            obs = env.reset(levels=torch.tensor([a.level for a in padded], device=env.device),
-                            cols=torch.tensor([a.col for a in padded], device=env.device))
-            result = {k: v.cpu().numpy() for k, v in run_single_episode(env, actor, obs).items()}
+            env.reset(levels=torch.tensor([a.level for a in padded], device=env.device),
+                      cols=torch.tensor([a.col for a in padded], device=env.device))
+            result = {k: v.cpu().numpy() for k, v in run_single_episode(env, actor).items()}
             for i, cell in enumerate(chunk):
                 success = bool(result["success"][i])
                 fall_time = math.nan if success else float(result["fall_step"][i]) * env.policy_dt
