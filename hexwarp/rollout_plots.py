@@ -54,6 +54,7 @@ class RolloutSeries:
     phases: tuple[float, ...]
     mode: str
     task: str = ""
+    uses_cpg: bool = True  # the action term runs the oscillators (there are CPG states to plot)
 
     def __getitem__(self, key: str) -> np.ndarray:
         return self.data[key]
@@ -107,7 +108,7 @@ class RolloutRecorder(Observer):
             contact_threshold=float(cfg.rewards.contact_threshold),
             effort_limit=np.asarray(self.env.sim.spec.effort_limit, dtype=np.float64),
             total_mass=float(self.env.sim.spec.total_mass), phases=tuple(cfg.cpg.phases), mode=cfg.action.mode,
-            task=self.task)
+            task=self.task, uses_cpg=bool(self.env.sim.action_term.uses_cpg))
 
 
 # ----------------------------------------------------------------------------- numbers
@@ -190,7 +191,7 @@ def summarize(s: RolloutSeries, settle_s: float = 0.2) -> dict[str, Any]:
         "torque_saturated_fraction": float(np.mean(tau_ratio >= 0.999)),
         "falls": int(s["fell"].sum()), "episodes_ended": int(s["done"].sum()),
     }
-    if s.mode != "foot_rl":
+    if s.uses_cpg:
         theta = np.arctan2(s["cpg_y"][sl], s["cpg_x"][sl])
         rel = np.angle(np.exp(1j * (theta - theta[:, :1])).mean(axis=0))
         turns = np.ptp(np.unwrap(theta[:, 0])) / (2 * math.pi) if theta.shape[0] > 1 else 0.0
@@ -326,6 +327,6 @@ def write_plots(s: RolloutSeries, out_dir: str | Path, summary: dict | None = No
         "velocity_tracking": plot_velocity_tracking(s, out / "velocity_tracking.png", summary),
         "joint_torques": plot_joint_torques(s, out / "joint_torques.png"),
     }
-    if s.mode != "foot_rl":
+    if s.uses_cpg:
         files["oscillator_phases"] = plot_oscillator_phases(s, out / "oscillator_phases.png")
     return {k: str(v) for k, v in files.items()}
