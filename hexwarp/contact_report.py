@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hexwarp.rollout import Observer, Step, rollout
+
 TILTED_NZ = 0.7  # a normal more than ~45 degrees off the vertical
 THROWN_SPEED = 5.0  # m/s of base speed: no gait gets near it, only a contact that throws the body
 GROUNDS = ("task", "flat_hfield", "plane")
@@ -39,30 +41,46 @@ def ground_variant(env_cfg, ground: str):
     return env_cfg
 
 
+class ContactRecorder(Observer):
+    """After every policy step: the last physics step's foot-ground contacts and every base's speed."""
+
+    def start(self, env) -> None:
+        self.env = env
+        self.normal_z: list[np.ndarray] = []
+        self.distance: list[np.ndarray] = []
+        self.speeds: list[np.ndarray] = []
+
+    def observe(self, step: Step) -> None:
+        contacts = self.env.sim.foot_ground_contacts()
+        self.normal_z.append(contacts["normal_z"])
+        self.distance.append(contacts["distance"])
+        self.speeds.append(torch.linalg.vector_norm(self.env.read_state()["lin_vel"], dim=1).cpu().numpy())
+
+    def summary(self) -> dict:
+        """Penetration depths, normal directions and thrown bases (the thresholds TILTED_NZ, THROWN_SPEED)."""
+        if not self.speeds:
+            raise RuntimeError("the contact recorder saw no step")
+        nz, d, speed = np.concatenate(self.normal_z), np.concatenate(self.distance), np.stack(self.speeds)
+        pen = d < 0
+        thrown = speed > THROWN_SPEED
+        depth_mm = -d[pen] * 1e3 if pen.any() else np.zeros(1)
+        return {
+            "world_steps": int(speed.size), "foot_contacts": int(d.size), "penetrating": int(pen.sum()),
+            "penetration_median_mm": float(np.median(depth_mm)),
+            "penetration_p99_mm": float(np.percentile(depth_mm, 99)),
+            "penetration_max_mm": float(depth_mm.max()),
+            "tilted_share": float((nz[pen] < TILTED_NZ).mean()) if pen.any() else 0.0,
+            "downward_share": float((nz[pen] < 0).mean()) if pen.any() else 0.0,
+            "thrown_world_steps": int(thrown.sum()), "thrown_worlds": int(thrown.any(axis=0).sum()),
+            "max_base_speed": float(speed.max()),
+        }
+
+
 def contact_statistics(env, act, steps: int) -> dict:
     """Walk `steps` policy steps with `act(obs) -> actions` and summarise the foot-ground contacts."""
-    normal_z, distance, speeds = [], [], []
-    obs = env.get_observations()
-    with torch.inference_mode():
-        for _ in range(steps):
-            obs, *_ = env.step(act(obs))
-            contacts = env.sim.foot_ground_contacts()
-            normal_z.append(contacts["normal_z"])
-            distance.append(contacts["distance"])
-            speeds.append(torch.linalg.vector_norm(env.read_state()["lin_vel"], dim=1).cpu().numpy())
-    nz, d, speed = np.concatenate(normal_z), np.concatenate(distance), np.stack(speeds)
-    pen = d < 0
-    thrown = speed > THROWN_SPEED
-    depth_mm = -d[pen] * 1e3 if pen.any() else np.zeros(1)
-    return {
-        "world_steps": int(speed.size), "foot_contacts": int(d.size), "penetrating": int(pen.sum()),
-        "penetration_median_mm": float(np.median(depth_mm)), "penetration_p99_mm": float(np.percentile(depth_mm, 99)),
-        "penetration_max_mm": float(depth_mm.max()),
-        "tilted_share": float((nz[pen] < TILTED_NZ).mean()) if pen.any() else 0.0,
-        "downward_share": float((nz[pen] < 0).mean()) if pen.any() else 0.0,
-        "thrown_world_steps": int(thrown.sum()), "thrown_worlds": int(thrown.any(axis=0).sum()),
-        "max_base_speed": float(speed.max()),
-    }
+    recorder = ContactRecorder()
+    rollout(env, act, steps, [recorder])
+    return recorder.summary()
 
 
 def make_actor(kind: str, env, checkpoint: str | None, device: str, seed: int, train_cfg: dict):
