@@ -41,6 +41,8 @@ import torch
 from hexwarp.contact_report import THROWN_SPEED
 from hexwarp.envs.config import SIM_BACKENDS, parse_override_pairs
 from hexwarp.envs.hexapod_env import FOOT_BODIES, HexapodEnv
+from hexwarp.rollout import Observer, Step
+from hexwarp.rollout import rollout as run_rollout
 from hexwarp.tasks import TASKS, Task, resolve_task
 
 Z95 = 1.96
@@ -70,46 +72,62 @@ METRICS: tuple[Metric, ...] = (
 )
 
 
-@torch.inference_mode()
-def rollout(env: HexapodEnv, policy, steps: int) -> dict[str, np.ndarray | float]:
-    """Walk `steps` policy steps; per-robot metrics (arrays over robots) and the pooled penetration.
+class Sim2SimMetrics(Observer):
+    """Per-robot metrics over a rollout (arrays over robots) and the pooled foot penetration.
 
-    Only the env's public API is used: step, get_observations, read_state, commands and the sim's
-    foot contacts, so any backend the env supports is measured the same way.
+    Only the env's public API is read: read_state, commands and the sim's foot contacts, so any
+    backend the env supports is measured the same way.
     """
-    n, dev = env.num_envs, env.device
-    zeros = torch.zeros(n, device=dev)
-    lin_err, yaw_err, fwd, speed, dist, falls, contact, thrown = (zeros.clone() for _ in range(8))
-    foot_idx = torch.tensor(FOOT_BODIES, device=dev)
-    threshold = env.cfg.rewards.contact_threshold
-    penetration: list[np.ndarray] = []
-    obs = env.get_observations()
-    last_xy = env.read_state()["base_pos"][:, :2].clone()
-    for _ in range(steps):
-        actions = policy(obs) if policy is not None else torch.zeros(n, env.num_actions, device=dev)
-        obs, _, dones, extras = env.step(actions)
+
+    def start(self, env: HexapodEnv) -> None:
+        n, dev = env.num_envs, env.device
+        self.env, self.steps = env, 0
+        self.zeros = torch.zeros(n, device=dev)
+        (self.lin_err, self.yaw_err, self.fwd, self.speed, self.dist, self.falls, self.contact,
+         self.thrown) = (self.zeros.clone() for _ in range(8))
+        self.foot_idx = torch.tensor(FOOT_BODIES, device=dev)
+        self.threshold = env.cfg.rewards.contact_threshold
+        self.penetration: list[np.ndarray] = []
+        self.last_xy = env.read_state()["base_pos"][:, :2].clone()
+
+    def observe(self, step: Step) -> None:
+        env, dones = self.env, step.dones
+        self.steps += 1
         s = env.read_state()
         v_xy, cmd = s["lin_vel"][:, :2], env.commands
-        lin_err += torch.linalg.vector_norm(v_xy - cmd[:, :2], dim=1)
-        yaw_err += (s["ang_vel"][:, 2] - cmd[:, 2]).abs()
-        fwd += s["lin_vel"][:, 0]
-        speed += torch.linalg.vector_norm(v_xy, dim=1)
-        thrown += (torch.linalg.vector_norm(s["lin_vel"], dim=1) > THROWN_SPEED).float()
-        contact += (s["contact_norm"][:, foot_idx] > threshold).float().mean(dim=1)
+        self.lin_err += torch.linalg.vector_norm(v_xy - cmd[:, :2], dim=1)
+        self.yaw_err += (s["ang_vel"][:, 2] - cmd[:, 2]).abs()
+        self.fwd += s["lin_vel"][:, 0]
+        self.speed += torch.linalg.vector_norm(v_xy, dim=1)
+        self.thrown += (torch.linalg.vector_norm(s["lin_vel"], dim=1) > THROWN_SPEED).float()
+        self.contact += (s["contact_norm"][:, self.foot_idx] > self.threshold).float().mean(dim=1)
         xy = s["base_pos"][:, :2]
-        dist += torch.where(dones, zeros, torch.linalg.vector_norm(xy - last_xy, dim=1))  # a reset is no walk
-        last_xy = xy.clone()
-        falls += (dones & ~extras["time_outs"]).float()
+        # a reset is no walk
+        self.dist += torch.where(dones, self.zeros, torch.linalg.vector_norm(xy - self.last_xy, dim=1))
+        self.last_xy = xy.clone()
+        self.falls += step.fell.float()
         d = env.sim.foot_ground_contacts()["distance"]
-        penetration.append(-d[d < 0])
-    depth_mm = np.concatenate(penetration) * 1e3
-    per_robot = {"lin_vel_error": lin_err / steps, "yaw_rate_error": yaw_err / steps, "falls": falls,
-                 "forward_speed": fwd / steps, "base_speed": speed / steps, "distance": dist,
-                 "duty_factor": contact / steps, "thrown_steps": thrown}
-    out: dict[str, np.ndarray | float] = {k: v.double().cpu().numpy() for k, v in per_robot.items()}
-    out["penetration_p99_mm"] = float(np.percentile(depth_mm, 99)) if depth_mm.size else 0.0
-    out["final_xy"] = last_xy.double().cpu().numpy()
-    return out
+        self.penetration.append(-d[d < 0])
+
+    def result(self) -> dict[str, np.ndarray | float]:
+        steps = self.steps
+        if steps == 0:
+            raise RuntimeError("the sim2sim metrics saw no step")
+        depth_mm = np.concatenate(self.penetration) * 1e3
+        per_robot = {"lin_vel_error": self.lin_err / steps, "yaw_rate_error": self.yaw_err / steps,
+                     "falls": self.falls, "forward_speed": self.fwd / steps, "base_speed": self.speed / steps,
+                     "distance": self.dist, "duty_factor": self.contact / steps, "thrown_steps": self.thrown}
+        out: dict[str, np.ndarray | float] = {k: v.double().cpu().numpy() for k, v in per_robot.items()}
+        out["penetration_p99_mm"] = float(np.percentile(depth_mm, 99)) if depth_mm.size else 0.0
+        out["final_xy"] = self.last_xy.double().cpu().numpy()
+        return out
+
+
+def rollout(env: HexapodEnv, policy, steps: int) -> dict[str, np.ndarray | float]:
+    """Walk `steps` policy steps (the rollout driver); :class:`Sim2SimMetrics`' per-robot results."""
+    metrics = Sim2SimMetrics()
+    run_rollout(env, policy, steps, [metrics])
+    return metrics.result()
 
 
 def summarise(results: dict[str, dict], backends: tuple[str, str] = SIM_BACKENDS) -> list[dict]:
