@@ -56,8 +56,8 @@ def foot_heights(env: HexapodEnv) -> torch.Tensor:
 
 
 class GaitRecorder(Observer):
-    """Records every step after ``warmup`` steps into a :class:`GaitRollout`; flags robots that
-    terminated at any step (warm-up included) as fallen."""
+    """Records every step after ``warmup`` steps into a :class:`GaitRollout`; flags as fallen the
+    robots whose episode ended at any step, warm-up included (later signals are a new episode's)."""
 
     def __init__(self, contact_threshold: float, warmup: int = 0) -> None:
         self.threshold, self.warmup = contact_threshold, warmup

@@ -63,3 +63,25 @@ def test_gait_eval_plain_cpg_on_flat_ground() -> None:
     assert rollout.command.shape == (200, 2, 3) and rollout.base_xy.shape == (200, 2, 2)
     assert 0.5 < metrics["path_progress"] < 1.5 and 0.0 <= metrics["yaw_rate_error"] < 0.5
     assert 0.5 < metrics["base_speed"] < 1.5
+
+
+def test_gait_recorder_skips_the_warmup_but_flags_its_ended_episodes() -> None:
+    """Warm-up steps are not recorded; a robot whose episode ends during them is still flagged (its later
+    signals belong to a new episode)."""
+    import pytest
+
+    from hexwarp.experiments.gait_eval import GaitRecorder
+    from hexwarp.rollout import rollout
+    from hexwarp.tasks import make_env
+
+    short = {"sim.episode_length_s": 0.01}  # two-step episodes: both robots' first one ends in the warm-up
+    env = make_env("hexapod_flat_cpg", device="cpu", num_envs=2, env_overrides=short)
+    recorder = GaitRecorder(0.5, warmup=2)
+    assert rollout(env, None, 3, [recorder]) == 3  # episodes end after steps 2 and 4: only the first is run
+    recorded = recorder.result("cpg")
+    assert recorded.contact.shape == (1, 2, 6) and recorded.command.shape == (1, 2, 3)
+    assert recorded.fell.all()
+    with pytest.raises(RuntimeError, match="no step after its warm-up"):
+        empty = GaitRecorder(0.5, warmup=3)
+        rollout(env, None, 3, [empty])
+        empty.result("cpg")
