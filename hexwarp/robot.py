@@ -673,23 +673,15 @@ def resolve_gait(cfg: Any, spec: RobotSpec) -> Any:
 def stride_margins(spec: RobotSpec, cfg: Any) -> dict[str, np.ndarray]:
     """Worst reach margin (m, per leg) and joint-limit margin (rad, per joint) over the action range.
 
-    cpg_rl: every stride length, direction and lift of the action ranges over the oscillator's whole
-    cycle; cpg: the fixed parameters over the cycle; foot_rl: the nominal stance (its offsets are
-    clamped by the IK by design). The locked cycle spans x in [-1, 1], y in [-1.06, 1.06]
-    (kernels/cpg.py); the mapping is z = -h + k1 y in swing (y > 0), -h + k2 y in stance.
+    What is swept is the action term's `stride_envelope` (cpg_rl: the whole action range over the
+    oscillator's cycle; cpg: its fixed parameters; foot_rl: the nominal stance, its offsets are clamped
+    by the IK by design); the mapping is z = -h + k1 y in swing (y > 0), -h + k2 y in stance.
     """
+    from hexwarp.envs.actions import action_term_class  # deferred: the env package imports this module
+
     a, r = cfg.action, cfg.robot
     nom = spec.nominal_feet(r.stance_radius, r.stance_height)
-    if a.mode == "cpg_rl":
-        d, phi, k1 = np.linspace(*a.d_step_range, 5), np.linspace(*a.phi_range, 5), np.array(a.k1_range)
-    elif a.mode == "cpg":
-        d, phi, k1 = np.array([a.fixed_d_step]), np.array([a.fixed_phi]), np.array([a.fixed_k1])
-    else:
-        d, phi, k1 = np.zeros(1), np.zeros(1), np.zeros(1)
-    th = np.linspace(0, 2 * np.pi, 61)
-    x, y = np.cos(th), 1.06 * np.sin(th)
-    if a.mode == "foot_rl":
-        x, y = np.zeros(1), np.zeros(1)
+    d, phi, k1, x, y = action_term_class(a.mode).stride_envelope(a)
     D, P, K, X = np.meshgrid(d, phi, k1, np.arange(x.size), indexing="ij")
     xs, ys = x[X], y[X]
     zs = np.where(ys > 0, K * ys, a.k2 * ys)

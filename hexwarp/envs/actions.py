@@ -13,9 +13,12 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, ClassVar
 
+import numpy as np
 import torch
 
 from hexwarp.envs.config import ActionCfg
+
+LOCKED_CYCLE = 1.06  # the locked oscillator's y amplitude over its x in [-1, 1] (kernels/cpg.py)
 
 if TYPE_CHECKING:
     from hexwarp.envs.sim import TorchViews
@@ -39,6 +42,13 @@ class ActionTerm:
         self.cfg = cfg
         self.device = torch.device(device)
 
+    @classmethod
+    def stride_envelope(cls, cfg: ActionCfg) -> tuple[np.ndarray, ...]:
+        """What the robot's build-time reach check sweeps: (d_step, phi, k1) samples and the oscillator's
+        (x, y) over its cycle. The default: the nominal stance only (foot_rl; the IK clamps its offsets)."""
+        zero = np.zeros(1)
+        return zero, zero, zero, zero, zero
+
     def start(self, views: TorchViews) -> None:
         """Once after build: the controller inputs that stay fixed for the whole run (none by default)."""
 
@@ -50,11 +60,21 @@ class ActionTerm:
         """After the masked worlds were reset: clear what this term carries between steps (nothing by default)."""
 
 
+def _cycle() -> tuple[np.ndarray, np.ndarray]:
+    th = np.linspace(0, 2 * np.pi, 61)
+    return np.cos(th), LOCKED_CYCLE * np.sin(th)
+
+
 class CpgRlTerm(ActionTerm):
     mode = "cpg_rl"
     description = "CPG + RL (the paper's method)"
     num_actions = 8
     uses_cpg = True
+
+    @classmethod
+    def stride_envelope(cls, cfg: ActionCfg) -> tuple[np.ndarray, ...]:
+        """Every stride length, direction and lift of the action ranges over the whole cycle."""
+        return (np.linspace(*cfg.d_step_range, 5), np.linspace(*cfg.phi_range, 5), np.array(cfg.k1_range), *_cycle())
 
     def __init__(self, cfg: ActionCfg, device: torch.device | str = "cpu") -> None:
         super().__init__(cfg, device)
@@ -109,6 +129,11 @@ class CpgTerm(ActionTerm):
     num_actions = 8  # the env keeps cpg_rl's action size; the actions are ignored
     uses_cpg = True
     uses_policy = False
+
+    @classmethod
+    def stride_envelope(cls, cfg: ActionCfg) -> tuple[np.ndarray, ...]:
+        """The fixed parameters over the whole cycle."""
+        return np.array([cfg.fixed_d_step]), np.array([cfg.fixed_phi]), np.array([cfg.fixed_k1]), *_cycle()
 
     def start(self, views: TorchViews) -> None:
         views.k1.fill_(self.cfg.fixed_k1)
