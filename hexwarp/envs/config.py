@@ -197,15 +197,13 @@ class ActionCfg:
 
 
 @dataclass(frozen=True)
-@checked("commands", lin_vel_x=iv("[-10, 10]"), lin_vel_y=iv("[-10, 10]"), ang_vel_yaw=iv("[-10, 10]"),
-         resampling_time_s=iv("[0, 3600]"))  # m/s, m/s, rad/s, s
+@checked("commands", lin_vel_x=iv("[-10, 10]"), lin_vel_y=iv("[-10, 10]"), ang_vel_yaw=iv("[-10, 10]"))  # m/s, rad/s
 class CommandCfg:
     """Velocity commands (paper: vx 0.8-1.0 m/s, vy 0, yaw rate +-0.1 rad/s), resampled at reset."""
 
     lin_vel_x: tuple[float, float] = (0.8, 1.0)
     lin_vel_y: tuple[float, float] = (0.0, 0.0)
     ang_vel_yaw: tuple[float, float] = (-0.1, 0.1)
-    resampling_time_s: float = 0.0  # 0: only at reset
     random_heading: bool = True
 
     def __post_init__(self) -> None:
