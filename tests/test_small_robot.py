@@ -73,7 +73,7 @@ def test_small_robot_stands_on_its_nominal_stance():
     assert (h > nominal - 0.015).all() and (h < nominal + 0.01).all(), f"base height {h} (nominal {nominal:.4f})"
     assert (env.read_state()["gravity"][:, 2] < -0.999).all(), "body tilted"
     # the feet stand on the ground: their centres (the shank's foot point, along its -z) one radius above it
-    clearance = env.foot_positions()[..., 2] - env.sim.spec.foot_radius
+    clearance = env.signals().foot_pos[..., 2] - env.sim.spec.foot_radius
     assert (clearance.abs() < 0.003).all(), f"foot centre height - radius: {clearance}"
 
 

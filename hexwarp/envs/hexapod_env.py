@@ -291,15 +291,6 @@ class HexapodEnv(VecEnv):
         return {"base_pos": q[:, :3], "quat": q[:, 3:7], "base_vel_world": self.v.joint_qd[:, :3],
                 "torque": self.v.torque, "contact_overflow": self.v.overflow, **self._state_views}
 
-    def foot_positions(self) -> torch.Tensor:
-        """World positions of the foot centres (N, 6, 3): each tibia link's foot point (hexwarp.robot; the
-        packaged robot's is tibia_length along x), from the body poses of the last physics step."""
-        body_q = wp.to_torch(self.sim.state.body_q).view(self.num_envs, BODIES_PER_WORLD, 7)[:, self._foot_idx]
-        pos, qv, w = body_q[..., :3], body_q[..., 3:6], body_q[..., 6:7]
-        along = torch.as_tensor(self.sim.spec.foot_point, dtype=pos.dtype, device=pos.device).expand_as(pos)
-        t = 2.0 * torch.cross(qv, along, dim=-1)
-        return pos + along + w * t + torch.cross(qv, t, dim=-1)
-
     def signals(self) -> Signals:
         """Base pose and velocities, attitude, feet, torques and oscillators of every robot (hexwarp.envs.signals).
 

@@ -57,7 +57,6 @@ def test_signals_match_the_state_and_the_body_poses(task: str) -> None:
     point = torch.as_tensor(env.sim.spec.foot_point, dtype=torch.float32).expand(3, 6, 3)
     feet = tibia[..., :3] + _rotate(tibia[..., 3:], point)
     torch.testing.assert_close(s.foot_pos, feet, atol=2e-5, rtol=0.0)
-    torch.testing.assert_close(s.foot_pos, env.foot_positions(), atol=2e-5, rtol=0.0)
     ground = torch.zeros(3, 6) if env.sampler is None else env.sampler.sample(feet[..., :2].reshape(-1, 2)).view(3, 6)
     if env.sampler is not None:
         assert ground.abs().max() > 1e-3, "rough ground should not be flat under the feet"
