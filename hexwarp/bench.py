@@ -14,6 +14,7 @@ For every (task, N), in one process and one after the other, it builds the task'
 - two pieces of that torch part: `env.compute_observations()` and `env.reset` with an empty mask
   (the masked reset every step runs, plus the observations it returns);
 - PPO end to end: `HexwarpRunner.learn` with log_dir=None, one untimed warm-up iteration first;
+- on CUDA, GPU time per kernel of the bare physics (Warp's activity timing, eager launches);
 - memory (torch peak, Warp's memory pool, whole-device use; host RSS on a CPU), contacts and
   constraint rows per world (to size nconmax/njmax), and, on CUDA, host syncs per env.step.
 
@@ -41,6 +42,7 @@ from hexwarp.tasks import TASKS, Task, resolve_task
 
 BYTES_PER_MIB = 1024.0 * 1024.0
 DEFAULT_OUT = os.path.join("logs", "bench", "bench.json")
+KERNEL_PROFILE_STEPS = 4  # eager policy steps timed kernel by kernel (CUDA)
 RESTART_EVERY = 10  # policy steps (50 ms at 1 kHz x 5) per timed run of sim.step or of the bare physics
 
 
@@ -125,6 +127,58 @@ def restarted_seconds_per_call(fn: Callable[[], Any], snapshot: StateSnapshot, c
             done += run
         per_call.append(elapsed / calls)
     return per_call
+
+
+def kernel_profile(sim: Any, snapshot: StateSnapshot, policy_steps: int, device: torch.device,
+                   top: int = 25) -> dict[str, Any] | None:
+    """GPU time per kernel of the bare physics (`substeps` x `solver.step`), launched eagerly under
+    Warp's activity timing, from the env's snapshot: where a physics step's time goes (collision,
+    constraint assembly, the solve). CUDA only: Warp times CUDA activities. The kernels' sum is
+    below the ceiling's step time by the launch gaps that graph replay does not remove."""
+    if device.type != "cuda":
+        return None
+    snapshot.restore()
+    sim.physics_steps()  # a kernel not compiled yet compiles outside the timing
+    snapshot.restore()
+    synchronize(device)
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+    for _ in range(policy_steps):
+        sim.physics_steps()
+    results = wp.timing_end()
+    snapshot.restore()
+    return summarize_kernel_timings(results, policy_steps, top)
+
+
+def summarize_kernel_timings(results: list[Any], policy_steps: int, top: int = 25) -> dict[str, Any]:
+    """Warp TimingResults (name, elapsed ms) summed per kernel name, largest first, per policy step;
+    the kernels beyond `top` are folded into one row."""
+    total_ms: dict[str, float] = {}
+    launches: dict[str, int] = {}
+    for r in results:
+        total_ms[r.name] = total_ms.get(r.name, 0.0) + r.elapsed
+        launches[r.name] = launches.get(r.name, 0) + 1
+    all_ms = sum(total_ms.values()) or 1.0
+    ranked = sorted(total_ms, key=total_ms.get, reverse=True)
+
+    def row(name: str, keys: list[str]) -> dict[str, Any]:
+        ms = sum(total_ms[k] for k in keys)
+        return {"name": name, "ms_per_policy_step": ms / policy_steps, "share": ms / all_ms,
+                "launches_per_policy_step": sum(launches[k] for k in keys) / policy_steps}
+
+    kernels = [row(k, [k]) for k in ranked[:top]]
+    if ranked[top:]:
+        kernels.append(row(f"{len(ranked) - top} other kernels", ranked[top:]))
+    return {"policy_steps": policy_steps, "kernel_ms_per_policy_step": sum(total_ms.values()) / policy_steps,
+            "launches_per_policy_step": sum(launches.values()) / policy_steps, "kernels": kernels}
+
+
+def format_kernel_profile(profile: dict[str, Any], rows: int = 12) -> str:
+    lines = [f"  physics kernels: {profile['kernel_ms_per_policy_step']:.2f} ms GPU time and "
+             f"{profile['launches_per_policy_step']:.0f} launches per policy step; the largest:"]
+    for k in profile["kernels"][:rows]:
+        lines.append(f"    {100 * k['share']:5.1f}%  {k['ms_per_policy_step']:7.3f} ms  "
+                     f"x{k['launches_per_policy_step']:<5.0f} {k['name']}")
+    return "\n".join(lines)
 
 
 # ------------------------------------------------------------------------- contacts
@@ -285,6 +339,9 @@ def bench_one(task: Task, device: torch.device, steps: int, repeats: int, warmup
         ceiling.replay()
     blocks["ceiling"] = restarted_seconds_per_call(ceiling.replay, snapshot, steps, repeats, device, RESTART_EVERY)
     snapshot.restore()
+    kernels = kernel_profile(env.sim, snapshot, KERNEL_PROFILE_STEPS, device)
+    if kernels:
+        log(format_kernel_profile(kernels))
     median = {name: statistics.median(times) for name, times in blocks.items()}
     ceiling_s, sim_step_s, env_step_s = median["ceiling"], median["sim_step"], median["env_step"]
     memory.sample()
@@ -313,6 +370,7 @@ def bench_one(task: Task, device: torch.device, steps: int, repeats: int, warmup
         },
         "blocks_ms": {name: [1e3 * t for t in times] for name, times in blocks.items()},
         "host_syncs_per_env_step": syncs,
+        "kernel_profile": kernels,
         "contacts": contacts,
         "memory": memory.summary(n),
         **training,

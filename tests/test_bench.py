@@ -74,3 +74,18 @@ def test_contact_meter_matches_solver_contact_list() -> None:
 def test_parse_overrides() -> None:
     assert bench.parse_overrides(["sim.nconmax=64", "cpg.phases=[0, 1, 0, 1, 0, 1]", "task=x"]) == {
         "sim.nconmax": 64, "cpg.phases": (0, 1, 0, 1, 0, 1), "task": "x"}
+
+
+def test_kernel_timings_are_summed_per_name_and_ranked() -> None:
+    from types import SimpleNamespace as T
+
+    results = [T(name="collide", elapsed=3.0), T(name="solve", elapsed=1.0), T(name="collide", elapsed=3.0),
+               T(name="sensor", elapsed=0.5), T(name="fk", elapsed=0.5)]
+    profile = bench.summarize_kernel_timings(results, policy_steps=2, top=2)
+    assert profile["kernel_ms_per_policy_step"] == 4.0 and profile["launches_per_policy_step"] == 2.5
+    names = [k["name"] for k in profile["kernels"]]
+    assert names == ["collide", "solve", "2 other kernels"]
+    collide, solve, rest = profile["kernels"]
+    assert (collide["ms_per_policy_step"], collide["launches_per_policy_step"], collide["share"]) == (3.0, 1.0, 0.75)
+    assert rest["ms_per_policy_step"] == 0.5 and math.isclose(sum(k["share"] for k in profile["kernels"]), 1.0)
+    assert "collide" in bench.format_kernel_profile(profile)
