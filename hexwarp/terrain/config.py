@@ -15,19 +15,22 @@ from dataclasses import dataclass
 
 from hexwarp.config_check import checked, iv, one_of
 
-TERRAIN_TYPES: tuple[str, ...] = ("flat", "random_uniform", "wave", "slope")
-"""Terrain types a column can have."""
+TERRAIN_TYPES: tuple[str, ...] = ("flat", "random_uniform", "wave", "slope", "stairs", "stepping_stones")
+"""Terrain types a column can have (the paper's map uses the first four; stairs and stepping stones are extra)."""
 
 SLOPE_DIRECTIONS: tuple[str, ...] = ("up", "down", "alternate")
-"""Pyramid layouts: "up" = hill (climb first, descend at the end), "down" = pit, "alternate" = by slope column."""
+"""Pyramid layouts (slopes and stairs): "up" = hill (climb first, descend at the end), "down" = pit,
+"alternate" = hill and pit by turns over that type's columns."""
 
 BLOCK_PARAMETER_OF_TYPE: dict[str, str] = {
     "flat": "none",
     "random_uniform": "height_range_m",
     "wave": "amplitude_m",
     "slope": "angle_deg",
+    "stairs": "step_height_m",
+    "stepping_stones": "stone_size_m",
 }
-"""What `TerrainMap.block_params[level, col]` means for each type (slope: negative = pit)."""
+"""What `TerrainMap.block_params[level, col]` means for each type (slope, stairs: negative = pit)."""
 
 _GRID_TOLERANCE = 1e-6
 
@@ -44,7 +47,10 @@ def _is_multiple(length: float, step: float) -> bool:
          type_proportions=(one_of(*TERRAIN_TYPES), iv("[0, 1e6]")), random_height_range=iv("[-10, 10]"),
          random_cell_size=iv("(0, 100]"), wave_amplitude_max=iv("[0, 10]"), wave_wavelength=iv("(0, 1000]"),
          slope_angle_max_deg=iv("[0, 90)"), slope_direction=one_of(*SLOPE_DIRECTIONS),
-         slope_platform_size=iv("[0, 1000]"), friction=iv("[0, 10]"), spawn_scatter=iv("[0, 1000]"),
+         slope_platform_size=iv("[0, 1000]"), stairs_step_height=iv("[0, 1]"), stairs_step_width=iv("(0, 100]"),
+         stairs_direction=one_of(*SLOPE_DIRECTIONS), stairs_platform_size=iv("[0, 1000]"),
+         stones_size=iv("(0, 100]"), stones_gap=iv("(0, 100]"), stones_depth=iv("(0, 10]"),
+         stones_platform_size=iv("[0, 1000]"), friction=iv("[0, 10]"), spawn_scatter=iv("[0, 1000]"),
          seed=iv(f"[0, {2**32 - 1}]"))
 class TerrainCfg:
     """Curriculum heightfield map. Lengths in metres, angles in degrees.
@@ -80,6 +86,21 @@ class TerrainCfg:
     slope_angle_max_deg: float = 15.0
     slope_direction: str = "alternate"
     slope_platform_size: float = 1.0
+    # Stairs (legged_gym's pyramid stairs): concentric square steps of `stairs_step_width` rising (or, in a
+    # pit, falling) by h = lerp(stairs_step_height, d) per step towards a flat centre square where robots
+    # spawn. Sized for this robot (legged_gym's 0.05-0.23 m x 0.31 m is for a leg ~2.5x as long). The width
+    # is a whole number (>= 3) of cells so that a tread keeps flat cells: on the heightfield each riser is a
+    # ramp one cell wide (terrains/README.md, "Stairs and stones").
+    stairs_step_height: tuple[float, float] = (0.02, 0.10)
+    stairs_step_width: float = 0.4
+    stairs_direction: str = "alternate"
+    stairs_platform_size: float = 2.0
+    # Stepping stones: square stones at z = 0 on a grid, separated by gaps `stones_depth` deep, around a
+    # flat centre square. Stone side shrinks and the gap widens linearly with d (first value at d = 0).
+    stones_size: tuple[float, float] = (1.0, 0.4)
+    stones_gap: tuple[float, float] = (0.2, 0.3)
+    stones_depth: float = 0.3
+    stones_platform_size: float = 2.0
     friction: float = 1.0  # Coulomb friction of the terrain shape
     # Robots spawn at a uniform random point up to this far (per axis) from their block's centre.
     spawn_scatter: float = 1.0
@@ -134,11 +155,27 @@ class TerrainCfg:
                     f"terrain.block_size[{axis}]={size} must hold whole wave periods "
                     f"(wave_wavelength={self.wave_wavelength}) so wave blocks meet their neighbours at z = 0"
                 )
-        if not self.slope_platform_size < min(self.block_size):
-            raise ValueError(
-                f"terrain.slope_platform_size must be in [0, min(block_size)={min(self.block_size)}), "
-                f"got {self.slope_platform_size}"
-            )
+        for name in ("slope_platform_size", "stairs_platform_size", "stones_platform_size"):
+            if not getattr(self, name) < min(self.block_size):
+                raise ValueError(
+                    f"terrain.{name} must be in [0, min(block_size)={min(self.block_size)}), got {getattr(self, name)}"
+                )
+        self._validate_stairs_and_stones()
+
+    def _validate_stairs_and_stones(self) -> None:
+        low, high = self.stairs_step_height
+        if not low <= high:
+            raise ValueError(f"terrain.stairs_step_height must be (low, high) with low <= high, got {self.stairs_step_height}")
+        # lengths that become grid cells must be whole cells, or steps/stones would vary by a cell across a block
+        cells = {"stairs_step_width": (self.stairs_step_width, 3)}
+        cells.update({f"stones_size[{i}]": (v, 2) for i, v in enumerate(self.stones_size)})  # rounded to even cells
+        cells.update({f"stones_gap[{i}]": (v, 2) for i, v in enumerate(self.stones_gap)})
+        for name, (length, min_cells) in cells.items():
+            if not _is_multiple(length, self.horizontal_scale) or round(length / self.horizontal_scale) < min_cells:
+                raise ValueError(
+                    f"terrain.{name}={length} must be a whole number (>= {min_cells}) of horizontal_scale="
+                    f"{self.horizontal_scale}, so the heightfield resolves its edges"
+                )
 
     # ----------------------------------------------------------------- derived quantities
     def level_parameter(self, level: int) -> float:
@@ -149,6 +186,20 @@ class TerrainCfg:
     def max_wave_slope_deg(self) -> float:
         """Steepest surface angle on the hardest wave block: atan(A_max * 2 pi / wavelength)."""
         return math.degrees(math.atan(self.wave_amplitude_max * 2.0 * math.pi / self.wave_wavelength))
+
+    def stairs_step_height_at(self, level: int) -> float:
+        """Step height (m, unsigned) of stairs blocks at `level`: linear in d between the range's ends."""
+        low, high = self.stairs_step_height
+        return low + self.level_parameter(level) * (high - low)
+
+    def stones_at(self, level: int) -> tuple[float, float]:
+        """(stone side, gap) in m of stepping-stone blocks at `level`: the side snapped to an even number
+        of cells (a stone is centred on a vertex), the gap to whole cells."""
+        d = self.level_parameter(level)
+        cell = self.horizontal_scale
+        size = round((self.stones_size[0] + d * (self.stones_size[1] - self.stones_size[0])) / (2 * cell)) * 2 * cell
+        gap = round((self.stones_gap[0] + d * (self.stones_gap[1] - self.stones_gap[0])) / cell) * cell
+        return size, gap
 
     @property
     def normalized_proportions(self) -> tuple[tuple[str, float], ...]:

@@ -99,14 +99,15 @@ def assign_column_types(cfg: TerrainCfg) -> tuple[str, ...]:
     return tuple(name for (name, _), count in zip(proportions, counts) for _ in range(count))
 
 
-def _slope_signs(cfg: TerrainCfg, col_types: tuple[str, ...]) -> dict[int, float]:
-    """+1 for a hill, -1 for a pit, per slope column."""
-    slope_cols = [col for col, name in enumerate(col_types) if name == "slope"]
-    if cfg.slope_direction == "up":
-        return {col: 1.0 for col in slope_cols}
-    if cfg.slope_direction == "down":
-        return {col: -1.0 for col in slope_cols}
-    return {col: 1.0 if k % 2 == 0 else -1.0 for k, col in enumerate(slope_cols)}
+def _slope_signs(cfg: TerrainCfg, col_types: tuple[str, ...], terrain_type: str = "slope") -> dict[int, float]:
+    """+1 for a hill, -1 for a pit, per column of `terrain_type` ("slope" or "stairs")."""
+    direction = cfg.slope_direction if terrain_type == "slope" else cfg.stairs_direction
+    cols = [col for col, name in enumerate(col_types) if name == terrain_type]
+    if direction == "up":
+        return {col: 1.0 for col in cols}
+    if direction == "down":
+        return {col: -1.0 for col in cols}
+    return {col: 1.0 if k % 2 == 0 else -1.0 for k, col in enumerate(cols)}
 
 
 def _random_uniform_block(cfg: TerrainCfg, d: float, rng: np.random.Generator, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
@@ -135,6 +136,48 @@ def _slope_block(cfg: TerrainCfg, d: float, sign: float, x: np.ndarray, y: np.nd
     return sign * z, sign * angle_deg
 
 
+def _stairs_block(cfg: TerrainCfg, level: int, sign: float, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, float]:
+    """Pyramid stairs: the k-th ring of `stairs_step_width` in from the edge is k steps up (or down).
+
+    Counted on whole cells (the width is a whole number of cells), so every step is the same number
+    of vertices wide; rings stop at the centre square of at least `stairs_platform_size`.
+    """
+    step_height = cfg.stairs_step_height_at(level)
+    cell = cfg.horizontal_scale
+    width_cells = round(cfg.stairs_step_width / cell)
+    size_x, size_y = cfg.block_size
+    to_edge_cells = np.rint(np.minimum(np.minimum(x, size_x - x), np.minimum(y, size_y - y)) / cell).astype(np.int64)
+    num_steps = int((0.5 * min(size_x, size_y) - 0.5 * cfg.stairs_platform_size) // cfg.stairs_step_width + 1e-9)
+    steps = np.minimum(to_edge_cells // width_cells, num_steps)
+    return sign * step_height * steps + 0.0, sign * step_height  # + 0.0: no -0.0 in a pit's edge ring
+
+
+def _stepping_stones_block(cfg: TerrainCfg, level: int, bpx: int, bpy: int) -> tuple[np.ndarray, float]:
+    """Square stones at z = 0 on a grid centred on the block, gaps `stones_depth` deep, flat centre square.
+
+    On whole vertices: a stone's flat top spans exactly its side (an even number of cells, centred on
+    a vertex) and each gap opens `gap` wide at the top, narrowing by one cell per side (the heightfield
+    ramps down over one cell). The centre square grows to the nearest stone edge, so no gap is cut
+    into a notch next to it.
+    """
+    size, gap = cfg.stones_at(level)
+    cell = cfg.horizontal_scale
+    half_v, period_v = round(0.5 * size / cell), round((size + gap) / cell)
+    platform_v = half_v
+    while platform_v < 0.5 * cfg.stones_platform_size / cell - 1e-9:
+        platform_v += period_v
+
+    def on_axis(num: int) -> tuple[np.ndarray, np.ndarray]:
+        rel = np.arange(num) - num // 2  # vertex index relative to the block centre
+        offset = (rel + period_v // 2) % period_v - period_v // 2  # relative to the nearest stone centre
+        return np.abs(offset) <= half_v, np.abs(rel) <= platform_v
+
+    stone_x, platform_x = on_axis(bpx)
+    stone_y, platform_y = on_axis(bpy)
+    high = (stone_y[:, None] & stone_x[None, :]) | (platform_y[:, None] & platform_x[None, :])
+    return np.where(high, 0.0, -cfg.stones_depth), size
+
+
 def generate_terrain(cfg: TerrainCfg) -> TerrainMap:
     """Generate the map. Deterministic: block (level, col) draws from its own stream seeded by (seed, level, col)."""
     bpx, bpy = _block_vertices(cfg)
@@ -146,6 +189,7 @@ def generate_terrain(cfg: TerrainCfg) -> TerrainMap:
 
     col_types = assign_column_types(cfg)
     slope_signs = _slope_signs(cfg, col_types)
+    stairs_signs = _slope_signs(cfg, col_types, "stairs")
     # Block-local vertex coordinates, half-open [0, size): the far edge belongs to the next block.
     local_x, local_y = np.meshgrid(np.arange(bpx) * cfg.horizontal_scale, np.arange(bpy) * cfg.horizontal_scale, indexing="xy")
 
@@ -159,6 +203,10 @@ def generate_terrain(cfg: TerrainCfg) -> TerrainMap:
                 block, param = _wave_block(cfg, d, local_x, local_y)
             elif terrain_type == "slope":
                 block, param = _slope_block(cfg, d, slope_signs[col], local_x, local_y)
+            elif terrain_type == "stairs":
+                block, param = _stairs_block(cfg, level, stairs_signs[col], local_x, local_y)
+            elif terrain_type == "stepping_stones":
+                block, param = _stepping_stones_block(cfg, level, bpx, bpy)
             else:  # flat
                 block, param = np.zeros_like(local_x), 0.0
             y0, x0 = border + col * bpy, border + level * bpx
