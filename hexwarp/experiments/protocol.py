@@ -1,13 +1,21 @@
 """The paper's experimental protocol as data, and the commands that carry it out.
 
-    python -m hexwarp.experiments.protocol --dry_run                       # paper scale, print only
-    python -m hexwarp.experiments.protocol --seeds 2 --iterations 300      # reduced scale, run it
-    scripts/reproduce_paper.sh ...                                          # the same, from the shell
+    python -m hexwarp.experiments.protocol --dry_run                       # the plan: trainings, K, hours
+    python -m hexwarp.experiments.protocol                                 # paper scale, run it
+    python -m hexwarp.experiments.protocol --max_wall_time 3000            # a time-limited job: repeat it
+    python -m hexwarp.experiments.protocol --seeds 2 --iterations 300      # reduced scale
 
 Training: every trained method (cpg_rl, foot_rl) x reward set (reward1, reward2) x ground (flat,
-rough) x seed runs ``train.py --task T --seed k --run_name seed<k>``. Then one command per figure:
-learning curves for Figs. 4, 6 and 8 (``curves``), the per-terrain success rate for Fig. 7
-(``success-eval``) and the gait quality for Fig. 8 (``gait-eval``).
+rough) x seed runs ``python -m hexwarp.train --task T --seed k --run_name seed<k>``, K of them at a
+time on one device (K from the device's memory, ``--concurrent`` overrides; one at a time on a CPU),
+each a child process with its output in ``<log_root>/protocol/<task>_seed<k>.log``. Then one command
+per figure: learning curves for Figs. 4, 6 and 8 (``curves``), the per-terrain success rate for
+Fig. 7 (``success-eval``) and the gait quality for Fig. 8 (``gait-eval``).
+
+Run again, the same command skips finished trainings and resumes the others from their newest
+checkpoint (``--max_wall_time S`` gives every training a deadline inside S, so each saves and
+exits before it); it exits 0 once every training and figure is done, 75 while work is left (run it
+again), 1 when a training failed (named with its log; the others go on).
 
 Every command runs the tasks' own physics (1 kHz, the paper's). ``--env KEY=VALUE`` (repeatable)
 passes a plain config override to every training and simulating evaluation, e.g.
@@ -25,9 +33,14 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
+import re
 import shlex
+import signal
 import subprocess
 import sys
+import threading
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -156,7 +169,7 @@ class TrainingRun:
         return f"seed{self.seed}"
 
     def argv(self, python: str, log_root: str, num_envs: int | None, device: str | None) -> list[str]:
-        cmd = [python, "train.py", "--task", self.task, "--seed", str(self.seed), "--run_name", self.run_name,
+        cmd = [python, "-m", "hexwarp.train", "--task", self.task, "--seed", str(self.seed), "--run_name", self.run_name,
                "--max_iterations", str(self.iterations), "--log_root", log_root, "--headless"]
         if num_envs is not None:
             cmd += ["--num_envs", str(num_envs)]
@@ -313,6 +326,343 @@ def format_command(argv: Sequence[str]) -> str:
     return shlex.join(argv)
 
 
+# ------------------------------------------------------------------------- measured rates and memory
+DEFAULT_RATES = "docs/perf"
+"""Where ``python -m hexwarp.bench`` results are kept (one JSON per measurement, the card in it)."""
+DEFAULT_CARD = "H100"
+"""The card whose rates a plan uses when this machine has no GPU (the card the targets are stated for)."""
+PROCESS_OVERHEAD_BYTES = 1 << 30
+"""Device memory of one training beyond what the bench measures per env: the CUDA context, torch's and
+Warp's kernels and allocator slack (the bench's probe starts after them). Our allowance, not measured."""
+UNMEASURED_BYTES_PER_ENV = 2 << 20
+"""Device memory per env of a task the bench has not measured: 2 MiB, over twice the largest measured
+figure at 4096 envs (0.93 MiB, hexapod_rough) and close to the 1024-env one (2.4 MiB, fixed costs)."""
+MEMORY_FRACTION = 0.9
+"""Share of the device's free memory that the K trainings may plan to use."""
+PROTOCOL_RESERVE_S = 2.0
+"""Seconds of ``--max_wall_time`` kept for the protocol itself after its last training has exited."""
+DEFAULT_MIN_CHILD_TIME_S = 120.0
+"""A training is not started with less time left: a start on a GPU (imports, env build, kernel load)
+takes tens of seconds and train.py keeps 10 s of its limit for its exit."""
+EXIT_UNFINISHED = 75
+"""Exit status while trainings or figures are left for a rerun (EX_TEMPFAIL: try again)."""
+
+_DATE = re.compile(r"(\d{4}-\d{2}-\d{2})")
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One (task, N) row of a bench JSON: its end-to-end PPO rate and device memory."""
+
+    task: str
+    num_envs: int
+    card: str
+    source: str  # the file's name
+    date: str  # YYYY-MM-DD from the file's name ('' if it has none)
+    sim_cfg: dict
+    train_rate: float | None  # policy steps x envs per second (bench's train_env_steps_per_s)
+    device_bytes_per_env: float | None
+
+
+def load_measurements(paths: Sequence[str | Path]) -> list[Measurement]:
+    """Every bench row in ``paths`` (JSON files, or folders of ``bench*.json``); a missing path is an error."""
+    files: list[Path] = []
+    for path in map(Path, paths):
+        if path.is_dir():
+            files += sorted(path.glob("bench*.json"))
+        elif path.is_file():
+            files.append(path)
+        else:
+            raise ValueError(f"--rates {path}: no such file or folder")
+    found = []
+    for file in files:
+        try:
+            data = json.loads(file.read_text())
+        except (OSError, json.JSONDecodeError) as error:
+            raise ValueError(f"--rates {file}: not a bench JSON ({error})") from None
+        if not isinstance(data, dict) or not isinstance(data.get("results"), list):
+            raise ValueError(f"--rates {file}: not a bench JSON (no 'results' list)")
+        date = _DATE.search(file.name)
+        for row in data["results"]:
+            memory = row.get("memory") or {}
+            found.append(Measurement(
+                task=str(row["task"]), num_envs=int(row["num_envs"]), card=str(data.get("device", "?")),
+                source=file.name, date=date.group(1) if date else "", sim_cfg=dict(row.get("sim_cfg") or {}),
+                train_rate=row.get("train_env_steps_per_s"), device_bytes_per_env=memory.get("device_bytes_per_env")))
+    return found
+
+
+def _same_physics(measured: dict, sim_cfg: dict) -> bool:
+    return bool(measured) and all(sim_cfg.get(k) == v for k, v in measured.items() if k in sim_cfg)
+
+
+def find_rate(measurements: Sequence[Measurement], task: str, num_envs: int, sim_cfg: dict,
+              card: str) -> Measurement | None:
+    """The rate of (task, N) with this sim config on a card whose name contains ``card``: from the
+    newest file (by the date in its name), and of its rows the fastest (an older, slower row of the same
+    config is a measurement before a fix). None when nothing matches: the plan says so."""
+    rows = [m for m in measurements if m.task == task and m.num_envs == num_envs and m.train_rate
+            and card.lower() in m.card.lower() and _same_physics(m.sim_cfg, sim_cfg)]
+    return max(rows, key=lambda m: (m.date, m.train_rate), default=None)
+
+
+def training_bytes(measurements: Sequence[Measurement], task: str, num_envs: int, sim_cfg: dict) -> tuple[int, str]:
+    """(planned device bytes of one training, where the figure comes from): the largest measured bytes
+    per env of (task, N) on any card, else the unmeasured rule, plus the per-process allowance."""
+    rows = [m for m in measurements if m.task == task and m.num_envs == num_envs and m.device_bytes_per_env
+            and _same_physics(m.sim_cfg, sim_cfg)]
+    if rows:
+        worst = max(rows, key=lambda m: m.device_bytes_per_env)
+        return int(worst.device_bytes_per_env * num_envs) + PROCESS_OVERHEAD_BYTES, worst.source
+    return UNMEASURED_BYTES_PER_ENV * num_envs + PROCESS_OVERHEAD_BYTES, "not measured: 2 MiB/env"
+
+
+@dataclass(frozen=True)
+class DeviceInfo:
+    name: str
+    free_bytes: int
+    total_bytes: int
+
+
+def probe_device(device: str | None, python: str = sys.executable) -> DeviceInfo | None:
+    """The GPU that the trainings will use (None: a CPU), asked in a child process so that this one never
+    holds a CUDA context of its own next to the trainings'."""
+    if device is not None and not device.startswith("cuda"):
+        return None
+    index = int(device.split(":")[1]) if device and ":" in device else 0
+    code = ("import torch\nif torch.cuda.is_available():\n"
+            f"    f, t = torch.cuda.mem_get_info({index}); print(f, t, torch.cuda.get_device_name({index}))")
+    try:
+        out = subprocess.run([python, "-c", code], capture_output=True, text=True, timeout=120, check=False).stdout
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    parts = out.split(maxsplit=2)
+    if len(parts) < 3:
+        return None
+    return DeviceInfo(parts[2].strip(), int(parts[0]), int(parts[1]))
+
+
+def choose_concurrency(per_training_bytes: Sequence[int], info: DeviceInfo | None, pending: int,
+                       cpus: int | None = None) -> tuple[int, str]:
+    """(K, why): as many trainings as fit in MEMORY_FRACTION of the device's free memory (sized by
+    the largest), at most one per CPU core (each drives its own launches) and no more than are pending."""
+    if info is None:
+        return 1, "a CPU: one training at a time"
+    cpus = cpus or os.cpu_count() or 1
+    largest = max(per_training_bytes, default=PROCESS_OVERHEAD_BYTES)
+    by_memory = int(MEMORY_FRACTION * info.free_bytes // largest)
+    k = max(1, min(by_memory, cpus, max(pending, 1)))
+    return k, (f"{info.name}: {info.free_bytes / 2**30:.1f} GiB free / {largest / 2**30:.2f} GiB per training "
+               f"-> {by_memory} by memory, {cpus} CPU cores, {pending} to run")
+
+
+# ------------------------------------------------------------------------- the plan
+@dataclass(frozen=True)
+class PlanRow:
+    """One training of the plan: what is left of it and what it should cost at the measured rate."""
+
+    run: TrainingRun
+    num_envs: int
+    steps_per_iteration: int  # policy steps per env per iteration
+    iterations_left: int  # 0: finished; fewer than run.iterations: resumes from a checkpoint
+    bytes: int
+    bytes_source: str
+    rate: Measurement | None
+
+    @property
+    def policy_steps(self) -> int:
+        return self.iterations_left * self.steps_per_iteration * self.num_envs
+
+    @property
+    def hours(self) -> float | None:
+        return None if self.rate is None else self.policy_steps / self.rate.train_rate / 3600.0
+
+
+def iterations_left(log_root: str, run: TrainingRun) -> int:
+    if has_finished_run(log_root, run):
+        return 0
+    found = newest_checkpoint(log_root, run)
+    return run.iterations if found is None else max(run.iterations - 1 - found[1], 0)
+
+
+def plan_rows(protocol: Protocol, measurements: Sequence[Measurement], card: str) -> list[PlanRow]:
+    """Each training's envs, iterations left (from its run folders) and measured rate on ``card``."""
+    from hexwarp.envs.config import to_dict
+    from hexwarp.tasks import resolve_task
+
+    overrides = check_env_overrides(protocol.scale.env) if protocol.scale.env else {}
+    num_envs = protocol.scale.num_envs
+    if num_envs is None and protocol.device == "cpu":
+        from hexwarp.train import CPU_DEFAULT_NUM_ENVS  # what train.py uses on a CPU
+
+        num_envs = CPU_DEFAULT_NUM_ENVS
+    rows = []
+    for run in protocol.training:
+        task = resolve_task(run.task, num_envs=num_envs, env_overrides=overrides)
+        sim = to_dict(task.env.sim)
+        n = task.env.num_envs
+        size, size_source = training_bytes(measurements, run.task, n, sim)
+        rows.append(PlanRow(run, n, task.train.num_steps_per_env, iterations_left(protocol.log_root, run),
+                            size, size_source, find_rate(measurements, run.task, n, sim, card)))
+    return rows
+
+
+def concurrent_hours(rows: Sequence[PlanRow], measurements: Sequence[Measurement], k: int,
+                     card: str) -> float | None:
+    """Wall hours of ``rows`` run K at a time, if K trainings of N envs share the GPU like one training
+    of K x N envs: sum of policy steps / rate(K x N). None unless that rate is measured for every row."""
+    if k <= 1:
+        return None
+    total = 0.0
+    for row in rows:
+        if not row.iterations_left:
+            continue
+        sim = row.rate.sim_cfg if row.rate else None
+        wide = find_rate(measurements, row.run.task, k * row.num_envs, sim, card) if sim else None
+        if wide is None:
+            return None
+        total += row.policy_steps / wide.train_rate / 3600.0
+    return total
+
+
+def format_plan(rows: Sequence[PlanRow], k: int, k_reason: str, card: str, rates: Sequence[str],
+                measurements: Sequence[Measurement]) -> str:
+    """The plan as a table of ``# `` lines (the dry run stays a runnable shell script)."""
+    head = (f"{'training':<36} {'iters':>6} {'left':>6} {'envs':>6} {'policy-steps':>14} {'steps/s':>9} "
+            f"{'hours':>7}  rate measured in")
+    lines = [f"plan: {len(rows)} trainings, K = {k} at a time ({k_reason})",
+             f"rates: python -m hexwarp.bench end-to-end PPO rows of {', '.join(rates)} on a card named "
+             f"'{card}' (same task, envs and sim config)", head, "-" * len(head)]
+    for r in rows:
+        where = f"{r.rate.source} ({r.rate.card})" if r.rate else "no measured rate for this task and envs"
+        lines.append(f"{r.run.task + ' seed' + str(r.run.seed):<36} {r.run.iterations:>6} {r.iterations_left:>6} "
+                     f"{r.num_envs:>6} {r.policy_steps:>14,} "
+                     f"{(f'{r.rate.train_rate:,.0f}' if r.rate else '-'):>9} "
+                     f"{(f'{r.hours:.3f}' if r.hours is not None else '-'):>7}  {where}")
+    measured = [r for r in rows if r.hours is not None]
+    missing = [r for r in rows if r.hours is None and r.iterations_left]
+    total = sum(r.hours for r in measured)
+    lines.append(f"total: {total:.2f} GPU-hours for the {len(measured)} trainings with a measured rate, run one "
+                 f"after the other (PPO iterations only: each start adds its build and kernel load)")
+    if missing:
+        tasks = sorted({r.run.task for r in missing})
+        envs = " ".join(sorted({str(r.num_envs) for r in missing}, key=int))
+        lines.append(f"not in the total: {len(missing)} trainings without a measured rate; measure them with "
+                     f"python -m hexwarp.bench --task {' '.join(tasks)} --num_envs {envs}")
+    wide = concurrent_hours(rows, measurements, k, card) if not missing else None
+    if k > 1:
+        lines.append(f"K = {k} at a time: {wide:.2f} h of wall time if they share the GPU like one training of "
+                     f"K x N envs (its measured rate)" if wide is not None else
+                     f"K = {k} at a time: no rate measured at K x N envs, so no gain over one at a time assumed")
+    return "\n".join(f"# {line}" for line in lines)
+
+
+# ------------------------------------------------------------------------- running the trainings
+@dataclass
+class _Child:
+    run: TrainingRun
+    label: str
+    log_path: Path
+    proc: subprocess.Popen
+    log_file: object
+
+
+@dataclass
+class TrainingReport:
+    """How each training ended in this call (labels), for the exit status and the summary."""
+
+    finished: list[str] = field(default_factory=list)  # already finished or finished now
+    stopped: list[str] = field(default_factory=list)  # stopped by its deadline or a signal, checkpoint saved
+    not_started: list[str] = field(default_factory=list)  # too little time left
+    failed: list[str] = field(default_factory=list)  # "label (exit status N; log PATH)"
+    max_running: int = 0  # most children seen alive at once (counted at each start)
+
+    @property
+    def done(self) -> bool:
+        return not (self.stopped or self.not_started or self.failed)
+
+
+def training_log(log_root: str, run: TrainingRun) -> Path:
+    return Path(log_root) / "protocol" / f"{run.task}_{run.run_name}.log"
+
+
+def run_trainings(protocol: Protocol, concurrent: int, *, deadline: float | None = None,
+                  min_child_time: float = DEFAULT_MIN_CHILD_TIME_S, poll_s: float = 0.2) -> TrainingReport:
+    """Run the unfinished trainings, ``concurrent`` at a time, each a child process of train.py.
+
+    A finished training is skipped, an unfinished one resumes from its newest checkpoint. With a
+    ``deadline`` (time.monotonic()), each child gets ``--max_wall_time`` up to it less the protocol's
+    reserve, so it saves and exits before it; none starts with less than ``min_child_time`` left.
+    A SIGTERM / Ctrl-C of the protocol is passed on once to every child (each saves after its iteration
+    in flight); the children run in sessions of their own so a terminal's Ctrl-C reaches them only so.
+    """
+    report = TrainingReport()
+    pending: list[TrainingRun] = []
+    for run in protocol.training:
+        if has_finished_run(protocol.log_root, run):
+            report.finished.append(f"{run.task} seed{run.seed}")
+            print(f"skip {run.task} seed{run.seed}: finished", flush=True)
+        else:
+            pending.append(run)
+    running: list[_Child] = []
+    stopping: list[int] = []
+
+    def forward(signum: int, frame: object) -> None:
+        stopping.append(signum)
+        for child in running:
+            if child.proc.poll() is None:
+                child.proc.send_signal(signal.SIGTERM)
+
+    in_main = threading.current_thread() is threading.main_thread()
+    previous = {s: signal.signal(s, forward) for s in (signal.SIGTERM, signal.SIGINT)} if in_main else {}
+    try:
+        while pending or running:
+            while pending and len(running) < concurrent and not stopping:
+                run = pending.pop(0)
+                label = f"{run.task} seed{run.seed}"
+                base = run.argv(protocol.python, protocol.log_root, protocol.scale.num_envs, protocol.device)
+                argv = resume_argv(base, protocol.log_root, run) or base
+                if deadline is not None:
+                    left = deadline - time.monotonic() - PROTOCOL_RESERVE_S
+                    if left < max(min_child_time, 1.0):
+                        report.not_started.append(label)
+                        print(f"not started {label}: {max(left, 0):.0f} s left (< {min_child_time:g} s)", flush=True)
+                        continue
+                    argv += ["--max_wall_time", f"{left:.1f}"]
+                log_path = training_log(protocol.log_root, run)
+                log_path.parent.mkdir(parents=True, exist_ok=True)
+                log_file = open(log_path, "a")
+                log_file.write(f"\n# {time.strftime('%Y-%m-%d %H:%M:%S')} {format_command(argv)}\n")
+                log_file.flush()
+                proc = subprocess.Popen(argv, stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True)
+                running.append(_Child(run, label, log_path, proc, log_file))
+                report.max_running = max(report.max_running, sum(c.proc.poll() is None for c in running))
+                print(f"start {label} ({len(running)} running): {format_command(argv)}", flush=True)
+            if stopping:
+                report.not_started += [f"{r.task} seed{r.seed}" for r in pending]
+                pending = []
+            time.sleep(poll_s)
+            for child in [c for c in running if c.proc.poll() is not None]:
+                running.remove(child)
+                child.log_file.close()
+                code = child.proc.returncode
+                if has_finished_run(protocol.log_root, child.run):
+                    report.finished.append(child.label)
+                    print(f"finished {child.label}", flush=True)
+                elif code == 0 or (stopping and newest_checkpoint(protocol.log_root, child.run)):
+                    report.stopped.append(child.label)
+                    print(f"stopped {child.label} before the end (checkpoint saved; a rerun continues); "
+                          f"log {child.log_path}", flush=True)
+                else:
+                    report.failed.append(f"{child.label} (exit status {code}; log {child.log_path})")
+                    print(f"error: {child.label} failed with exit status {code}; log {child.log_path}",
+                          file=sys.stderr, flush=True)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return report
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m hexwarp.experiments.protocol", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -331,18 +681,39 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--grounds", nargs="+", default=list(GROUNDS), choices=GROUNDS)
     parser.add_argument("--log_root", default=None, help="default: logs/<scale name>")
     parser.add_argument("--out_dir", default=None, help="default: figures/<scale name>")
-    parser.add_argument("--device", default=None)
+    parser.add_argument("--device", default=None, help="device of every command (default: train.py's, a GPU if any)")
     parser.add_argument("--python", default=sys.executable, help="interpreter for the commands")
     parser.add_argument("--stage", choices=("all", "train", "figures"), default="all")
+    parser.add_argument("--concurrent", type=int, default=None, metavar="K",
+                        help="trainings at a time (default: as many as the device's memory holds, by the bench's "
+                             "measured memory per env; 1 on a CPU)")
+    parser.add_argument("--max_wall_time", type=float, default=None, metavar="S",
+                        help="every training saves and exits before S seconds from now; run the same command again "
+                             "to continue (exit status 75 while work is left)")
+    parser.add_argument("--min_child_time", type=float, default=DEFAULT_MIN_CHILD_TIME_S, metavar="S",
+                        help=f"with --max_wall_time, start no training with less than S seconds left "
+                             f"(default {DEFAULT_MIN_CHILD_TIME_S:g})")
+    parser.add_argument("--rates", action="append", default=None, metavar="PATH",
+                        help=f"bench JSON file or folder of them for the plan's rates and memory (repeatable; "
+                             f"default {DEFAULT_RATES}, if present)")
+    parser.add_argument("--card", default=None,
+                        help=f"use the rates of a card whose name contains this (default: this machine's GPU, "
+                             f"else {DEFAULT_CARD})")
     parser.add_argument("--skip_finished", action="store_true",
-                        help="skip a training whose *_seed<k> run already holds its final checkpoint, and resume "
-                             "one that stopped earlier from its newest checkpoint")
-    parser.add_argument("--dry_run", action="store_true", help="print the commands, run nothing")
-    return parser.parse_args(argv)
+                        help="accepted for older command lines: finished trainings are always skipped and "
+                             "unfinished ones resumed from their newest checkpoint")
+    parser.add_argument("--dry_run", action="store_true", help="print the plan and the commands, run nothing")
+    args = parser.parse_args(argv)
+    for name in ("concurrent", "max_wall_time", "min_child_time"):
+        value = getattr(args, name)
+        if value is not None and (value <= 0 if name != "min_child_time" else value < 0):
+            parser.error(f"--{name} must be {'>= 0' if name == 'min_child_time' else '> 0'}, got {value:g}")
+    return args
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Print (``--dry_run``) or run the protocol's commands in order; stops at the first failure."""
+    """Print (``--dry_run``) or run the protocol: the trainings K at a time, then the figure commands."""
+    started = time.monotonic()
     args = parse_args(argv)
     try:
         scale = make_scale(args.seeds, args.iterations, num_envs=args.num_envs, robots_per_cell=args.robots_per_cell,
@@ -350,31 +721,59 @@ def main(argv: Sequence[str] | None = None) -> int:
         protocol = build_protocol(scale, methods=args.methods, rewards=args.rewards, grounds=args.grounds,
                                   log_root=args.log_root, out_dir=args.out_dir, python=args.python,
                                   device=args.device)
+        rates = args.rates if args.rates is not None else ([DEFAULT_RATES] if Path(DEFAULT_RATES).is_dir() else [])
+        measurements = load_measurements(rates)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    steps = [s for s in protocol.steps() if args.stage == "all" or (s.kind == "train") == (args.stage == "train")]
     print(f"# scale {scale.name}: {len(protocol.training)} trainings (seeds {list(scale.seeds)}, "
           f"{scale.flat_iterations} flat / {scale.rough_iterations} rough iterations"
           f"{', env ' + ' '.join(scale.env) if scale.env else ''}), "
           f"{len(protocol.figures)} figure commands; logs {protocol.log_root}, figures {protocol.out_dir}")
-    for index, step in enumerate(steps, 1):
-        command = format_command(step.argv)
+    train_stage, figure_stage = args.stage in ("all", "train"), args.stage in ("all", "figures")
+    report = TrainingReport()
+    if train_stage:
+        info = probe_device(args.device, args.python) if args.concurrent is None else None
+        card = args.card or (info.name if info else DEFAULT_CARD)
+        rows = plan_rows(protocol, measurements, card)
+        pending = [r for r in rows if r.iterations_left]
+        if args.concurrent is not None:
+            k, why = args.concurrent, "--concurrent"
+        else:
+            k, why = choose_concurrency([r.bytes for r in pending], info, len(pending))
         if args.dry_run:
-            print(command)
-            continue
-        run_argv = list(step.argv)
-        if step.run is not None and args.skip_finished:
-            if has_finished_run(protocol.log_root, step.run):
-                print(f"[{index}/{len(steps)}] skip {step.label}: finished run exists", flush=True)
+            print(format_plan(rows, k, why, card, rates or ["(none)"], measurements))
+            for step in protocol.steps():
+                if step.run is not None:
+                    print(format_command(step.argv))
+        else:
+            print(f"# {len(pending)} of {len(rows)} trainings to run, K = {k} at a time ({why})", flush=True)
+            deadline = started + args.max_wall_time if args.max_wall_time else None
+            report = run_trainings(protocol, k, deadline=deadline, min_child_time=args.min_child_time)
+            print(f"# trainings: {len(report.finished)} finished, {len(report.stopped)} stopped before the end, "
+                  f"{len(report.not_started)} not started, {len(report.failed)} failed", flush=True)
+            for failure in report.failed:
+                print(f"error: failed: {failure}", file=sys.stderr)
+            if report.failed:
+                return 1
+            if not report.done:
+                print("# run the same command again to continue", flush=True)
+                return EXIT_UNFINISHED
+    if figure_stage:
+        for index, step in enumerate(protocol.figures, 1):
+            command = format_command(step.argv)
+            if args.dry_run:
+                print(command)
                 continue
-            run_argv = resume_argv(step.argv, protocol.log_root, step.run) or run_argv
-            command = format_command(run_argv)
-        print(f"[{index}/{len(steps)}] {step.label}\n  {command}", flush=True)
-        result = subprocess.run(run_argv, check=False)
-        if result.returncode != 0:
-            print(f"error: {step.label} failed with exit status {result.returncode}", file=sys.stderr)
-            return result.returncode
+            if args.max_wall_time and started + args.max_wall_time - time.monotonic() < args.min_child_time:
+                print(f"# no time left for {step.label} and the figures after it: run the same command again",
+                      flush=True)
+                return EXIT_UNFINISHED
+            print(f"[{index}/{len(protocol.figures)}] {step.label}\n  {command}", flush=True)
+            result = subprocess.run(list(step.argv), check=False)
+            if result.returncode != 0:
+                print(f"error: {step.label} failed with exit status {result.returncode}", file=sys.stderr)
+                return result.returncode
     return 0
 
 
