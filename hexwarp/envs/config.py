@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hexwarp.config_check import checked, iv, one_of
+from hexwarp.envs.perception import HeightScanCfg
 from hexwarp.terrain import TerrainCfg
 
 ACTION_MODES = ("cpg_rl", "foot_rl", "cpg")
@@ -283,6 +284,8 @@ class EnvCfg:
     commands: CommandCfg = field(default_factory=CommandCfg)
     rewards: RewardCfg = field(default_factory=RewardCfg)
     obs: ObsCfg = field(default_factory=ObsCfg)
+    # terrain perception (hexwarp.envs.perception); off in every paper task: their observation is unchanged
+    height_scan: HeightScanCfg = field(default_factory=HeightScanCfg)
     terrain: TerrainCfg | None = None  # None: flat ground plane
     curriculum: bool = False
     env_spacing: float = 3.0  # flat ground: worlds are separate, spacing only spreads spawn points

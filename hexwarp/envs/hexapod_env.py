@@ -19,6 +19,7 @@ from tensordict import TensorDict
 from hexwarp.envs.actions import validate_actions
 from hexwarp.envs.config import EnvCfg, to_dict
 from hexwarp.envs.episode_stats import EpisodeStats
+from hexwarp.envs.perception import Perception
 from hexwarp.envs.rewards import RewardInputs, compute_rewards
 from hexwarp.envs.signals import Signals
 from hexwarp.envs.sim import BODIES_PER_WORLD, COORDS_PER_WORLD, DOFS_PER_WORLD, HexapodSim
@@ -96,6 +97,9 @@ class HexapodEnv(VecEnv):
         self.flat_origins = self._flat_grid_origins()
         self._alloc_state_buffers()
         self._alloc_reset_inputs()
+        # the height scan, where cfg.height_scan sends it (hexwarp.envs.perception; off: nothing changes)
+        self.perception = Perception(cfg.height_scan, self.sim.state.joint_q, COORDS_PER_WORLD, self.num_obs,
+                                     self.sampler, n, dev)
         self.action_term.start(self.v)
         self.extras: dict = {"time_outs": torch.zeros(n, dtype=torch.bool, device=dev), "log": {}}
         self._capture_step = self.device.type == "cuda" and cfg.sim.capture_env_step
@@ -209,7 +213,7 @@ class HexapodEnv(VecEnv):
 
         self._finish_episodes(dones)
         self._reset(dones, inline=inline)
-        obs = self._observation_tensor()
+        obs = self.perception.append(self._observation_tensor())  # + the height scan, if on
         return obs, reward, dones, time_out & ~terminated, self._log_values()
 
     def _publish(self, out: tuple[torch.Tensor, ...], copy: bool) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
@@ -218,7 +222,7 @@ class HexapodEnv(VecEnv):
         obs, reward, dones, time_outs, log_values = (t.clone() for t in out) if copy else out
         if not copy:
             obs = obs.clone()  # the eager step's obs is the Warp buffer, rewritten next step too
-        self.obs = TensorDict({"policy": obs, "critic": obs}, batch_size=[self.num_envs])
+        self.obs = self.perception.groups(obs)
         self.extras["time_outs"] = time_outs
         self.extras["log"] = dict(zip(self._log_names, log_values.unbind()))
         return self.obs, reward, dones, self.extras
@@ -340,8 +344,8 @@ class HexapodEnv(VecEnv):
         return obs
 
     def _observations(self) -> TensorDict:
-        obs = self._observation_tensor().clone()  # the buffer is rewritten next step; rsl_rl keeps it
-        return TensorDict({"policy": obs, "critic": obs}, batch_size=[self.num_envs])
+        obs = self.perception.append(self._observation_tensor()).clone()  # the buffer is rewritten next step; rsl_rl keeps it
+        return self.perception.groups(obs)
 
     @property
     def num_obs(self) -> int:
