@@ -39,6 +39,10 @@ class TrainCfg:
     iteration count or save interval is an error, never a silent default.
     """
 
+    # Table II: 24 steps x 4096 envs, 4 mini-batches, 5 epochs, clip 0.2, entropy 0.01, gamma, lambda,
+    # desired KL, adaptive schedule, [512, 256, 128] ELU; 1000 / 1500 iterations (flat / rough).
+    # Chosen here (legged_gym's defaults): the start learning rate, value-loss coefficient, gradient
+    # clip, initial action std and the save interval.
     max_iterations: int = 1000
     num_steps_per_env: int = 24
     num_mini_batches: int = 4
@@ -61,8 +65,6 @@ class TrainCfg:
     wandb_project: str = ""  # W&B project of --logger wandb (the experiment name when empty)
     # rsl_rl's NaN check syncs the host 4x per step; the env already returns finite obs/rewards (nan_guard)
     check_for_nan: bool = False
-    # PPO update without host syncs, CUDA-graphed on CUDA (hexwarp.ppo.FastPPO); false: rsl_rl's own
-    fast_update: bool = True
 
     def _logger_cfg(self) -> str | dict[str, str]:
         """rsl_rl's writer: the plain "tensorboard", or the dict form its W&B writer wants (the
@@ -79,8 +81,7 @@ class TrainCfg:
             "num_steps_per_env": self.num_steps_per_env, "save_interval": self.save_interval,
             "check_for_nan": self.check_for_nan,
             "obs_groups": {"actor": ["policy"], "critic": ["critic"]}, "logger": self._logger_cfg(),
-            "algorithm": {"class_name": "hexwarp.ppo:FastPPO" if self.fast_update else "PPO",
-                          "learning_rate": self.learning_rate, "schedule": self.schedule,
+            "algorithm": {"class_name": "PPO", "learning_rate": self.learning_rate, "schedule": self.schedule,
                           "desired_kl": self.desired_kl, "num_learning_epochs": self.num_learning_epochs,
                           "num_mini_batches": self.num_mini_batches, "clip_param": self.clip_param,
                           "gamma": self.gamma, "lam": self.lam, "value_loss_coef": self.value_loss_coef,

@@ -3,7 +3,8 @@
 - cpg_rl (the paper's method): 8 numbers → k1 per leg, d_step, φ of the foot mapping.
 - foot_rl (the paper's RL baseline): 18 numbers → foot offsets around the nominal stance.
 - cpg (plain CPG): fixed mapping parameters; the policy output is ignored.
-Each range is affine in the clipped output: a = -1 gives the low end, +1 the high end.
+Each range is affine in the clipped output: a = -1 gives the low end, +1 the high end. The action
+spaces are the paper's; the ranges are chosen here for this robot (`ActionCfg`, robots/README.md).
 
 The sim, the env, the task registry and the ONNX export pick the term once from ``cfg.action.mode``
 (``make_action_term``) and ask it what the mode does, instead of comparing mode strings.
@@ -18,7 +19,7 @@ import torch
 
 from hexwarp.envs.config import ActionCfg
 
-LOCKED_CYCLE = 1.06  # the locked oscillator's y amplitude over its x in [-1, 1] (kernels/cpg.py)
+LOCKED_CYCLE = 1.06  # measured: the locked oscillator's y amplitude over its x in [-1, 1] (kernels/cpg.py)
 
 if TYPE_CHECKING:
     from hexwarp.envs.sim import TorchViews

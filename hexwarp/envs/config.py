@@ -1,6 +1,7 @@
 """Frozen, validated configuration of the hexapod env.
 
-Every field has the paper's value (or a documented choice) as its default. Configs are frozen
+Every default is either a value the paper gives (the comment names the table or equation) or a value
+chosen here (the comment says why); robots/README.md ("Constants") tables them. Configs are frozen
 dataclasses: a variant is made with `with_overrides(cfg, {"sim.dt": 0.002, ...})`, which
 rejects unknown keys by name, so a typo never silently trains the wrong thing.
 
@@ -21,7 +22,6 @@ from typing import Any
 
 from hexwarp.config_check import checked, iv, one_of
 from hexwarp.envs.perception import HeightScanCfg
-from hexwarp.envs.randomization import RandomizationCfg
 from hexwarp.terrain import TerrainCfg
 
 ACTION_MODES = ("cpg_rl", "foot_rl", "cpg")
@@ -70,9 +70,9 @@ class ContactCfg:
 class SimCfg:
     """Physics timing and contact budget (paper: 1 kHz physics, 200 Hz policy, 20 s episodes)."""
 
-    dt: float = 0.001
-    substeps: int = 5
-    episode_length_s: float = 20.0
+    dt: float = 0.001  # paper: 1 kHz physics and CPG
+    substeps: int = 5  # paper: 200 Hz policy
+    episode_length_s: float = 20.0  # paper
     rigid_gap: float = 0.01  # Newton's default 0.1 m inflates MuJoCo contact counts ~10x
     # Per-world budgets, sized from measurement (CPU, 12 walking robots, 300 policy steps, flat and
     # every rough block type): at most ~6 contacts and 32 constraint rows per world. 4-5x headroom
@@ -119,12 +119,13 @@ class RobotCfg:
     # any; a description .json names its URDF (robots/README.md). Stance and stride fields left at their
     # defaults take that robot's own sizes
     urdf: str = ""
+    # chosen for this robot (robots/README.md, reach margin >= 2.9 cm over the whole action range)
     stance_radius: float = 0.28  # foot distance from the coxa axis along the mount direction
-    stance_height: float = 0.18  # h: foot centre below the hip
-    kp: float = 100.0
-    kd: float = 5.0  # heavy damping absorbs the touch-down impact of z = k1·y (duty factor 0.30 -> 0.42 measured)
-    armature: float = 0.01
-    spawn_clearance: float = 0.01  # feet start this far above the ground
+    stance_height: float = 0.18  # h of eq. 5 (the paper keeps h constant; 0.18 m is this robot's): foot below the hip
+    kp: float = 100.0  # chosen (the paper gives no PD gains)
+    kd: float = 5.0  # chosen: heavy damping absorbs the touch-down impact of z = k1·y (duty factor 0.30 -> 0.42 measured)
+    armature: float = 0.01  # chosen: reflected rotor inertia of a geared actuator (robots/README.md)
+    spawn_clearance: float = 0.01  # chosen: feet start this far above the ground
 
 
 # Named gaits: each leg's phase lag (rad), legs RF RM RB LB LM LF; the one table `CPGCfg.gait` reads.
@@ -146,7 +147,11 @@ GAIT_PHASES: dict[str, tuple[float, float, float, float, float, float]] = {
 @checked("cpg", alpha=iv("(0, 1000]"), beta=iv("(0, 1000]"), mu=iv("(0, 100]"), omega=iv("[0, 100]"),
          coupling=iv("[0, 100]"), gait=one_of(*GAIT_PHASES), phases=PHASE)
 class CPGCfg:
-    """Hopf oscillator network (paper eqs. 2-3); phases are data: tripod by default.
+    """Hopf oscillator network (paper eqs. 2-3); phases are data: tripod (the paper's gait) by default.
+
+    alpha = beta = 100 are the paper's; mu, omega and the coupling k are chosen here, not taken from
+    the paper: mu = 1 makes the oscillator's x, y the unit stride and lift of eq. 5, and
+    omega = 3 pi with k = 2 locks the tripod within ~1 s at a ~2 Hz step (measured, kernels/cpg.py).
 
     ``gait`` names a row of `GAIT_PHASES` and sets ``phases`` from it; ``phases`` given as a table of
     one's own (not a named gait's row) is kept, so `--env cpg.phases=[...]` still works. The rule is
@@ -154,12 +159,12 @@ class CPGCfg:
     the previous gait's table.
     """
 
-    alpha: float = 100.0
-    beta: float = 100.0
-    mu: float = 1.0
-    omega: float = 3.0 * math.pi  # with coupling 2 the locked tripod runs at ~2.0 Hz (measured)
-    coupling: float = 2.0
-    gait: str = "tripod"
+    alpha: float = 100.0  # paper (eqs. 2-3)
+    beta: float = 100.0  # paper (eqs. 2-3)
+    mu: float = 1.0  # chosen: unit amplitude, so d_step and k1 are metres per unit x, y
+    omega: float = 3.0 * math.pi  # chosen: with coupling 2 the locked tripod runs at ~2.0 Hz (measured)
+    coupling: float = 2.0  # chosen: k of eqs. 2-3; locks from random states in ~1 s (median, measured)
+    gait: str = "tripod"  # paper
     # RF RM RB LB LM LF
     phases: tuple[float, float, float, float, float, float] = GAIT_PHASES["tripod"]
     random_initial_phase: bool = True
@@ -173,15 +178,22 @@ class CPGCfg:
 @checked("action", mode=one_of(*ACTION_MODES), clip=iv("(0, 10]"), k1_range=UNIT, d_step_range=iv("[-1, 1]"),
          phi_range=ANGLE, k2=UNIT, foot_offset_scale=UNIT, fixed_k1=UNIT, fixed_d_step=iv("[-1, 1]"), fixed_phi=ANGLE)
 class ActionCfg:
-    """How policy outputs become controller inputs. Outputs are clipped to [-1, 1] then mapped affinely."""
+    """How policy outputs become controller inputs. Outputs are clipped to [-1, 1] then mapped affinely.
+
+    The paper gives the action spaces (cpg_rl: k1 per leg, d_step, phi of eq. 5; foot_rl: 18 foot
+    positions) and keeps h and k2 constant; every range and value below is chosen here for this robot,
+    so that every stride stays >= 2.9 cm inside its reach and inside its joint limits (robots/README.md).
+    """
 
     mode: str = "cpg_rl"
-    clip: float = 1.0
-    k1_range: tuple[float, float] = (0.0, 0.15)  # swing lift gain per leg (m per unit y)
-    d_step_range: tuple[float, float] = (0.0, 0.18)  # half stride (m per unit x)
-    phi_range: tuple[float, float] = (-0.4, 0.4)  # stepping direction (rad)
-    k2: float = 0.01  # stance gain (constant, paper)
-    foot_offset_scale: tuple[float, float, float] = (0.18, 0.18, 0.12)  # foot_rl: offsets around the stance
+    clip: float = 1.0  # chosen: policy outputs beyond ±1 saturate at the range ends
+    k1_range: tuple[float, float] = (0.0, 0.15)  # chosen: swing lift gain per leg (m per unit y)
+    d_step_range: tuple[float, float] = (0.0, 0.18)  # chosen: half stride (m per unit x)
+    phi_range: tuple[float, float] = (-0.4, 0.4)  # chosen: stepping direction (rad)
+    # stance gain of eq. 5: constant as in the paper, value chosen here: a stance foot presses at most
+    # ~1 cm below h (|y| <= 1.05 on the locked cycle)
+    k2: float = 0.01
+    foot_offset_scale: tuple[float, float, float] = (0.18, 0.18, 0.12)  # chosen, foot_rl: offsets around the stance
     # plain CPG (mode "cpg"): fixed parameters, chosen for ~1 m/s forward
     fixed_k1: float = 0.08
     fixed_d_step: float = 0.14  # measured 0.92 m/s on flat ground (CPU, kp 100, kd 5)
@@ -203,24 +215,25 @@ class ActionCfg:
 class CommandCfg:
     """Velocity commands (paper: vx 0.8-1.0 m/s, vy 0, yaw rate +-0.1 rad/s), resampled at reset."""
 
-    lin_vel_x: tuple[float, float] = (0.8, 1.0)
-    lin_vel_y: tuple[float, float] = (0.0, 0.0)
-    ang_vel_yaw: tuple[float, float] = (-0.1, 0.1)
-    random_heading: bool = True
+    lin_vel_x: tuple[float, float] = (0.8, 1.0)  # paper
+    lin_vel_y: tuple[float, float] = (0.0, 0.0)  # paper
+    ang_vel_yaw: tuple[float, float] = (-0.1, 0.1)  # paper
+    random_heading: bool = True  # a random heading at reset (legged_gym's convention)
 
     def __post_init__(self) -> None:
         for name in ("lin_vel_x", "lin_vel_y", "ang_vel_yaw"):
             _check_range(f"commands.{name}", getattr(self, name))
 
 
-JOINT_SETS = ("all", "coxa", "femur", "tibia")
+JOINT_SETS = ("all", "coxa", "femur", "tibia")  # "coxa" = the hip joints (q_hip of Table I)
 
-# The paper's Table I; each term is multiplied by the policy dt.
+# The paper's Table I (scales as printed); each term is multiplied by the policy dt.
 REWARD1: tuple[tuple[str, float], ...] = (
     ("tracking_lin_vel", 4.0), ("tracking_ang_vel", 1.0), ("lin_vel_z", -1.0), ("ang_vel_xy", -0.05),
     ("hip_rotation", -0.5), ("joint_vel", -0.001), ("joint_acc", -2.5e-7), ("action_rate", -0.01),
     ("torques", -1e-4), ("collision", -1.0), ("feet_air_time", 1.0),
 )
+# The paper's reduced set (its Fig. 8 comparison): tracking, torque and collision terms only.
 REWARD2: tuple[tuple[str, float], ...] = (
     ("tracking_lin_vel", 4.0), ("tracking_ang_vel", 1.0), ("torques", -1e-4), ("collision", -1.0),
 )
@@ -229,31 +242,41 @@ REWARD_SETS = {"reward1": REWARD1, "reward2": REWARD2}
 
 @dataclass(frozen=True)
 @checked("rewards", terms=(None, iv("[-1000, 1000]")), tracking_sigma=iv("(0, 100]"), air_time_target=iv("[0, 10]"),
-         joint_sets=(None, one_of(*JOINT_SETS)), contact_threshold=iv("[0, 10000]"))
+         joints=one_of(*JOINT_SETS), joint_sets=(None, one_of(*JOINT_SETS)), contact_threshold=iv("[0, 10000]"))
 class RewardCfg:
-    """Reward terms and scales; `joint_sets` picks the joints of the joint terms (see docs)."""
+    """Reward terms and scales, and the joints each joint term sums over.
+
+    Table I writes the hip rotation, joint velocity and joint acceleration penalties over the hip
+    joints (||q_hip||², ||q̇_hip||², ||q̈_hip||²) and the torque penalty over all joints (||τ||²).
+    `joint_sets` pins a term's joints; a joint term it does not name uses `joints`. So the default is
+    Table I as written, and `rewards.joints=all` is the all-joints option: velocity and acceleration
+    over all 18 joints, what every training before this option had (the kept policies/ included).
+    """
 
     terms: tuple[tuple[str, float], ...] = REWARD1
-    tracking_sigma: float = 0.25
-    air_time_target: float = 0.5
-    joint_sets: tuple[tuple[str, str], ...] = (
-        ("hip_rotation", "coxa"), ("joint_vel", "all"), ("joint_acc", "all"), ("torques", "all"))
-    contact_threshold: float = 1.0  # N: a body touches when its contact force exceeds this
+    tracking_sigma: float = 0.25  # paper (Table I: exp(-||e||² / 0.25))
+    air_time_target: float = 0.5  # paper (Table I: sum(t_air - 0.5) at touch-down)
+    joints: str = "coxa"  # paper (Table I: q̇_hip, q̈_hip); "all" = all 18 joints
+    joint_sets: tuple[tuple[str, str], ...] = (("hip_rotation", "coxa"), ("torques", "all"))  # paper (Table I)
+    contact_threshold: float = 1.0  # chosen, N: a body touches when its contact force exceeds this
     # clip each step's total at 0 (legged_gym's default; off here): without it, a policy whose penalties
     # outweigh its tracking reward learns to fall at once, but with it a policy none of whose steps earn
     # more than they cost gets no signal at all (docs/results.md, Fig. 6: the rough foot_rl baseline)
     only_positive_rewards: bool = False
 
     def __post_init__(self) -> None:
-        from hexwarp.envs.rewards import REWARD_TERMS  # the registry validates names at build time
+        from hexwarp.envs.rewards import JOINT_TERMS, REWARD_TERMS  # the registry validates names at build time
 
         unknown = [n for n, _ in self.terms if n not in REWARD_TERMS]
         _check(not unknown, f"rewards.terms: unknown reward terms {unknown}; valid: {sorted(REWARD_TERMS)}")
-        unknown = [n for n, _ in self.joint_sets if n not in REWARD_TERMS]  # a typo would silently use "all"
+        unknown = [n for n, _ in self.joint_sets if n not in REWARD_TERMS]  # a typo would silently use `joints`
         _check(not unknown, f"rewards.joint_sets: unknown reward terms {unknown}; valid: {sorted(REWARD_TERMS)}")
+        other = [n for n, _ in self.joint_sets if n not in JOINT_TERMS]
+        _check(not other, f"rewards.joint_sets: {other} sum over no joints; joint terms: {list(JOINT_TERMS)}")
 
     def joint_set(self, term: str) -> str:
-        return dict(self.joint_sets).get(term, "all")
+        """The joint set `term` sums over: its `joint_sets` entry, else `joints`."""
+        return dict(self.joint_sets).get(term, self.joints)
 
 
 @dataclass(frozen=True)
@@ -262,12 +285,13 @@ class RewardCfg:
 class ObsCfg:
     """Observation scales (the policy normalises observations itself; scales stay 1) and optional noise."""
 
+    # chosen: unit scales (rsl_rl's running normaliser does the scaling) and no noise
     lin_vel_scale: float = 1.0
     ang_vel_scale: float = 1.0
     joint_pos_scale: float = 1.0
     joint_vel_scale: float = 1.0
     noise_std: float = 0.0
-    clip: float = 100.0
+    clip: float = 100.0  # chosen: only catches a diverged state
 
 
 @dataclass(frozen=True)
@@ -285,7 +309,6 @@ class EnvCfg:
     commands: CommandCfg = field(default_factory=CommandCfg)
     rewards: RewardCfg = field(default_factory=RewardCfg)
     obs: ObsCfg = field(default_factory=ObsCfg)
-    randomization: RandomizationCfg = field(default_factory=RandomizationCfg)  # off; on in the *_dr tasks
     # terrain perception (hexwarp.envs.perception); off in every paper task: their observation is unchanged
     height_scan: HeightScanCfg = field(default_factory=HeightScanCfg)
     terrain: TerrainCfg | None = None  # None: flat ground plane

@@ -10,6 +10,10 @@ One oscillator per leg, leg order RF, RM, RB, LB, LM, LF (index 0..5). Per env a
 integrated with explicit Euler at ``dt`` (1 kHz in the env). The phase table ``phi`` is data
 (a ``wp.array`` of 6 floats), so switching gait is a config change, not a code change.
 
+Constants: the equations, alpha = beta = 100, the tripod table and the 1 kHz rate are the paper's;
+mu = 1, omega = 3 pi and k = 2 are chosen here, not taken from the paper, for a ~2 Hz
+tripod that locks within ~1 s; the tetrapod and wave tables are examples of our own.
+
 Measured behaviour with the defaults (alpha = beta = 100, mu = 1, omega = 3 pi, k = 2,
 dt = 1e-3, tripod table; float64 NumPy and this float32 kernel agree):
 
@@ -50,10 +54,10 @@ __all__ = [
 ]
 
 NUM_LEGS = 6
-R_EPS = 1.0e-6  # guard for (x_j + y_j) / r_j; never divide by 0
+R_EPS = 1.0e-6  # chosen guard for (x_j + y_j) / r_j; never divide by 0
 
 _PI = math.pi
-# Leg order RF, RM, RB, LB, LM, LF. Tripod: {LF, RM, LB} at 0, {RF, LM, RB} at pi.
+# Leg order RF, RM, RB, LB, LM, LF. Tripod (the paper's): {LF, RM, LB} at 0, {RF, LM, RB} at pi.
 TRIPOD_PHASES: tuple[float, ...] = (_PI, 0.0, _PI, 0.0, _PI, 0.0)
 # Tetrapod example: three diagonal pairs 2 pi / 3 apart: {LF, RM}, {RF, LB}, {LM, RB}.
 TETRAPOD_PHASES: tuple[float, ...] = (2 * _PI / 3, 0.0, 4 * _PI / 3, 2 * _PI / 3, 4 * _PI / 3, 0.0)
@@ -63,13 +67,13 @@ WAVE_PHASES: tuple[float, ...] = (2 * _PI / 3, _PI / 3, 0.0, _PI, 4 * _PI / 3, 5
 
 @dataclass(frozen=True)
 class CPGParams:
-    """Hopf-CPG constants (paper defaults). ``coupling`` is k in eqs. (2)-(3)."""
+    """Hopf-CPG constants, the env's defaults (``CPGCfg``). ``coupling`` is k in eqs. (2)-(3)."""
 
-    alpha: float = 100.0
-    beta: float = 100.0
-    mu: float = 1.0
-    omega: float = 3.0 * _PI
-    coupling: float = 2.0
+    alpha: float = 100.0  # paper
+    beta: float = 100.0  # paper
+    mu: float = 1.0  # chosen: unit amplitude
+    omega: float = 3.0 * _PI  # chosen: ~2 Hz once locked with k = 2
+    coupling: float = 2.0  # chosen
 
 
 _vec6 = wp.types.vector(length=NUM_LEGS, dtype=wp.float32)

@@ -97,3 +97,66 @@ def test_unknown_reward_term_is_rejected_at_build_time_listing_valid_ones():
         RewardCfg(terms=(("trackin_lin_vel", 1.0),))
     with pytest.raises(ValueError, match="joint_sets"):
         RewardCfg(joint_sets=(("joint_vel", "knees"),))
+
+
+PAPER_TASKS = [f"hexapod_{g}{m}{r}" for g in ("flat", "rough") for m in ("", "_foot_rl", "_cpg")
+               for r in ("", "_reward2") if not (m == "_cpg" and r)]
+# what RewardCfg.joint_sets was before `rewards.joints`: every full checkpoint of that time stores it
+ALL_JOINTS_TABLE = (("hip_rotation", "coxa"), ("joint_vel", "all"), ("joint_acc", "all"), ("torques", "all"))
+
+
+@pytest.mark.parametrize("name", PAPER_TASKS)
+def test_paper_tasks_use_table_one_joint_sets_and_all_joints_is_an_option(name):
+    from hexwarp.tasks import TASKS, resolve_task
+
+    rewards = TASKS[name].env.rewards
+    assert {t: rewards.joint_set(t) for t in ("hip_rotation", "joint_vel", "joint_acc", "torques")} == {
+        "hip_rotation": "coxa", "joint_vel": "coxa", "joint_acc": "coxa", "torques": "all"}
+    rewards = resolve_task(name, env_overrides={"rewards.joints": "all"}).env.rewards
+    assert {t: rewards.joint_set(t) for t in ("hip_rotation", "joint_vel", "joint_acc", "torques")} == {
+        "hip_rotation": "coxa", "joint_vel": "all", "joint_acc": "all", "torques": "all"}
+
+
+def test_paper_env_penalises_only_hip_velocity_and_acceleration_the_all_joints_option_all_18():
+    """Built envs: motion of the femur and tibia joints costs nothing under Table I, and all 18 joints
+    count under `rewards.joints=all`; the hip (coxa) joints count under both."""
+    from hexwarp.tasks import make_env
+
+    legs = torch.zeros(2, 18)
+    legs[:, 1::3], legs[:, 2::3] = 2.0, 3.0  # femur and tibia only
+    hips = torch.zeros(2, 18)
+    hips[:, 0::3] = 1.5
+    terms = (("joint_vel", -0.001), ("joint_acc", -2.5e-7))
+    for joints, n_joints in (("coxa", 6), ("all", 18)):
+        env = make_env("hexapod_flat", num_envs=2, env_overrides={"rewards.joints": joints})
+        masks = env.joint_masks
+        assert [int(masks[t].sum()) for t in ("joint_vel", "joint_acc")] == [n_joints, n_joints]
+        assert int(masks["hip_rotation"].sum()) == 6 and int(masks["torques"].sum()) == 18
+        _, on_legs = compute_rewards(_inputs(joint_vel=legs, joint_acc=100 * legs, joint_masks=masks), terms, 0.005)
+        _, on_hips = compute_rewards(_inputs(joint_vel=hips, joint_acc=100 * hips, joint_masks=masks), terms, 0.005)
+        leg_cost = {"coxa": 0.0, "all": 6 * (4.0 + 9.0)}[joints]
+        assert on_legs["joint_vel"][0].item() == pytest.approx(-0.001 * 0.005 * leg_cost, rel=1e-5, abs=1e-12)
+        assert on_legs["joint_acc"][0].item() == pytest.approx(-2.5e-7 * 0.005 * 1e4 * leg_cost, rel=1e-5, abs=1e-12)
+        assert on_hips["joint_vel"][0].item() == pytest.approx(-0.001 * 0.005 * 6 * 2.25)
+
+
+def test_configs_stored_before_the_option_replay_with_all_joints():
+    """A checkpoint's env config from before `rewards.joints` lists all four joint terms, so restoring it
+    gives back the all-joints penalties it was trained with, whatever the new default."""
+    from hexwarp.cli import restore_config
+    from hexwarp.envs.config import EnvCfg, to_dict
+    from hexwarp.tasks import get_task
+
+    stored = to_dict(EnvCfg())
+    stored["rewards"] = {k: v for k, v in stored["rewards"].items() if k != "joints"}
+    stored["rewards"]["joint_sets"] = [list(p) for p in ALL_JOINTS_TABLE]  # as JSON stores it
+    rewards = restore_config(get_task("hexapod_rough").env, stored).rewards
+    assert [rewards.joint_set(t) for t in ("hip_rotation", "joint_vel", "joint_acc", "torques")] == [
+        "coxa", "all", "all", "all"]
+
+
+def test_joint_sets_name_only_joint_terms_and_joints_only_joint_sets():
+    with pytest.raises(ValueError, match=r"^rewards.joint_sets: \['collision'\] sum over no joints"):
+        RewardCfg(joint_sets=(("collision", "all"),))
+    with pytest.raises(ValueError, match=r"^rewards.joints = 'hip': must be one of"):
+        RewardCfg(joints="hip")
