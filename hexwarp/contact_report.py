@@ -5,11 +5,11 @@
         --checkpoint policies/hexapod_rough_foot_rl/2026-12-16_09-03-26_seed2/model_1499.pt
 
 After every policy step it reads the last physics step's foot-ground contacts (normal and signed
-distance) and every base's speed. A foot contact is a ground contact of a foot (tibia) link within
-1.5 foot radii of the foot centre the robot description names, so a capsule foot counts at its end
-cap and a shank lying on the ground does not (`other_foot_link_contacts` counts those). `--ground flat_hfield` keeps the task's heightfield map but makes
-every block flat, `plane` replaces it with a ground plane, `task` keeps the task's own terrain. It prints
-one JSON object (and writes it with `--out`); the thresholds are those of robots/README.md.
+distance) and every base's speed. The foot is the robot description's, a sphere or a capsule's end cap
+(hexwarp.envs.foot_contacts); `other_foot_link_contacts` counts a foot link touching the ground elsewhere.
+`--ground flat_hfield` keeps the task's heightfield map but makes every block flat, `plane` replaces it
+with a ground plane, `task` keeps the task's own terrain. It prints one JSON object (and writes it with
+`--out`); the thresholds are those of robots/README.md.
 """
 
 from __future__ import annotations
@@ -26,10 +26,8 @@ from hexwarp.rollout import Observer, Step, rollout
 
 TILTED_NZ = 0.7  # a normal more than ~45 degrees off the vertical
 THROWN_SPEED = 5.0  # m/s of base speed: no gait gets near it, only a contact that throws the body
-FOOT_END_RADII = 1.5  # a contact this many foot radii from the foot centre is the foot's (see select_foot_contacts)
 GROUNDS = ("task", "flat_hfield", "plane")
 ACTIONS = ("uniform", "zero", "policy")
-MJ_GROUND_TYPES = (0, 1)  # mjtGeom plane, hfield
 
 
 def ground_variant(env_cfg, ground: str):
@@ -45,86 +43,6 @@ def ground_variant(env_cfg, ground: str):
     return env_cfg
 
 
-def quat_rotate_wxyz(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors v (..., 3) by unit quaternions q (..., 4), MuJoCo's w, x, y, z order."""
-    w, u = q[..., :1], q[..., 1:]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
-def select_foot_contacts(pair: np.ndarray, pos: np.ndarray, normal: np.ndarray, dist: np.ndarray,
-                         world: np.ndarray, geom_type: np.ndarray, geom_body: np.ndarray, foot_bodies: np.ndarray,
-                         foot_centre: np.ndarray, foot_radius: float) -> dict[str, np.ndarray]:
-    """The foot-ground contacts among a step's contacts (host arrays; one row per contact).
-
-    pair (C, 2) geom ids, pos (C, 3) contact points, normal (C, 3) from the first geom to the second,
-    dist (C,) signed distance, world (C,) the robot of each contact; geom_type / geom_body map a geom to
-    its MuJoCo type and to its body's index within a robot (-1: the world); foot_bodies (6,) those
-    indices of the foot links; foot_centre (robots, 6, 3) the foot centres where the contacts were found.
-
-    A contact counts when one geom is the ground, the other sits on a foot link, and the contact point
-    is within FOOT_END_RADII foot radii of that leg's foot centre: a foot sphere's contacts always
-    are (the midpoint of the gap lies r + dist/2 from the centre), a capsule's only at the cap that is
-    the foot, not where the shank's other end or its side meets the ground. The normal is turned to
-    point from the ground to the foot.
-    """
-    ground0, ground1 = np.isin(geom_type[pair[:, 0]], MJ_GROUND_TYPES), np.isin(geom_type[pair[:, 1]], MJ_GROUND_TYPES)
-    ground = ground0 ^ ground1
-    other = np.where(ground0, pair[:, 1], pair[:, 0])
-    leg_of_body = np.full(max(int(geom_body.max()), int(foot_bodies.max())) + 2, -1)  # [-1] (the world) stays -1
-    leg_of_body[foot_bodies] = np.arange(len(foot_bodies))
-    leg = leg_of_body[geom_body[other]]
-    on_foot_link = ground & (leg >= 0) & (world >= 0) & (world < len(foot_centre))
-    centre = foot_centre[world.clip(0, len(foot_centre) - 1), leg.clip(0)]
-    near = np.linalg.norm(pos - centre, axis=1) <= FOOT_END_RADII * foot_radius
-    foot = on_foot_link & near
-    sign = np.where(ground0, 1.0, -1.0)
-    return {"normal_z": (sign * normal[:, 2])[foot].astype(np.float32), "distance": dist[foot].astype(np.float32),
-            "world": world[foot].astype(np.int32), "leg": leg[foot].astype(np.int32),
-            "other_foot_link_contacts": int((on_foot_link & ~near).sum())}
-
-
-def foot_ground_contacts(env) -> dict[str, np.ndarray]:
-    """The last physics step's foot-ground contacts of ``env`` (select_foot_contacts; a diagnostic: it syncs).
-
-    Reads MuJoCo-Warp's (on the mujoco_c backend MuJoCo C's) contact buffers and the foot links' poses
-    of the same collision pass (so a robot reset since then, or a fast foot, is no mismatch), and puts
-    the foot centre where the robot description does (``spec.foot_point``: sphere centre or capsule cap).
-    """
-    from hexwarp.envs.hexapod_env import FOOT_BODIES
-    from hexwarp.envs.sim import BODIES_PER_WORLD
-
-    sim, feet = env.sim, np.asarray(FOOT_BODIES)
-    to_newton = sim.solver.mjc_body_to_newton.numpy()[0]  # MuJoCo body -> Newton body (within a world)
-    if sim.mujoco_c:  # one MjData holding every robot: the robot is read from the body
-        model, data = sim.solver.mj_model, sim.solver.mj_data
-        contact = data.contact
-        pair = np.asarray(contact.geom).reshape(-1, 2)
-        body = to_newton[np.asarray(model.geom_bodyid)]
-        geom_body = np.where(body >= 0, body % BODIES_PER_WORLD, -1)
-        geom_type = np.asarray(model.geom_type)
-        world = np.where(body >= 0, body // BODIES_PER_WORLD, -1)[
-            np.where(np.isin(geom_type[pair[:, 0]], MJ_GROUND_TYPES), pair[:, 1], pair[:, 0])]
-        pos, normal = np.asarray(contact.pos).reshape(-1, 3), np.asarray(contact.frame).reshape(-1, 9)[:, :3]
-        dist = np.asarray(contact.dist)
-        mj_of_newton = np.argsort(np.where(to_newton >= 0, to_newton, np.iinfo(np.int32).max))  # Newton -> MuJoCo
-        robots = np.arange(env.num_envs)[:, None] * BODIES_PER_WORLD
-        foot_mj = mj_of_newton[robots + feet[None, :]]  # (robots, 6)
-        xpos, xquat = np.asarray(data.xpos)[foot_mj], np.asarray(data.xquat)[foot_mj]
-    else:
-        data, model = sim.solver.mjw_data, sim.solver.mjw_model
-        count = int(data.nacon.numpy()[0])
-        pair, dist = data.contact.geom.numpy()[:count], data.contact.dist.numpy()[:count]
-        pos, normal = data.contact.pos.numpy()[:count], data.contact.frame.numpy()[:count, 0]
-        world = data.contact.worldid.numpy()[:count]
-        geom_type, geom_body = model.geom_type.numpy(), to_newton[model.geom_bodyid.numpy()]
-        foot_mj = np.array([int(np.flatnonzero(to_newton == b)[0]) for b in feet])
-        xpos, xquat = data.xpos.numpy()[:, foot_mj], data.xquat.numpy()[:, foot_mj]
-    centre = xpos.astype(np.float64) + quat_rotate_wxyz(xquat.astype(np.float64), np.asarray(sim.spec.foot_point))
-    return select_foot_contacts(pair, pos.astype(np.float64), normal.astype(np.float64), dist, world, geom_type,
-                                geom_body, feet, centre, float(sim.spec.foot_radius))
-
-
 class ContactRecorder(Observer):
     """After every policy step: the last physics step's foot-ground contacts and every base's speed."""
 
@@ -136,7 +54,7 @@ class ContactRecorder(Observer):
         self.other_foot_link_contacts = 0
 
     def observe(self, step: Step) -> None:
-        contacts = foot_ground_contacts(self.env)
+        contacts = self.env.sim.foot_ground_contacts()
         self.normal_z.append(contacts["normal_z"])
         self.distance.append(contacts["distance"])
         self.other_foot_link_contacts += contacts["other_foot_link_contacts"]

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from hexwarp.contact_report import ContactRecorder, contact_statistics, main, quat_rotate_wxyz, select_foot_contacts
+from hexwarp.contact_report import ContactRecorder, contact_statistics, main
+from hexwarp.envs.foot_contacts import quat_rotate_wxyz, select_foot_contacts
 from hexwarp.rollout import rollout
 from hexwarp.tasks import make_env
 

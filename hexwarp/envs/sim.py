@@ -332,33 +332,14 @@ class HexapodSim:
             return np.full(self.num_envs, float(self.solver.mj_data.time))
         return self.solver.mjw_data.time.numpy()
 
-    def foot_ground_contacts(self) -> dict[str, np.ndarray]:
+    def foot_ground_contacts(self) -> dict[str, np.ndarray | int]:
         """The last physics step's foot-ground contacts as host arrays (a diagnostic: it syncs).
 
         normal_z: vertical part of the contact normal (ground -> foot; 1 = straight up), distance: signed
-        (< 0 = penetration, m), world: the world (on the mujoco_c backend: the robot) of each contact.
+        (< 0 = penetration, m), world: the world (on the mujoco_c backend: the robot), leg: the leg of each
+        contact; other_foot_link_contacts: ground contacts of the foot links away from the foot. The foot
+        is the robot description's, sphere or capsule cap (hexwarp.envs.foot_contacts).
         """
-        if self.mujoco_c:
-            return self._foot_ground_contacts_c()
-        data, geom_type = self.solver.mjw_data, self._mj_geom_type()
-        count = int(data.nacon.numpy()[0])
-        pair = data.contact.geom.numpy()[:count]
-        foot = np.isin(geom_type[pair[:, 0]], (MJ_GEOM_PLANE, MJ_GEOM_HFIELD)) & (geom_type[pair[:, 1]] == MJ_GEOM_SPHERE)
-        return {"normal_z": data.contact.frame.numpy()[:count, 0, 2][foot],
-                "distance": data.contact.dist.numpy()[:count][foot],
-                "world": data.contact.worldid.numpy()[:count][foot]}
+        from hexwarp.envs.foot_contacts import foot_ground_contacts
 
-    def _foot_ground_contacts_c(self) -> dict[str, np.ndarray]:
-        """foot_ground_contacts from MuJoCo C's single MjData; the robot is read from the foot's body."""
-        model, contact = self.solver.mj_model, self.solver.mj_data.contact
-        pair = np.asarray(contact.geom).reshape(-1, 2)
-        geom_type = model.geom_type
-        foot = np.isin(geom_type[pair[:, 0]], (MJ_GEOM_PLANE, MJ_GEOM_HFIELD)) & (geom_type[pair[:, 1]] == MJ_GEOM_SPHERE)
-        return {"normal_z": np.asarray(contact.frame).reshape(-1, 9)[foot, 2].astype(np.float32),
-                "distance": np.asarray(contact.dist)[foot].astype(np.float32),
-                "world": ((model.geom_bodyid[pair[foot, 1]] - 1) // BODIES_PER_WORLD).astype(np.int32)}
-
-    def _mj_geom_type(self) -> np.ndarray:
-        if getattr(self, "_geom_type", None) is None:
-            self._geom_type = self.solver.mjw_model.geom_type.numpy()
-        return self._geom_type
+        return foot_ground_contacts(self)
