@@ -30,23 +30,26 @@ written down once, in :func:`figure_commands`. Each scale logs to its own folder
 
 from __future__ import annotations
 
-import argparse
-import hashlib
-import json
-import os
-import re
-import shlex
-import signal
-import subprocess
-import sys
-import threading
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
-from pathlib import Path
 
-from hexwarp.checkpoints import checkpoint_iteration
-from hexwarp.experiments.curves import DEFAULT_TAGS, TAG_MEAN_EPISODE_LENGTH, TAG_TERRAIN_LEVEL
+_STARTED = time.monotonic()  # --max_wall_time counts from here (python -m), before the imports
+
+import argparse  # noqa: E402
+import hashlib  # noqa: E402
+import json  # noqa: E402
+import os  # noqa: E402
+import re  # noqa: E402
+import shlex  # noqa: E402
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import threading  # noqa: E402
+from collections.abc import Sequence  # noqa: E402
+from dataclasses import dataclass, field, replace  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from hexwarp.checkpoints import checkpoint_iteration  # noqa: E402
+from hexwarp.experiments.curves import DEFAULT_TAGS, TAG_MEAN_EPISODE_LENGTH, TAG_TERRAIN_LEVEL  # noqa: E402
 
 TRAINED_METHODS: tuple[str, ...] = ("cpg_rl", "foot_rl")
 REWARD_SETS: tuple[str, ...] = ("reward1", "reward2")
@@ -393,7 +396,10 @@ def load_measurements(paths: Sequence[str | Path]) -> list[Measurement]:
 
 
 def _same_physics(measured: dict, sim_cfg: dict) -> bool:
-    return bool(measured) and all(sim_cfg.get(k) == v for k, v in measured.items() if k in sim_cfg)
+    """Every sim setting that both the bench row and this config record is equal (as JSON: tuples are
+    lists there); a row without its sim config matches nothing."""
+    ours = json.loads(json.dumps(sim_cfg))
+    return bool(measured) and all(ours[k] == v for k, v in measured.items() if k in ours)
 
 
 def find_rate(measurements: Sequence[Measurement], task: str, num_envs: int, sim_cfg: dict,
@@ -649,7 +655,7 @@ def run_trainings(protocol: Protocol, concurrent: int, *, deadline: float | None
                 if has_finished_run(protocol.log_root, child.run):
                     report.finished.append(child.label)
                     print(f"finished {child.label}", flush=True)
-                elif code == 0 or (stopping and newest_checkpoint(protocol.log_root, child.run)):
+                elif (code == 0 or stopping) and newest_checkpoint(protocol.log_root, child.run):
                     report.stopped.append(child.label)
                     print(f"stopped {child.label} before the end (checkpoint saved; a rerun continues); "
                           f"log {child.log_path}", flush=True)
@@ -711,9 +717,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     return args
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Print (``--dry_run``) or run the protocol: the trainings K at a time, then the figure commands."""
-    started = time.monotonic()
+def main(argv: Sequence[str] | None = None, started: float | None = None) -> int:
+    """Print (``--dry_run``) or run the protocol: the trainings K at a time, then the figure commands.
+    ``--max_wall_time`` counts from ``started`` (time.monotonic(); default: now)."""
+    started = time.monotonic() if started is None else started
     args = parse_args(argv)
     try:
         scale = make_scale(args.seeds, args.iterations, num_envs=args.num_envs, robots_per_cell=args.robots_per_cell,
@@ -741,8 +748,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             k, why = args.concurrent, "--concurrent"
         else:
             k, why = choose_concurrency([r.bytes for r in pending], info, len(pending))
+        print(format_plan(rows, k, why, card, rates or ["(none)"], measurements), flush=True)
         if args.dry_run:
-            print(format_plan(rows, k, why, card, rates or ["(none)"], measurements))
             for step in protocol.steps():
                 if step.run is not None:
                     print(format_command(step.argv))
@@ -778,4 +785,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(started=_STARTED))

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
+import sys
+import textwrap
 from pathlib import Path
 
 import pytest
@@ -25,7 +28,7 @@ FIGURES = {"fig4_flat_curves", "fig6_rough_curves", "fig8_flat_reward_curves", "
 
 
 def dry_run_commands(capsys: pytest.CaptureFixture[str], *argv: str) -> list[str]:
-    assert protocol.main(["--dry_run", *argv]) == 0
+    assert protocol.main(["--dry_run", "--concurrent", "1", *argv]) == 0  # K given: no device probe
     return [line for line in capsys.readouterr().out.splitlines() if line and not line.startswith("#")]
 
 
@@ -44,7 +47,7 @@ def test_every_trained_task_exists() -> None:
 
 def test_paper_dry_run_lists_38_commands(capsys: pytest.CaptureFixture[str]) -> None:
     commands = dry_run_commands(capsys)
-    trainings = [c for c in commands if " train.py " in c]
+    trainings = [c for c in commands if " hexwarp.train " in c]
     assert len(trainings) == 2 * 2 * 2 * 4 and len(commands) == 32 + len(FIGURES)
     assert len(set(trainings)) == len(trainings)
     assert sum("--task hexapod_rough_foot_rl_reward2 " in c and "--max_iterations 1500" in c for c in trainings) == 4
@@ -54,7 +57,7 @@ def test_paper_dry_run_lists_38_commands(capsys: pytest.CaptureFixture[str]) -> 
 
 def test_reduced_scale(capsys: pytest.CaptureFixture[str]) -> None:
     commands = dry_run_commands(capsys, "--seeds", "2", "--iterations", "300")
-    trainings = [c for c in commands if " train.py " in c]
+    trainings = [c for c in commands if " hexwarp.train " in c]
     assert len(trainings) == 16 and len(commands) == 16 + len(FIGURES)
     assert all("--max_iterations 300" in c for c in trainings)
     assert {c.split("--seed ")[1].split()[0] for c in trainings} == {"1", "2"}
@@ -65,7 +68,7 @@ def test_reduced_scale(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_every_command_runs_the_tasks_own_physics(capsys: pytest.CaptureFixture[str]) -> None:
     commands = dry_run_commands(capsys, "--seeds", "1", "--iterations", "5")
-    assert len([c for c in commands if " train.py " in c and "--task hexapod_rough" in c]) == 4
+    assert len([c for c in commands if " hexwarp.train " in c and "--task hexapod_rough" in c]) == 4
     assert not any("--env" in c for c in commands)
     success = next(c for c in commands if "success-eval" in c)
     assert "--training_blocks" not in success  # whole-episode blocks, success-eval's default
@@ -78,13 +81,13 @@ def test_env_overrides_reach_every_simulating_command_and_get_their_own_logs(
         capsys: pytest.CaptureFixture[str]) -> None:
     two_khz = ("--env", "sim.dt=0.0005", "--env", "sim.substeps=10")
     commands = dry_run_commands(capsys, "--seeds", "1", "--iterations", "5", *two_khz)
-    simulating = [c for c in commands if " train.py " in c or "success-eval" in c or "gait-eval" in c]
+    simulating = [c for c in commands if " hexwarp.train " in c or "success-eval" in c or "gait-eval" in c]
     assert len(simulating) == 8 + 2
     assert all("--env sim.dt=0.0005 --env sim.substeps=10" in c for c in simulating)
     assert not any("--env" in c for c in commands if " curves " in c)  # curves read logs, they simulate nothing
     scale = make_scale(1, 5, env=two_khz[1::2])
     assert scale.name.startswith("s1_flat5_rough5_env") and scale.name != make_scale(1, 5).name
-    assert all(f"--log_root logs/{scale.name}" in c for c in commands if " train.py " in c)
+    assert all(f"--log_root logs/{scale.name}" in c for c in commands if " hexwarp.train " in c)
     assert make_scale(env=two_khz[1::2]).name.startswith("paper_env")
     assert make_scale(1, 5, env=("sim.substeps=10", "sim.dt=0.0005")).name == scale.name  # same config, same logs
     assert make_scale(1, 5, env=("sim.dt=0.0005", "sim.substeps=10", "seed=3")).name != scale.name
@@ -121,7 +124,7 @@ def test_figures_read_the_runs_the_trainings_write() -> None:
     assert "cpg_rl=L/hexapod_rough/*_seed*" in fig6.argv and "Episode/terrain_level" in fig6.argv
     for step in plan.steps():
         if step.run is not None:
-            assert step.argv[:2] == ("py", "train.py")
+            assert step.argv[:3] == ("py", "-m", "hexwarp.train")
             assert f"L/{step.run.task}/*_seed*" in " ".join(" ".join(f.argv) for f in plan.figures)
 
 
@@ -165,6 +168,154 @@ def test_dry_run_executes_nothing(monkeypatch: pytest.MonkeyPatch, capsys: pytes
 
 def test_shell_script_dry_run() -> None:
     result = subprocess.run(["bash", str(REPO / "scripts" / "reproduce_paper.sh"), "--dry_run", "--seeds", "2",
-                             "--iterations", "300"], capture_output=True, text=True, check=True, timeout=120)
+                             "--iterations", "300", "--concurrent", "1"], capture_output=True, text=True, check=True, timeout=120)
     lines = [line for line in result.stdout.splitlines() if line and not line.startswith("#")]
     assert len(lines) == 16 + len(FIGURES)
+
+
+# ------------------------------------------------------------------------- the plan and its arithmetic
+def _bench_json(path: Path, card: str, rows: list[tuple[str, int, float, float, dict]]) -> Path:
+    results = [{"task": t, "num_envs": n, "sim_cfg": sim, "train_env_steps_per_s": rate,
+                "memory": {"device_bytes_per_env": mem}} for t, n, rate, mem, sim in rows]
+    path.write_text(json.dumps({"device": card, "results": results}))
+    return path
+
+
+def test_dry_run_plan_is_the_arithmetic_of_the_rates_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from hexwarp.envs.config import to_dict
+    from hexwarp.tasks import resolve_task
+
+    sim = to_dict(resolve_task("hexapod_flat", num_envs=4).env.sim)
+    rates = tmp_path / "perf"
+    rates.mkdir()
+    _bench_json(rates / "bench_a_2026-01-02.json", "Test Card 1", [("hexapod_flat", 4, 0.2, 1e6, sim),
+                                                                     ("hexapod_flat", 8, 0.32, 1e6, sim)])
+    _bench_json(rates / "bench_b_2026-01-01.json", "Test Card 1", [("hexapod_flat", 4, 9.0, 1e6, sim)])  # older
+    _bench_json(rates / "bench_c_2026-01-03.json", "Test Card 1", [("hexapod_flat", 4, 7.0, 1e6, {**sim, "dt": 0.002})])
+    _bench_json(rates / "bench_d_2026-01-04.json", "Other Card", [("hexapod_flat", 4, 5.0, 1e6, sim)])
+    logs = tmp_path / "logs"
+    stopped = logs / "hexapod_flat" / "2026-01-01_00-00-00_seed2"
+    stopped.mkdir(parents=True)
+    (stopped / "model_0_interrupted.pt").touch()  # seed 2 has 2 of its 3 iterations left
+    argv = ["--dry_run", "--rates", str(rates), "--card", "test card", "--num_envs", "4", "--iterations", "3",
+            "--seeds", "2", "--rewards", "reward1", "--grounds", "flat", "--log_root", str(logs)]
+    assert protocol.main([*argv, "--concurrent", "2"]) == 0
+    out = capsys.readouterr().out
+    per_step = 24 * 4  # num_steps_per_env x envs
+    seed1, seed2 = 3 * per_step / 0.2 / 3600, 2 * per_step / 0.2 / 3600  # the newest file's rate, same physics
+    assert f"{seed1:.3f}  bench_a_2026-01-02.json (Test Card 1)" in out and f"{seed2:.3f}  bench_a" in out
+    assert f"total: {seed1 + seed2:.2f} GPU-hours for the 2 trainings with a measured rate" in out
+    assert "2 trainings without a measured rate" in out and "--task hexapod_flat_foot_rl --num_envs 4" in out
+    assert "K = 2 at a time (--concurrent)" in out and "no gain over one at a time assumed" in out
+
+    measurements = protocol.load_measurements([rates])
+    plan = build_protocol(make_scale(2, 3, num_envs=4), rewards=["reward1"], grounds=["flat"], methods=["cpg_rl"],
+                          log_root=str(logs))
+    rows = protocol.plan_rows(plan, measurements, "Test Card")
+    assert [(r.iterations_left, r.policy_steps) for r in rows] == [(3, 3 * per_step), (2, 2 * per_step)]
+    assert rows[0].hours == pytest.approx(seed1) and rows[0].rate.source == "bench_a_2026-01-02.json"
+    assert rows[0].bytes == 4 * 10**6 + protocol.PROCESS_OVERHEAD_BYTES
+    wide = protocol.concurrent_hours(rows, measurements, 2, "Test Card")  # K x N = 8 envs is measured
+    assert wide == pytest.approx(5 * per_step / 0.32 / 3600)
+    assert protocol.main([*argv[:-6], "--methods", "cpg_rl", *argv[-6:], "--concurrent", "2"]) == 0
+    assert f"{wide:.2f} h of wall time if they share the GPU like one training of K x N envs" in capsys.readouterr().out
+    assert protocol.plan_rows(plan, measurements, "Nobody's card")[0].rate is None
+    assert protocol.main(["--dry_run", "--rates", str(tmp_path / "missing.json")]) == 2
+    assert "missing.json" in capsys.readouterr().err
+
+
+def test_concurrency_follows_the_memory() -> None:
+    gib = 2**30
+    card = protocol.DeviceInfo("Test Card", free_bytes=80 * gib, total_bytes=80 * gib)
+    assert protocol.choose_concurrency([4 * gib], card, pending=32, cpus=64)[0] == 18  # 0.9 x 80 / 4
+    assert protocol.choose_concurrency([4 * gib, 10 * gib], card, pending=32, cpus=64)[0] == 7  # the largest sizes it
+    assert protocol.choose_concurrency([4 * gib], card, pending=32, cpus=8)[0] == 8
+    assert protocol.choose_concurrency([4 * gib], card, pending=3, cpus=64)[0] == 3
+    assert protocol.choose_concurrency([100 * gib], card, pending=3, cpus=64)[0] == 1
+    assert protocol.choose_concurrency([4 * gib], None, pending=32)[0] == 1  # a CPU
+    size, source = protocol.training_bytes([], "hexapod_rough", 4096, {})
+    assert size == 4096 * protocol.UNMEASURED_BYTES_PER_ENV + protocol.PROCESS_OVERHEAD_BYTES
+    assert source.startswith("not measured")
+    for bad in (["--concurrent", "0"], ["--max_wall_time", "-5"]):
+        with pytest.raises(SystemExit):
+            protocol.parse_args(bad)
+
+
+# ------------------------------------------------------------------------- running trainings (CPU, tiny)
+TINY = ["--device", "cpu", "--num_envs", "4", "--iterations", "2", "--seeds", "2", "--methods", "cpg_rl",
+        "--rewards", "reward1", "--grounds", "flat", "--stage", "train", "--concurrent", "2"]
+TINY_RUNS = [TrainingRun("cpg_rl", "reward1", "flat", seed, 2) for seed in (1, 2)]
+
+
+def _final_actor(log_root: Path, seed: int) -> tuple[int, dict]:
+    import torch
+
+    (final,) = (log_root / "hexapod_flat").glob(f"*_seed{seed}/model_1.pt")
+    checkpoint = torch.load(final, map_location="cpu", weights_only=False)
+    return checkpoint["iter"], checkpoint["actor_state_dict"]
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, protocol.TrainingReport, int]:
+    """Two tiny trainings, K = 2, no time limit."""
+    logs = tmp_path_factory.mktemp("uninterrupted")
+    reports: list[protocol.TrainingReport] = []
+    real = protocol.run_trainings
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(protocol, "run_trainings", lambda *a, **k: reports.append(real(*a, **k)) or reports[-1])
+        code = protocol.main([*TINY, "--log_root", str(logs)])
+    return logs, reports[0], code
+
+
+def test_two_trainings_run_at_once(uninterrupted: tuple[Path, protocol.TrainingReport, int]) -> None:
+    logs, report, code = uninterrupted
+    assert code == 0 and report.done and report.max_running == 2
+    assert sorted(report.finished) == ["hexapod_flat seed1", "hexapod_flat seed2"]
+    assert all(has_finished_run(str(logs), run) for run in TINY_RUNS)
+    assert "--seed 2 --run_name seed2" in protocol.training_log(str(logs), TINY_RUNS[1]).read_text()
+
+
+def test_a_wall_time_stop_and_a_rerun_finish_like_an_uninterrupted_run(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        uninterrupted: tuple[Path, protocol.TrainingReport, int]) -> None:
+    # 4 s leave the child ~2 s, less than train.py keeps for its exit: it stops after its first iteration
+    argv = [*TINY, "--seeds", "1", "--log_root", str(tmp_path), "--max_wall_time", "4", "--min_child_time", "0"]
+    assert protocol.main(argv) == protocol.EXIT_UNFINISHED
+    for run in TINY_RUNS[:1]:
+        assert not has_finished_run(str(tmp_path), run)
+        assert protocol.newest_checkpoint(str(tmp_path), run)[1] == 0
+        assert list((tmp_path / run.task).glob(f"*_{run.run_name}/model_0_interrupted.pt"))
+    assert protocol.main(argv) == 0  # the same command: it resumes and reaches its final iteration
+    iteration, actor = _final_actor(tmp_path, 1)
+    reference_iteration, reference = _final_actor(uninterrupted[0], 1)
+    assert iteration == reference_iteration == 1
+    assert all((actor[k] == reference[k]).all() for k in reference)  # resuming is bit-exact
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a finished training must not start again")
+
+    monkeypatch.setattr(protocol.subprocess, "Popen", refuse)
+    assert protocol.main(argv) == 0  # everything finished: nothing runs
+
+
+def test_a_failed_training_is_named_and_the_others_go_on(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    fake = tmp_path / "fake_python"  # stands in for the interpreter: seed 1 fails, seed 2 "trains"
+    fake.write_text(f"#!{sys.executable}\n" + textwrap.dedent("""
+        import pathlib, sys
+        a = sys.argv
+        value = lambda key: a[a.index(key) + 1]
+        if value("--seed") == "1":
+            print("boom")
+            sys.exit(3)
+        run = pathlib.Path(value("--log_root"), value("--task"), "2026-01-01_00-00-00_" + value("--run_name"))
+        run.mkdir(parents=True)
+        (run / f"model_{int(value('--max_iterations')) - 1}.pt").touch()
+        """))
+    fake.chmod(0o755)
+    logs = tmp_path / "logs"
+    assert protocol.main([*TINY, "--log_root", str(logs), "--python", str(fake)]) == 1
+    err = capsys.readouterr().err
+    log = protocol.training_log(str(logs), TINY_RUNS[0])
+    assert f"hexapod_flat seed1 failed with exit status 3; log {log}" in err
+    assert "boom" in log.read_text()
+    assert has_finished_run(str(logs), TINY_RUNS[1]) and not has_finished_run(str(logs), TINY_RUNS[0])
