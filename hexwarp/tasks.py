@@ -125,7 +125,17 @@ def _build_registry() -> dict[str, Task]:
                 parts = ["hexapod", ground] + ([] if mode == ActionCfg.mode else [mode]) + ([] if reward == "reward1" else [reward])
                 name = "_".join(parts)
                 tasks[name] = _variant(name, mode, rough, reward)
+                if reward == "reward1":  # the same task with every randomisation term on (hexwarp.envs.randomization)
+                    tasks[f"{name}_dr"] = _with_randomization(tasks[name], f"{name}_dr")
     return tasks
+
+
+def _with_randomization(task: Task, name: str) -> Task:
+    from hexwarp.envs.randomization import DR_ON
+
+    return dataclasses.replace(task, name=name, env=dataclasses.replace(task.env, randomization=DR_ON),
+                               train=dataclasses.replace(task.train, experiment_name=name),
+                               description=f"{task.description}, domain randomisation and pushes")
 
 
 TASKS: dict[str, Task] = _build_registry()

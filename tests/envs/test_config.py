@@ -159,9 +159,11 @@ def test_bad_value_is_a_one_line_error_naming_the_key(root: Any, key: str, value
 
 def test_the_walk_reaches_every_config_class_and_tries_both_kinds_of_bad_value() -> None:
     from hexwarp.envs.config import (ActionCfg, CommandCfg, ContactCfg, CPGCfg, ObsCfg, RewardCfg, RobotCfg)
+    from hexwarp.envs.perception import HeightScanCfg
+    from hexwarp.envs.randomization import RandomizationCfg
 
     expected = {EnvCfg, SimCfg, ContactCfg, RobotCfg, CPGCfg, ActionCfg, CommandCfg, RewardCfg, ObsCfg, TerrainCfg,
-                TrainCfg}
+                TrainCfg, HeightScanCfg, RandomizationCfg}
     assert set(CONFIG_CLASSES) == expected
     keys = {_key(cls, name) for _, cls, name, _, _ in _leaves()}
     assert {k for _, k, _, w in CASES if w == "type"} == keys  # every field gets a wrong type
