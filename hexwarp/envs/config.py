@@ -22,6 +22,7 @@ from typing import Any
 
 from hexwarp.config_check import checked, iv, one_of
 from hexwarp.envs.perception import HeightScanCfg
+from hexwarp.envs.randomization import RandomizationCfg
 from hexwarp.terrain import TerrainCfg
 
 ACTION_MODES = ("cpg_rl", "foot_rl", "cpg")
@@ -309,6 +310,7 @@ class EnvCfg:
     commands: CommandCfg = field(default_factory=CommandCfg)
     rewards: RewardCfg = field(default_factory=RewardCfg)
     obs: ObsCfg = field(default_factory=ObsCfg)
+    randomization: RandomizationCfg = field(default_factory=RandomizationCfg)  # off; on in the *_dr tasks
     # terrain perception (hexwarp.envs.perception); off in every paper task: their observation is unchanged
     height_scan: HeightScanCfg = field(default_factory=HeightScanCfg)
     terrain: TerrainCfg | None = None  # None: flat ground plane

@@ -19,6 +19,7 @@ from tensordict import TensorDict
 from hexwarp.envs.actions import validate_actions
 from hexwarp.envs.config import EnvCfg, to_dict
 from hexwarp.envs.episode_stats import EpisodeStats
+from hexwarp.envs.randomization import Randomizer
 from hexwarp.envs.perception import Perception
 from hexwarp.envs.rewards import RewardInputs, compute_rewards
 from hexwarp.envs.signals import Signals
@@ -97,6 +98,12 @@ class HexapodEnv(VecEnv):
         self.flat_origins = self._flat_grid_origins()
         self._alloc_state_buffers()
         self._alloc_reset_inputs()
+        o = cfg.obs
+        # domain randomisation and disturbances (hexwarp.envs.randomization): off unless cfg.randomization says
+        self.randomizer = Randomizer(
+            cfg.randomization, self.sim, cfg.seed, num_actions=self.num_actions, num_obs=self.num_obs,
+            obs_scales=(o.lin_vel_scale, o.ang_vel_scale, o.joint_pos_scale, o.joint_vel_scale), obs_clip=o.clip,
+            policy_dt=self.policy_dt, nominal_friction=cfg.sim.friction)
         # the height scan, where cfg.height_scan sends it (hexwarp.envs.perception; off: nothing changes)
         self.perception = Perception(cfg.height_scan, self.sim.state.joint_q, COORDS_PER_WORLD, self.num_obs,
                                      self.sampler, n, dev)
@@ -173,7 +180,8 @@ class HexapodEnv(VecEnv):
         clip = self.cfg.action.clip
         self.last_actions.copy_(self.actions)
         self.actions.copy_(torch.clamp(torch.nan_to_num(actions, nan=0.0, posinf=clip, neginf=-clip), -clip, clip))
-        self.action_term.apply(self.actions, self.v, self.nominal_feet)
+        self.action_term.apply(self.randomizer.delay(self.actions), self.v, self.nominal_feet)
+        self.randomizer.interval()  # pushes
 
         self.sim.step(inline=inline)
         self.episode_length_buf += 1
@@ -254,7 +262,7 @@ class HexapodEnv(VecEnv):
         self._step_graph, self._step_out = graph, out
 
     def _generators(self) -> list[torch.Generator]:
-        gens = [self.generator]
+        gens = [self.generator] + ([self.randomizer.generator] if self.cfg.randomization.any_on else [])
         if self.curriculum is not None:
             gens.append(self.curriculum.generator)
         return gens
@@ -341,7 +349,7 @@ class HexapodEnv(VecEnv):
         if o.noise_std > 0:
             noise = o.noise_std * torch.randn(obs.shape, generator=self.generator, device=self.device)
             obs = torch.clamp(obs + noise, -o.clip, o.clip)
-        return obs
+        return self.randomizer.observe(obs)
 
     def _observations(self) -> TensorDict:
         obs = self.perception.append(self._observation_tensor()).clone()  # the buffer is rewritten next step; rsl_rl keeps it
@@ -382,6 +390,7 @@ class HexapodEnv(VecEnv):
         self._reset_launch.launch()
         self.sim.reset_worlds(mask, phase0, inline=inline)
         self.action_term.reset(mask, self.v, self.nominal_feet)
+        self.randomizer.reset(mask)  # the reset worlds' friction, mass, gains, latency, push timers
 
     def _alloc_reset_inputs(self) -> None:
         """Warp views of everything the reset kernel writes, made once (rsl_rl may swap
@@ -468,7 +477,7 @@ class HexapodEnv(VecEnv):
         """Everything a resumed run needs to continue exactly: physics, controller, RNG, curriculum."""
         d = {"generator": self.generator.get_state(), "counters": {k: v.clone() for k, v in self.counters.items()},
              "tensors": {k: v.clone() for k, v in self._resumable_tensors().items()},
-             "obs": self.obs.clone(), "cfg": to_dict(self.cfg)}
+             "obs": self.obs.clone(), "cfg": to_dict(self.cfg), "randomization": self.randomizer.state_dict()}
         if self.curriculum is not None:
             d["curriculum"] = self.curriculum.state_dict()
         return d
@@ -487,5 +496,7 @@ class HexapodEnv(VecEnv):
         for k, v in d["tensors"].items():
             targets[k].copy_(v.to(targets[k].device))
         self.obs = d["obs"].to(self.device)
+        if "randomization" in d:
+            self.randomizer.load_state_dict(d["randomization"])
         if self.curriculum is not None and "curriculum" in d:
             self.curriculum.load_state_dict(d["curriculum"])

@@ -51,6 +51,7 @@ class TorchViews:
     phi: torch.Tensor  # (N,)
     overflow: torch.Tensor  # (N,) int32 bitmask ORed over the substeps of the last policy step
     ik_clamped: torch.Tensor  # (N,) int32 targets the IK clamped, over legs and substeps of the last policy step
+    gain_scale: torch.Tensor  # (N, 3) per-world kp scale, kd scale, motor strength of the PD law (1 unless randomised)
 
 
 def share_cuda_stream(device: wp.Device) -> None:
@@ -191,6 +192,7 @@ class HexapodSim:
         self.kp = wp.full(NUM_JOINTS, rc.kp, dtype=f32, device=d)
         self.kd = wp.full(NUM_JOINTS, rc.kd, dtype=f32, device=d)
         self.effort = wp.array(spec.effort_limit.astype(np.float32), dtype=f32, device=d)
+        self.gain_scale = wp.ones((n, 3), dtype=f32, device=d)  # hexwarp.envs.randomization's gains term
         self.cpg_x = wp.zeros((n, NUM_LEGS), dtype=f32, device=d)
         self.cpg_y = wp.zeros((n, NUM_LEGS), dtype=f32, device=d)
         self.k1 = wp.zeros((n, NUM_LEGS), dtype=f32, device=d)
@@ -217,7 +219,7 @@ class HexapodSim:
             foot_targets=wp.to_torch(self.foot_targets).view(n, NUM_LEGS, 3),
             cpg_x=wp.to_torch(self.cpg_x), cpg_y=wp.to_torch(self.cpg_y), k1=wp.to_torch(self.k1),
             d_step=wp.to_torch(self.d_step), phi=wp.to_torch(self.phi), overflow=wp.to_torch(self.overflow),
-            ik_clamped=wp.to_torch(self.ik_clamped))
+            ik_clamped=wp.to_torch(self.ik_clamped), gain_scale=wp.to_torch(self.gain_scale))
         self.nominal_q = self._nominal_joint_angles()
 
     def _nominal_joint_angles(self) -> torch.Tensor:
@@ -241,7 +243,7 @@ class HexapodSim:
             inverse_kinematics(self.foot_targets, self.geometry, self.q_lower, self.q_upper, self.q_target,
                                self.ik_clamped)
             pd_torque(self.state.joint_q, self.state.joint_qd, self.q_target, self.kp, self.kd, self.effort,
-                      self.control.joint_f, self.torque, COORDS_PER_WORLD, 7, DOFS_PER_WORLD, 6)
+                      self.gain_scale, self.control.joint_f, self.torque, COORDS_PER_WORLD, 7, DOFS_PER_WORLD, 6)
             self.solver.step(self.state, self.state, self.control, self.contacts, dt, observables=observables)
             if not self.mujoco_c:
                 accumulate_overflow(observables.overflow, self.overflow)
