@@ -47,7 +47,8 @@ def training_digest() -> str:
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # a reduction split over another thread count rounds differently
     try:
-        task = resolve_task("hexapod_flat", num_envs=4, seed=5)
+        # the reward the digest was computed with: joint velocity and acceleration over all 18 joints
+        task = resolve_task("hexapod_flat", num_envs=4, seed=5, env_overrides={"rewards.joints": "all"})
         torch.manual_seed(task.env.seed)
         env = HexapodEnv(task.env, device="cpu")
         cfg = task.train.rsl_rl_dict()
