@@ -496,6 +496,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                    help="env config override, e.g. --env sim.nconmax=64 (repeatable; JSON values)")
+    p.add_argument("--agent", action="append", default=[], metavar="KEY=VALUE",
+                   help="PPO setting (a TrainCfg field), e.g. --agent fast_update=false (repeatable)")
     p.add_argument("--out", default=DEFAULT_OUT, help="JSON results file")
     return p.parse_args(argv)
 
@@ -511,13 +513,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         torch.set_num_threads(1)  # torch threads would fight Warp's kernels for the cores
     wp.config.log_level = wp.LOG_WARNING
     overrides = parse_overrides(args.env)
+    agent = parse_overrides(args.agent)
     report: dict[str, Any] = {
         "device": device_name(device), "torch_device": str(device), "torch": torch.__version__,
         "warp": wp.config.version, "argv": sys.argv[1:] if argv is None else list(argv),
-        "env_overrides": overrides, "results": []}
+        "env_overrides": overrides, "agent_overrides": agent, "results": []}
     for name in args.task:
         for n in args.num_envs:
-            task = resolve_task(name, num_envs=n, seed=args.seed, env_overrides=overrides)
+            task = resolve_task(name, num_envs=n, seed=args.seed, env_overrides=overrides, agent_overrides=agent)
             print(f"[bench] {name} N={n} on {report['device']}", flush=True)
             report["results"].append(bench_one(task, device, args.steps, args.repeats, args.warmup,
                                                args.train_iterations, False if args.no_nan_check else None,

@@ -16,6 +16,8 @@
   sizes) under ``infos["hexwarp_meta"]``; :func:`read_checkpoint` refuses a foreign or corrupt file
   with one clear line.
 - Distributed training also works on CPU (gloo), which rsl_rl alone restricts to CUDA + NCCL.
+- The PPO update is :class:`hexwarp.ppo.FastPPO` (TrainCfg.fast_update, on by default): rsl_rl's
+  maths without host syncs, CUDA-graphed on CUDA; checkpoints keep rsl_rl's format.
 - :func:`slim_checkpoint` keeps a checkpoint's actor only (~0.8 of ~10 MB): small enough to keep
   in git, enough for play.py and the evaluations, refused (with a clear error) by ``--resume``.
 """
@@ -38,6 +40,7 @@ from rsl_rl.utils import check_nan
 from hexwarp.checkpoints import INTERRUPTED_SUFFIX, temp_name
 from hexwarp.envs.config import to_dict
 from hexwarp.envs.episode_stats import EpisodeStats
+from hexwarp.ppo import FastPPO
 
 META_KEY = "hexwarp_meta"
 META_FORMAT = 1
@@ -326,8 +329,9 @@ class HexwarpRunner(OnPolicyRunner):
         if state is not None and load_cfg is None:  # a full resume; play.py loads the actor only
             self.env.load_state_dict(state["env_state"])
             self.alg.learning_rate = state["learning_rate"]
-            for group in self.alg.optimizer.param_groups:
-                group["lr"] = state["learning_rate"]
+            if not isinstance(self.alg, FastPPO):  # FastPPO's setter sets the optimiser's too (a tensor on CUDA)
+                for group in self.alg.optimizer.param_groups:
+                    group["lr"] = state["learning_rate"]
             _set_rng_states(state["rng"])
             if "logger" in state:  # checkpoints from before it was saved resume without it
                 self._load_logger_state(state["logger"])

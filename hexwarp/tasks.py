@@ -65,6 +65,8 @@ class TrainCfg:
     wandb_project: str = ""  # W&B project of --logger wandb (the experiment name when empty)
     # rsl_rl's NaN check syncs the host 4x per step; the env already returns finite obs/rewards (nan_guard)
     check_for_nan: bool = False
+    # PPO update without host syncs, CUDA-graphed on CUDA (hexwarp.ppo.FastPPO); false: rsl_rl's own
+    fast_update: bool = True
 
     def _logger_cfg(self) -> str | dict[str, str]:
         """rsl_rl's writer: the plain "tensorboard", or the dict form its W&B writer wants (the
@@ -81,7 +83,8 @@ class TrainCfg:
             "num_steps_per_env": self.num_steps_per_env, "save_interval": self.save_interval,
             "check_for_nan": self.check_for_nan,
             "obs_groups": {"actor": ["policy"], "critic": ["critic"]}, "logger": self._logger_cfg(),
-            "algorithm": {"class_name": "PPO", "learning_rate": self.learning_rate, "schedule": self.schedule,
+            "algorithm": {"class_name": "hexwarp.ppo:FastPPO" if self.fast_update else "PPO",
+                          "learning_rate": self.learning_rate, "schedule": self.schedule,
                           "desired_kl": self.desired_kl, "num_learning_epochs": self.num_learning_epochs,
                           "num_mini_batches": self.num_mini_batches, "clip_param": self.clip_param,
                           "gamma": self.gamma, "lam": self.lam, "value_loss_coef": self.value_loss_coef,

@@ -1,0 +1,311 @@
+"""rsl_rl's PPO update without host syncs, and on CUDA one CUDA-graph replay per mini-batch.
+
+rsl_rl 5.5.1's `PPO.update` is launch- and sync-bound on a GPU: per mini-batch it reads the KL to
+the host to adapt the learning rate, reads three losses with `.item()`, indexes a TensorDict in
+Python, and the observation normaliser copies a count from the host (a blocking H2D copy) and
+reallocates its std. :class:`FastPPO` does the same maths with the GPU never waiting for the host:
+
+- mini-batch indices come from the same single `torch.randperm` draw (so a fixed seed gives the
+  same permutation), gathered with `index_select` from flat copies of the rollout storage;
+- the adaptive learning rate is a float64 device tensor updated with `torch.where` (the same
+  1.5 factors, the same [1e-5, 1e-2] clamp, the same float64 arithmetic as rsl_rl's Python float);
+  on CUDA Adam reads it as a tensor (`capturable=True`), on CPU it is written to the optimiser as
+  rsl_rl writes it (a CPU read costs nothing there);
+- the losses accumulate on the device in float64 and reach the host once, with the learning rate;
+- the normaliser update is rsl_rl's formula done in place.
+
+On CUDA one mini-batch step (gather, forward, KL and learning rate, losses, backward, gradient
+clip, Adam step, loss sums) is captured once in a CUDA graph, after a warm-up on a side stream as
+torch documents (whose effects on weights, optimiser, learning rate and RNG are undone), and then
+replayed for every mini-batch; only the mini-batch's index slice is copied in before each replay.
+The graph draws the same random numbers as the eager step (the action sample rsl_rl's forward
+makes), so the RNG stream, and with it the next rollout, is the one stock PPO would give.
+
+What it does not cover (RND, symmetry, recurrent models, multi-GPU, a non-Adam optimiser) runs
+rsl_rl's own update unchanged. A failed capture falls back to the eager sync-free step, with a warning.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import torch
+import torch.nn as nn
+from rsl_rl.algorithms import PPO
+from rsl_rl.modules import EmpiricalNormalization
+from tensordict import TensorDict
+
+LR_MIN, LR_MAX, LR_FACTOR = 1e-5, 1e-2, 1.5  # rsl_rl's adaptive schedule
+
+
+class FastPPO(PPO):
+    """rsl_rl's PPO with a sync-free (and on CUDA, CUDA-graphed) update; same losses, KL, learning
+    rate and weights. Checkpoints have rsl_rl's format (either class loads the other's)."""
+
+    GRAPH_WARMUP_STEPS = 3  # torch's documented warm-up before capture
+
+    def __init__(self, *args: Any, cuda_graph: bool = True, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._device = torch.device(self.device)
+        self._on_cuda = self._device.type == "cuda"
+        # what the fast update covers; anything else runs rsl_rl's update
+        self.fast = (self.rnd is None and self.symmetry is None and not self.actor.is_recurrent
+                     and not self.critic.is_recurrent and not self.is_multi_gpu
+                     and isinstance(self.optimizer, torch.optim.Adam))
+        self.cuda_graph = bool(cuda_graph) and self._on_cuda and self.fast and not self.use_mixed_precision
+        self._graph: torch.cuda.CUDAGraph | None = None
+        self._data: dict[str, Any] | None = None
+        # float64 so that the device schedule is rsl_rl's Python-float arithmetic, bit for bit
+        self._lr = torch.tensor(self._lr_value, dtype=torch.float64, device=self._device)
+        self._lr_opt: torch.Tensor | None = None
+        self._acc = torch.zeros(3, dtype=torch.float64, device=self._device)  # value, surrogate, entropy sums
+        self._idx: torch.Tensor | None = None
+        if self.fast and self._on_cuda:
+            self._lr_opt = torch.tensor(self._lr_value, dtype=torch.float32, device=self._device)
+            self._configure_optimizer()
+
+    # ------------------------------------------------------------------ learning rate
+    @property
+    def learning_rate(self) -> float:
+        """The current learning rate (a host copy, refreshed at the end of each update)."""
+        return self._lr_value
+
+    @learning_rate.setter
+    def learning_rate(self, value: float) -> None:
+        """Setting it also sets the optimiser's (which on CUDA reads a device tensor)."""
+        self._lr_value = float(value)
+        if "_lr" not in self.__dict__:  # PPO.__init__ sets it before the tensors exist
+            return
+        self._lr.fill_(self._lr_value)
+        if self._lr_opt is not None:
+            self._lr_opt.fill_(self._lr_value)
+        elif self.fast:
+            for group in self.optimizer.param_groups:
+                group["lr"] = self._lr_value
+
+    def _configure_optimizer(self) -> None:
+        """Adam that reads the learning rate from a device tensor and keeps its step counts on the
+        device (capturable): no `.item()` per step, and capturable in a CUDA graph."""
+        for group in self.optimizer.param_groups:
+            group["capturable"] = True
+            group["lr"] = self._lr_opt
+        for param, state in self.optimizer.state.items():
+            step = state.get("step")
+            if isinstance(step, torch.Tensor) and step.device != param.device:
+                state["step"] = step.to(device=param.device, dtype=torch.float32)
+
+    def _adapt_learning_rate(self, kl_mean: torch.Tensor) -> None:
+        """rsl_rl's adaptive schedule on the device: /1.5 above 2x the desired KL, x1.5 below half of it."""
+        lr = self._lr
+        decrease = kl_mean > self.desired_kl * 2.0
+        increase = (kl_mean < self.desired_kl / 2.0) & (kl_mean > 0.0)
+        lr.copy_(torch.where(decrease, (lr / LR_FACTOR).clamp(min=LR_MIN),
+                             torch.where(increase, (lr * LR_FACTOR).clamp(max=LR_MAX), lr)))
+        if self._lr_opt is not None:
+            self._lr_opt.copy_(lr)
+        else:  # CPU: the value is at hand, and the optimiser takes it as rsl_rl gives it
+            value = float(lr)
+            for group in self.optimizer.param_groups:
+                group["lr"] = value
+
+    # ------------------------------------------------------------------ update
+    def update(self) -> dict[str, float]:
+        if not self.fast:
+            return super().update()
+        st = self.storage
+        mini_batch = st.num_envs * st.num_transitions_per_env // self.num_mini_batches
+        # the same single draw as rsl_rl's mini_batch_generator (one permutation for all epochs)
+        indices = torch.randperm(self.num_mini_batches * mini_batch, requires_grad=False, device=st.device)
+        self._stage(mini_batch)
+        self._acc.zero_()
+        if self.cuda_graph and self._graph is None:
+            self._capture(indices[:mini_batch])
+        for _ in range(self.num_learning_epochs):
+            for i in range(self.num_mini_batches):
+                batch = indices[i * mini_batch:(i + 1) * mini_batch]
+                if self._graph is not None:
+                    self._idx.copy_(batch)
+                    self._graph.replay()
+                else:
+                    self._step(batch)
+        obs = st.observations.flatten(0, 1)
+        update_normalization(self.actor, obs)
+        update_normalization(self.critic, obs)
+        value, surrogate, entropy, lr = torch.cat([self._acc, self._lr.view(1)]).tolist()  # the one host sync
+        self._lr_value = lr
+        num_updates = self.num_learning_epochs * self.num_mini_batches
+        st.clear()
+        return {"value": value / num_updates, "surrogate": surrogate / num_updates, "entropy": entropy / num_updates}
+
+    def _stage(self, mini_batch: int) -> None:
+        """Copy the rollout into flat buffers of fixed address (compute_returns reassigns the
+        advantages tensor; a graph must read memory that stays where it was captured)."""
+        st = self.storage
+        sources = {"actions": st.actions, "values": st.values, "advantages": st.advantages, "returns": st.returns,
+                   "old_actions_log_prob": st.actions_log_prob}
+        sources.update({f"old_param_{i}": p for i, p in enumerate(st.distribution_params)})
+        sources.update({f"obs/{k}": v for k, v in st.observations.items()})
+        shapes = {k: tuple(v.shape) for k, v in sources.items()}
+        if self._data is None or self._data["shapes"] != shapes or self._idx.shape[0] != mini_batch:
+            self._data = {"shapes": shapes, **{k: torch.empty_like(v.flatten(0, 1)) for k, v in sources.items()}}
+            self._idx = torch.zeros(mini_batch, dtype=torch.long, device=self._device)
+            self._graph = None
+        for key, value in sources.items():
+            self._data[key].copy_(value.flatten(0, 1))
+
+    def _step(self, idx: torch.Tensor) -> None:
+        """One mini-batch of rsl_rl's update (same operations, same order), with no host read."""
+        d = self._data
+        take = lambda key: d[key].index_select(0, idx)  # noqa: E731
+        obs = TensorDict({k[4:]: take(k) for k in d if k.startswith("obs/")}, batch_size=[idx.shape[0]])
+        actions, old_values, returns = take("actions"), take("values"), take("returns")
+        advantages, old_log_prob = take("advantages"), take("old_actions_log_prob")
+        old_params = tuple(take(k) for k in d if k.startswith("old_param_"))
+        if self.normalize_advantage_per_mini_batch:
+            with torch.no_grad():
+                advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+        with torch.amp.autocast(device_type=self._device.type, enabled=self.use_mixed_precision,
+                                dtype=torch.bfloat16):
+            self.actor(obs, stochastic_output=True)  # samples, as rsl_rl's does: the same RNG draws
+            actions_log_prob = self.actor.get_output_log_prob(actions)
+            values = self.critic(obs)
+            distribution_params = self.actor.output_distribution_params
+            entropy = self.actor.output_entropy
+            if self.desired_kl is not None and self.schedule == "adaptive":
+                with torch.no_grad():
+                    kl_mean = torch.mean(self.actor.get_kl_divergence(old_params, distribution_params))
+                    self._adapt_learning_rate(kl_mean)
+            ratio = torch.exp(actions_log_prob - torch.squeeze(old_log_prob))
+            surrogate = -torch.squeeze(advantages) * ratio
+            surrogate_clipped = -torch.squeeze(advantages) * torch.clamp(ratio, 1.0 - self.clip_param,
+                                                                          1.0 + self.clip_param)
+            surrogate_loss = torch.max(surrogate, surrogate_clipped).mean()
+            if self.use_clipped_value_loss:
+                value_clipped = old_values + (values - old_values).clamp(-self.clip_param, self.clip_param)
+                value_losses = (values - returns).pow(2)
+                value_losses_clipped = (value_clipped - returns).pow(2)
+                value_loss = torch.max(value_losses, value_losses_clipped).mean()
+            else:
+                value_loss = (returns - values).pow(2).mean()
+            loss = surrogate_loss + self.value_loss_coef * value_loss - self.entropy_coef * entropy.mean()
+        self.optimizer.zero_grad()
+        loss.backward()
+        # total norms stay on the device (no error_if_nonfinite check, which would read them)
+        nn.utils.clip_grad_norm_(self.actor.parameters(), self.max_grad_norm)
+        nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
+        self.optimizer.step()
+        with torch.no_grad():
+            self._acc += torch.stack([value_loss.detach().double(), surrogate_loss.detach().double(),
+                                      entropy.mean().detach().double()])
+
+    # ------------------------------------------------------------------ CUDA graph
+    def _params(self) -> list[torch.Tensor]:
+        return [p for group in self.optimizer.param_groups for p in group["params"]]
+
+    def snapshot(self) -> dict[str, Any]:
+        """What a mini-batch step changes: weights, Adam state, learning rate, loss sums, RNG."""
+        params = self._params()
+        return {"params": [p.detach().clone() for p in params],
+                "state": [{k: v.clone() for k, v in self.optimizer.state[p].items() if isinstance(v, torch.Tensor)}
+                          if p in self.optimizer.state else None for p in params],
+                "lr": self._lr.clone(), "lr_opt": None if self._lr_opt is None else self._lr_opt.clone(),
+                "acc": self._acc.clone(), "rng": torch.get_rng_state(),
+                "cuda_rng": torch.cuda.get_rng_state(self._device) if self._on_cuda else None}
+
+    def restore(self, saved: dict[str, Any]) -> None:
+        """Undo the steps since `snapshot`. Adam state created since is zeroed, which is exactly
+        the state Adam creates on a first step (step 0, zero moments)."""
+        with torch.no_grad():
+            for p, value, state in zip(self._params(), saved["params"], saved["state"]):
+                p.copy_(value)
+                for key, tensor in self.optimizer.state.get(p, {}).items():
+                    if not isinstance(tensor, torch.Tensor):
+                        continue
+                    if state is None:
+                        tensor.zero_()
+                    else:
+                        tensor.copy_(state[key])
+            self._lr.copy_(saved["lr"])
+            if self._lr_opt is not None:
+                self._lr_opt.copy_(saved["lr_opt"])
+            self._acc.copy_(saved["acc"])
+        torch.set_rng_state(saved["rng"])
+        if saved["cuda_rng"] is not None:
+            torch.cuda.set_rng_state(saved["cuda_rng"], self._device)
+
+    def _capture(self, first: torch.Tensor) -> None:
+        """Capture one mini-batch step in a CUDA graph (warm-up on a side stream first, undone)."""
+        self._idx.copy_(first)
+        saved = self.snapshot()
+        try:
+            side = torch.cuda.Stream(device=self._device)
+            side.wait_stream(torch.cuda.current_stream(self._device))
+            with torch.cuda.stream(side):
+                for _ in range(self.GRAPH_WARMUP_STEPS):
+                    self._step(self._idx)
+            torch.cuda.current_stream(self._device).wait_stream(side)
+            self.restore(saved)
+            graph = torch.cuda.CUDAGraph()
+            self.optimizer.zero_grad(set_to_none=True)  # backward allocates the grads in the graph's pool
+            with torch.cuda.graph(graph):
+                self._step(self._idx)
+            self._graph = graph
+        except Exception as error:  # a sync or an unsupported op in the step: keep the eager sync-free path
+            self._graph = None
+            self.cuda_graph = False
+            torch.cuda.synchronize(self._device)
+            self.restore(saved)
+            self.optimizer.zero_grad(set_to_none=True)
+            warnings.warn(f"FastPPO: CUDA-graph capture of the PPO mini-batch step failed ({error}); "
+                          f"running the eager sync-free update instead", RuntimeWarning, stacklevel=2)
+
+    # ------------------------------------------------------------------ checkpoints
+    def save(self) -> dict:
+        """rsl_rl's format: the optimiser's learning rate a float and its step counts on the CPU
+        (not capturable), so stock PPO loads it as one of its own."""
+        saved = super().save()
+        if self._lr_opt is not None:
+            sd = saved["optimizer_state_dict"]
+            sd["param_groups"] = [{**g, "lr": self._lr_value, "capturable": False} for g in sd["param_groups"]]
+            sd["state"] = {k: {n: (v.cpu() if n == "step" else v) for n, v in s.items()}
+                           for k, s in sd["state"].items()}
+        return saved
+
+    def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
+        """rsl_rl's load, then the optimiser set up again (its state tensors are new: recapture)."""
+        result = super().load(loaded_dict, load_cfg, strict)  # its learning_rate assignment sets ours
+        self._graph = None
+        if self._lr_opt is not None:
+            self._configure_optimizer()
+        return result
+
+
+def update_normalization(model: nn.Module, obs: TensorDict) -> None:
+    """rsl_rl's `EmpiricalNormalization.update`, in place and without its host-to-device count copy.
+
+    In place keeps the std's address (rsl_rl reassigns it each update), which a captured graph reads.
+    Distributed training or an `until` limit runs rsl_rl's own update (then copied back in place).
+    """
+    if not getattr(model, "obs_normalization", False):
+        return
+    norm = model.obs_normalizer
+    if type(norm) is not EmpiricalNormalization or norm.until is not None or torch.distributed.is_initialized():
+        std = norm._std
+        model.update_normalization(obs)
+        if norm._std is not std:
+            std.copy_(norm._std)
+            norm._std = std
+        return
+    if not norm.training:
+        return
+    x = torch.cat([obs[group] for group in model.obs_groups], dim=-1)
+    count_x = torch.full_like(norm.count, x.shape[0])
+    var_x = torch.var(x, dim=0, unbiased=False, keepdim=True)
+    mean_x = torch.mean(x, dim=0, keepdim=True)
+    norm.count += count_x
+    rate = count_x / norm.count
+    delta_mean = mean_x - norm._mean
+    norm._mean += rate * delta_mean
+    norm._var += rate * (var_x - norm._var + delta_mean * (mean_x - norm._mean))
+    torch.sqrt(norm._var, out=norm._std)

@@ -1,0 +1,194 @@
+"""FastPPO's update is rsl_rl's PPO update: from identical copies and a fixed seed, the same losses,
+adaptive learning rate, weights, Adam state, normaliser statistics and RNG stream (so the next
+rollout is the same too), on CPU where it runs the eager sync-free path. The warm-up a CUDA-graph
+capture needs is undone exactly; checkpoints stay in rsl_rl's format and keep the learning rate."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from rsl_rl.algorithms import PPO
+from rsl_rl.models import MLPModel
+from rsl_rl.storage import RolloutStorage
+from tensordict import TensorDict
+
+from hexwarp import runner as hexwarp_runner
+from hexwarp.envs.hexapod_env import HexapodEnv
+from hexwarp.ppo import FastPPO
+from hexwarp.tasks import resolve_task
+
+torch.set_num_threads(1)
+N, T, A = 24, 8, 3  # envs, steps per env, actions
+OBS = {"policy": 7, "critic": 11}
+GROUPS = {"actor": ["policy"], "critic": ["critic"]}
+
+
+def _obs(gen: torch.Generator) -> TensorDict:
+    return TensorDict({k: 2.0 * torch.randn(N, d, generator=gen) + 0.5 for k, d in OBS.items()}, batch_size=[N])
+
+
+def _make(cls: type[PPO], model_seed: int = 0, **kwargs) -> PPO:
+    torch.manual_seed(model_seed)
+    obs = _obs(torch.Generator().manual_seed(0))
+    actor = MLPModel(obs, GROUPS, "actor", A, hidden_dims=[32, 16], obs_normalization=True,
+                     distribution_cfg={"class_name": "GaussianDistribution", "init_std": 1.0, "std_type": "scalar"})
+    critic = MLPModel(obs, GROUPS, "critic", 1, hidden_dims=[32, 16], obs_normalization=True)
+    storage = RolloutStorage("rl", N, T, obs, [A], "cpu")
+    cfg = {"num_learning_epochs": 3, "num_mini_batches": 4, "learning_rate": 1e-3, "desired_kl": 0.01, **kwargs}
+    return cls(actor, critic, storage, device="cpu", **cfg)
+
+
+def _rollout(alg: PPO, data_seed: int) -> None:
+    """T steps of random observations, rewards, dones and time-outs (independent of the global RNG,
+    which drives the policy's action samples and the mini-batch permutation)."""
+    gen = torch.Generator().manual_seed(data_seed)
+    obs = _obs(gen)
+    with torch.inference_mode():
+        for _ in range(T):
+            alg.act(obs)
+            obs = _obs(gen)
+            rewards = torch.randn(N, generator=gen)
+            dones = (torch.rand(N, generator=gen) < 0.15).float()
+            extras = {"time_outs": (torch.rand(N, generator=gen) < 0.05).float()}
+            alg.process_env_step(obs, rewards, dones, extras)
+        alg.compute_returns(obs)
+
+
+def _train(alg: PPO, iterations: int, seed: int = 7, before_update=None) -> list[dict]:
+    torch.manual_seed(seed)
+    out = []
+    for it in range(iterations):
+        _rollout(alg, data_seed=100 + it)
+        if before_update is not None:
+            before_update(alg)
+        losses = alg.update()
+        out.append({**losses, "lr": alg.learning_rate})
+    return out
+
+
+def _tensors(alg: PPO) -> dict[str, torch.Tensor]:
+    out = {f"actor/{k}": v for k, v in alg.actor.state_dict().items()}
+    out.update({f"critic/{k}": v for k, v in alg.critic.state_dict().items()})
+    for i, state in alg.optimizer.state_dict()["state"].items():
+        out.update({f"adam/{i}/{k}": torch.as_tensor(v) for k, v in state.items()})
+    out["rng"] = torch.get_rng_state()
+    return out
+
+
+def _assert_same(stock: PPO, fast: PPO, stock_log: list[dict], fast_log: list[dict]) -> None:
+    for it, (s, f) in enumerate(zip(stock_log, fast_log)):
+        assert s.keys() == f.keys()
+        assert f["lr"] == s["lr"], f"iteration {it}: lr {f['lr']} vs {s['lr']}"  # the same float64 arithmetic
+        for key in s:
+            assert f[key] == pytest.approx(s[key], rel=1e-6, abs=1e-9), f"iteration {it}: {key} {f[key]} vs {s[key]}"
+    ts, tf = _tensors(stock), _tensors(fast)
+    assert ts.keys() == tf.keys()
+    for key in ts:
+        torch.testing.assert_close(tf[key], ts[key], rtol=1e-6, atol=1e-7, msg=lambda m: f"{key}: {m}")
+    assert [g["lr"] for g in fast.optimizer.param_groups] == [g["lr"] for g in stock.optimizer.param_groups]
+
+
+@pytest.mark.parametrize("kwargs, direction", [
+    ({}, None),
+    ({"desired_kl": 1e-7, "learning_rate": 3e-5}, "down"),   # KL far above: /1.5 per mini-batch to the 1e-5 floor
+    ({"desired_kl": 0.9, "learning_rate": 4e-3}, "up"),      # KL far below: x1.5 per mini-batch to the 1e-2 cap
+    ({"schedule": "fixed", "use_clipped_value_loss": False, "normalize_advantage_per_mini_batch": True}, "fixed"),
+])
+def test_fast_update_matches_rsl_rl(kwargs, direction):
+    stock, fast = _make(PPO, **kwargs), _make(FastPPO, **kwargs)
+    assert fast.fast and not fast.cuda_graph  # the eager sync-free path on CPU
+    stock_log, fast_log = _train(stock, 3), _train(fast, 3)
+    _assert_same(stock, fast, stock_log, fast_log)
+    lrs = [row["lr"] for row in stock_log]
+    if direction == "down":
+        assert lrs[-1] == 1e-5
+    elif direction == "up":
+        assert lrs[-1] == 1e-2
+    elif direction == "fixed":
+        assert lrs == [1e-3] * 3
+    else:
+        assert len(set(lrs)) > 1 and all(1e-5 <= lr <= 1e-2 for lr in lrs)  # the schedule moved
+
+
+@pytest.mark.parametrize("after_updates", [0, 1])
+def test_undone_warm_up_leaves_the_update_unchanged(after_updates):
+    """A CUDA-graph capture first runs mini-batch steps (torch's warm-up) and undoes them; undone,
+    the update is the one that never warmed up: weights, Adam state (new or not), lr and RNG."""
+    calls = []
+
+    def warm_up_and_undo(alg: FastPPO) -> None:
+        if len(calls) == after_updates:
+            mini_batch = N * T // alg.num_mini_batches
+            alg._stage(mini_batch)
+            saved = alg.snapshot()
+            perm = torch.randperm(N * T)
+            for i in range(FastPPO.GRAPH_WARMUP_STEPS):
+                alg._step(perm[i * mini_batch:(i + 1) * mini_batch])
+            assert not torch.equal(alg.actor.mlp[0].weight, saved["params"][0])  # it did train
+            alg.restore(saved)
+        calls.append(1)
+
+    stock, fast = _make(PPO, desired_kl=1e-3), _make(FastPPO, desired_kl=1e-3)
+    stock_log = _train(stock, 2)
+    fast_log = _train(fast, 2, before_update=warm_up_and_undo)
+    _assert_same(stock, fast, stock_log, fast_log)
+
+
+def test_checkpoints_are_rsl_rl_checkpoints():
+    """Either class resumes the other's checkpoint and then trains as if it had never stopped."""
+    reference = _make(PPO, desired_kl=1e-3)
+    log = _train(reference, 2)
+    for first, second in ((PPO, FastPPO), (FastPPO, PPO), (FastPPO, FastPPO)):
+        a = _make(first, desired_kl=1e-3)
+        _train(a, 1)
+        saved = a.save()
+        rng = torch.get_rng_state()
+        b = _make(second, model_seed=1, learning_rate=5e-4, desired_kl=1e-3)  # other weights, other lr
+        b.load(saved, None, True)
+        assert b.learning_rate == a.learning_rate == b.optimizer.param_groups[0]["lr"]
+        torch.set_rng_state(rng)
+        _rollout(b, data_seed=101)
+        assert b.update()["value"] == pytest.approx(log[1]["value"], rel=1e-6)
+        assert b.learning_rate == pytest.approx(log[1]["lr"], rel=1e-12)
+        torch.testing.assert_close(_tensors(b)["actor/mlp.0.weight"], _tensors(reference)["actor/mlp.0.weight"])
+
+
+def test_learning_rate_setter_reaches_the_optimiser():
+    fast = _make(FastPPO)
+    fast.learning_rate = 2.5e-4
+    assert fast.learning_rate == 2.5e-4 and float(fast._lr) == 2.5e-4
+    assert all(g["lr"] == 2.5e-4 for g in fast.optimizer.param_groups)
+
+
+def _runner(fast_update: bool) -> hexwarp_runner.HexwarpRunner:
+    task = resolve_task("hexapod_flat", num_envs=2, seed=5, agent_overrides={"fast_update": fast_update,
+                                                                             "num_steps_per_env": 4})
+    torch.manual_seed(5)
+    return hexwarp_runner.HexwarpRunner(HexapodEnv(task.env, device="cpu"), task.train.rsl_rl_dict(), device="cpu")
+
+
+def test_runner_uses_fast_update_by_default_and_trains_the_same(tmp_path):
+    fast, stock = _runner(True), _runner(False)
+    assert type(fast.alg) is FastPPO and type(stock.alg) is PPO
+    assert resolve_task("hexapod_flat").train.fast_update
+    torch.manual_seed(11)
+    fast.learn(2)
+    torch.manual_seed(11)
+    stock.learn(2)
+    assert fast.alg.learning_rate == stock.alg.learning_rate
+    for (name, a), b in zip(fast.alg.actor.state_dict().items(), stock.alg.actor.state_dict().values()):
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-7, msg=lambda m: f"{name}: {m}")
+    # the runner's checkpoint keeps the learning rate and restores it into the optimiser
+    fast.alg.learning_rate = 3.3e-4
+    path = tmp_path / "model.pt"
+    fast.save(str(path))
+    assert torch.load(path, weights_only=False)["infos"]["hexwarp"]["learning_rate"] == 3.3e-4
+    resumed = _runner(True)
+    resumed.load(str(path))
+    assert resumed.alg.learning_rate == 3.3e-4
+    assert [g["lr"] for g in resumed.alg.optimizer.param_groups] == [3.3e-4]
+
+
+def test_fast_update_option_is_validated():
+    with pytest.raises(Exception, match="fast_update"):
+        resolve_task("hexapod_flat", agent_overrides={"fast_update": 1})
