@@ -45,7 +45,9 @@ class FastPPO(PPO):
 
     GRAPH_WARMUP_STEPS = 3  # torch's documented warm-up before capture
 
-    def __init__(self, *args: Any, cuda_graph: bool = True, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, cuda_graph: bool = True, capturable: bool | None = None, **kwargs: Any) -> None:
+        """`cuda_graph`: replay a captured mini-batch step on CUDA. `capturable` (default: on CUDA):
+        Adam reads the learning rate from a device tensor; off, it gets a host float as in rsl_rl."""
         super().__init__(*args, **kwargs)
         self._device = torch.device(self.device)
         self._on_cuda = self._device.type == "cuda"
@@ -53,7 +55,8 @@ class FastPPO(PPO):
         self.fast = (self.rnd is None and self.symmetry is None and not self.actor.is_recurrent
                      and not self.critic.is_recurrent and not self.is_multi_gpu
                      and isinstance(self.optimizer, torch.optim.Adam))
-        self.cuda_graph = bool(cuda_graph) and self._on_cuda and self.fast and not self.use_mixed_precision
+        self.cuda_graph = (bool(cuda_graph) and self._on_cuda and self.fast and capturable is not False
+                           and not self.use_mixed_precision)
         self._graph: torch.cuda.CUDAGraph | None = None
         self._data: dict[str, Any] | None = None
         # float64 so that the device schedule is rsl_rl's Python-float arithmetic, bit for bit
@@ -61,7 +64,7 @@ class FastPPO(PPO):
         self._lr_opt: torch.Tensor | None = None
         self._acc = torch.zeros(3, dtype=torch.float64, device=self._device)  # value, surrogate, entropy sums
         self._idx: torch.Tensor | None = None
-        if self.fast and self._on_cuda:
+        if self.fast and (self._on_cuda if capturable is None else capturable):
             self._lr_opt = torch.tensor(self._lr_value, dtype=torch.float32, device=self._device)
             self._configure_optimizer()
 
@@ -104,7 +107,7 @@ class FastPPO(PPO):
                              torch.where(increase, (lr * LR_FACTOR).clamp(max=LR_MAX), lr)))
         if self._lr_opt is not None:
             self._lr_opt.copy_(lr)
-        else:  # CPU: the value is at hand, and the optimiser takes it as rsl_rl gives it
+        else:  # a host float, as rsl_rl gives it (the CPU default: a CPU tensor's read costs nothing)
             value = float(lr)
             for group in self.optimizer.param_groups:
                 group["lr"] = value

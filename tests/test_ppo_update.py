@@ -5,6 +5,8 @@ capture needs is undone exactly; checkpoints stay in rsl_rl's format and keep th
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 from rsl_rl.algorithms import PPO
@@ -151,6 +153,60 @@ def test_checkpoints_are_rsl_rl_checkpoints():
         assert b.update()["value"] == pytest.approx(log[1]["value"], rel=1e-6)
         assert b.learning_rate == pytest.approx(log[1]["lr"], rel=1e-12)
         torch.testing.assert_close(_tensors(b)["actor/mlp.0.weight"], _tensors(reference)["actor/mlp.0.weight"])
+
+
+@pytest.fixture
+def capturable_adam_on_cpu(monkeypatch):
+    """torch's capturable Adam (the CUDA path: a tensor learning rate, step counts on the device)
+    refuses the CPU only by a device list; with the CPU on it, its maths runs here."""
+    import torch.optim.adam as adam
+
+    monkeypatch.setattr(adam, "_get_capturable_supported_devices", lambda supports_xla=True: ["cuda", "cpu"])
+
+
+@pytest.mark.parametrize("foreach", [False, True])
+def test_device_learning_rate_path_matches_rsl_rl(capturable_adam_on_cpu, foreach):
+    """The optimiser set-up CUDA uses: Adam reads the learning rate from a tensor the update writes
+    on the device. The same numbers as rsl_rl within float tolerance (Adam's capturable arithmetic
+    rounds differently), and its checkpoints are stock ones: FastPPO resumes them exactly, rsl_rl's
+    PPO within float tolerance (its Adam arithmetic)."""
+    stock, fast = _make(PPO, desired_kl=1e-3), _make(FastPPO, desired_kl=1e-3, capturable=True)
+    for group in fast.optimizer.param_groups:
+        assert group["capturable"] and isinstance(group["lr"], torch.Tensor)
+        group["foreach"] = foreach  # the multi-tensor kernels CUDA picks, or the per-tensor ones
+    stock_log, fast_log = _train(stock, 3), _train(fast, 3)
+    assert [r["lr"] for r in fast_log] == [r["lr"] for r in stock_log]
+    assert len({r["lr"] for r in stock_log}) > 1
+    for s, f in zip(stock_log, fast_log):
+        assert f == pytest.approx(s, rel=1e-4, abs=1e-6)
+    ts, tf = _tensors(stock), _tensors(fast)
+    for key in ts:
+        torch.testing.assert_close(tf[key], ts[key], rtol=1e-4, atol=1e-6, msg=lambda m: f"{key}: {m}")
+    saved = copy.deepcopy(fast.save())  # state_dict()s alias the live tensors, as torch.save would not
+    groups = saved["optimizer_state_dict"]["param_groups"]
+    assert all(g["lr"] == fast.learning_rate and type(g["lr"]) is float and not g["capturable"] for g in groups)
+    assert fast.optimizer.param_groups[0]["lr"] is fast._lr_opt  # the live optimiser is untouched
+    rng = torch.get_rng_state()
+    _rollout(fast, data_seed=200)  # the uninterrupted run's next iteration
+    fast.update()
+    after = _tensors(fast)
+    for cls, kwargs, tol in ((FastPPO, {"capturable": True}, 0.0), (PPO, {}, 1e-5)):
+        resumed = _make(cls, model_seed=1, learning_rate=5e-4, desired_kl=1e-3, **kwargs)
+        resumed.load(copy.deepcopy(saved), None, True)  # Adam.load_state_dict aliases what it is given
+        assert resumed.learning_rate == groups[0]["lr"]
+        if cls is FastPPO:
+            assert resumed.optimizer.param_groups[0]["lr"] is resumed._lr_opt
+            assert all(g["capturable"] for g in resumed.optimizer.param_groups)
+        torch.set_rng_state(rng)
+        _rollout(resumed, data_seed=200)
+        resumed.update()
+        got = _tensors(resumed)
+        for key in after:
+            torch.testing.assert_close(got[key], after[key], rtol=tol, atol=tol,
+                                       msg=lambda m: f"{cls.__name__} {key}: {m}")
+    # setting the learning rate reaches the tensor Adam reads
+    fast.learning_rate = 2.5e-4
+    assert float(fast._lr_opt) == pytest.approx(2.5e-4, rel=1e-7) and float(fast._lr) == 2.5e-4
 
 
 def test_learning_rate_setter_reaches_the_optimiser():
