@@ -15,6 +15,7 @@ from typing import Any
 from hexwarp.config_check import checked, iv, one_of
 from hexwarp.envs.actions import ACTION_TERMS, action_term_class
 from hexwarp.envs.config import REWARD_SETS, ActionCfg, EnvCfg, RewardCfg, with_overrides
+from hexwarp.envs.perception import HeightScanCfg
 from hexwarp.terrain import TerrainCfg
 
 
@@ -141,7 +142,23 @@ def _with_randomization(task: Task, name: str) -> Task:
                                description=f"{task.description}, domain randomisation and pushes")
 
 
+# The map of the perception tasks: stairs beside the paper's three block types, a quarter of the columns each.
+SCAN_TERRAIN_PROPORTIONS: tuple[tuple[str, float], ...] = (
+    ("random_uniform", 0.25), ("wave", 0.25), ("slope", 0.25), ("stairs", 0.25))
+
+
+def _scan_variant(base: Task) -> Task:
+    """`base` (a rough task) on a map with stairs, with the height scan in the actor's and the critic's
+    observation; `--env height_scan.target='"critic"'` makes it asymmetric (a blind actor)."""
+    name = f"{base.name}_scan"
+    terrain = dataclasses.replace(base.env.terrain, type_proportions=SCAN_TERRAIN_PROPORTIONS)
+    env = dataclasses.replace(base.env, height_scan=HeightScanCfg(target="both"), terrain=terrain)
+    return Task(name=name, env=env, train=dataclasses.replace(base.train, experiment_name=name),
+                description=f"{base.description}, stairs in the map, height scan to actor and critic")
+
+
 TASKS: dict[str, Task] = _build_registry()
+TASKS.update({task.name: task for task in map(_scan_variant, (TASKS["hexapod_rough"], TASKS["hexapod_rough_foot_rl"]))})
 
 
 def get_task(name: str) -> Task:

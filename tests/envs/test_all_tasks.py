@@ -16,7 +16,8 @@ def test_every_task_builds_and_steps(name, device):
     assert env.num_obs == 3 + 3 + 18 + 18 + 3 + env.num_actions + 3
     for _ in range(3):
         obs, rew, dones, extras = env.step(torch.zeros(2, env.num_actions, device=env.device))
-    assert obs["policy"].shape == (2, env.num_obs) and rew.shape == (2,) and dones.dtype == torch.bool
+    scan = 17 * 11 if TASKS[name].env.height_scan.to_actor else 0  # the *_scan tasks: proprioception + height scan
+    assert obs["policy"].shape == (2, env.num_obs + scan) and rew.shape == (2,) and dones.dtype == torch.bool
     assert torch.isfinite(obs["policy"]).all() and torch.isfinite(rew).all()
     assert not dones.any(), "a robot fell within 3 steps of spawning"
     if TASKS[name].env.terrain is not None:
