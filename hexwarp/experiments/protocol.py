@@ -640,7 +640,13 @@ def run_trainings(protocol: Protocol, concurrent: int, *, deadline: float | None
                 log_file = open(log_path, "a")
                 log_file.write(f"\n# {time.strftime('%Y-%m-%d %H:%M:%S')} {format_command(argv)}\n")
                 log_file.flush()
-                proc = subprocess.Popen(argv, stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True)
+                try:
+                    proc = subprocess.Popen(argv, stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True)
+                except OSError as error:  # e.g. a --python that does not exist
+                    log_file.close()
+                    report.failed.append(f"{label} (could not start: {error}; log {log_path})")
+                    print(f"error: {label} could not start: {error}", file=sys.stderr, flush=True)
+                    continue
                 running.append(_Child(run, label, log_path, proc, log_file))
                 report.max_running = max(report.max_running, sum(c.proc.poll() is None for c in running))
                 print(f"start {label} ({len(running)} running): {format_command(argv)}", flush=True)
@@ -655,9 +661,9 @@ def run_trainings(protocol: Protocol, concurrent: int, *, deadline: float | None
                 if has_finished_run(protocol.log_root, child.run):
                     report.finished.append(child.label)
                     print(f"finished {child.label}", flush=True)
-                elif (code == 0 or stopping) and newest_checkpoint(protocol.log_root, child.run):
-                    report.stopped.append(child.label)
-                    print(f"stopped {child.label} before the end (checkpoint saved; a rerun continues); "
+                elif stopping or (code == 0 and newest_checkpoint(protocol.log_root, child.run)):
+                    report.stopped.append(child.label)  # a child stopped before its first iteration saved nothing
+                    print(f"stopped {child.label} before the end (a rerun continues from its newest checkpoint); "
                           f"log {child.log_path}", flush=True)
                 else:
                     report.failed.append(f"{child.label} (exit status {code}; log {child.log_path})")

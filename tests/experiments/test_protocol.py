@@ -278,8 +278,9 @@ def test_two_trainings_run_at_once(uninterrupted: tuple[Path, protocol.TrainingR
 def test_a_wall_time_stop_and_a_rerun_finish_like_an_uninterrupted_run(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         uninterrupted: tuple[Path, protocol.TrainingReport, int]) -> None:
-    # 4 s leave the child ~2 s, less than train.py keeps for its exit: it stops after its first iteration
-    argv = [*TINY, "--seeds", "1", "--log_root", str(tmp_path), "--max_wall_time", "4", "--min_child_time", "0"]
+    # 12 s leave the child under 10 s, what train.py keeps for its exit at least: it stops after its first
+    # iteration (whatever the machine's speed) and the rerun, with its last iteration left, finishes
+    argv = [*TINY, "--seeds", "1", "--log_root", str(tmp_path), "--max_wall_time", "12", "--min_child_time", "0"]
     assert protocol.main(argv) == protocol.EXIT_UNFINISHED
     for run in TINY_RUNS[:1]:
         assert not has_finished_run(str(tmp_path), run)
@@ -319,3 +320,14 @@ def test_a_failed_training_is_named_and_the_others_go_on(tmp_path: Path, capsys:
     assert f"hexapod_flat seed1 failed with exit status 3; log {log}" in err
     assert "boom" in log.read_text()
     assert has_finished_run(str(logs), TINY_RUNS[1]) and not has_finished_run(str(logs), TINY_RUNS[0])
+
+
+def test_no_training_starts_without_the_time_to_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError("no training may start with less than --min_child_time left")
+
+    monkeypatch.setattr(protocol.subprocess, "Popen", refuse)
+    argv = [*TINY, "--log_root", str(tmp_path), "--max_wall_time", "30", "--min_child_time", "60"]
+    assert protocol.main(argv) == protocol.EXIT_UNFINISHED
+    assert "2 not started" in capsys.readouterr().out
