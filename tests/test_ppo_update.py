@@ -209,6 +209,26 @@ def test_device_learning_rate_path_matches_rsl_rl(capturable_adam_on_cpu, foreac
     assert float(fast._lr_opt) == pytest.approx(2.5e-4, rel=1e-7) and float(fast._lr) == 2.5e-4
 
 
+def test_what_a_captured_step_reads_stays_in_place(capturable_adam_on_cpu):
+    """A CUDA graph replays reads and writes at the addresses it was captured with: the staged
+    rollout, the index buffer, weights, normaliser statistics (rsl_rl reallocates the std each
+    update), Adam's state, the learning-rate tensors and the loss sums must stay where they were."""
+    fast = _make(FastPPO, capturable=True)
+
+    def addresses() -> dict[str, int]:
+        out = {f"model/{k}": v.data_ptr() for m in (fast.actor, fast.critic) for k, v in m.state_dict().items()}
+        out.update({f"adam/{id(p)}/{k}": v.data_ptr() for p, st in fast.optimizer.state.items() for k, v in st.items()})
+        out.update({f"data/{k}": v.data_ptr() for k, v in fast._data.items() if isinstance(v, torch.Tensor)})
+        out.update(idx=fast._idx.data_ptr(), lr=fast._lr.data_ptr(), lr_opt=fast._lr_opt.data_ptr(),
+                   acc=fast._acc.data_ptr())
+        return out
+
+    _train(fast, 1)
+    before = addresses()
+    _train(fast, 2, seed=8)
+    assert addresses() == before
+
+
 def test_learning_rate_setter_reaches_the_optimiser():
     fast = _make(FastPPO)
     fast.learning_rate = 2.5e-4
