@@ -330,8 +330,8 @@ def format_command(argv: Sequence[str]) -> str:
 
 
 # ------------------------------------------------------------------------- measured rates and memory
-DEFAULT_RATES = "docs/perf"
-"""Where ``python -m hexwarp.bench`` results are kept (one JSON per measurement, the card in it)."""
+DEFAULT_RATES = Path(__file__).resolve().parents[2] / "docs" / "perf"
+"""Where the checkout keeps ``python -m hexwarp.bench`` results (one JSON per measurement, the card in it)."""
 DEFAULT_CARD = "H100"
 """The card whose rates a plan uses when this machine has no GPU (the card the targets are stated for)."""
 PROCESS_OVERHEAD_BYTES = 1 << 30
@@ -706,8 +706,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                         help=f"with --max_wall_time, start no training with less than S seconds left "
                              f"(default {DEFAULT_MIN_CHILD_TIME_S:g})")
     parser.add_argument("--rates", action="append", default=None, metavar="PATH",
-                        help=f"bench JSON file or folder of them for the plan's rates and memory (repeatable; "
-                             f"default {DEFAULT_RATES}, if present)")
+                        help="bench JSON file or folder of them for the plan's rates and memory (repeatable; "
+                             "default the checkout's docs/perf, if present)")
     parser.add_argument("--card", default=None,
                         help=f"use the rates of a card whose name contains this (default: this machine's GPU, "
                              f"else {DEFAULT_CARD})")
@@ -734,7 +734,8 @@ def main(argv: Sequence[str] | None = None, started: float | None = None) -> int
         protocol = build_protocol(scale, methods=args.methods, rewards=args.rewards, grounds=args.grounds,
                                   log_root=args.log_root, out_dir=args.out_dir, python=args.python,
                                   device=args.device)
-        rates = args.rates if args.rates is not None else ([DEFAULT_RATES] if Path(DEFAULT_RATES).is_dir() else [])
+        rates = args.rates if args.rates is not None else (
+            [os.path.relpath(DEFAULT_RATES)] if DEFAULT_RATES.is_dir() else [])
         measurements = load_measurements(rates)
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
