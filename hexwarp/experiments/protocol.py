@@ -47,6 +47,7 @@ import threading  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from dataclasses import dataclass, field, replace  # noqa: E402
 from pathlib import Path  # noqa: E402
+from typing import IO  # noqa: E402
 
 from hexwarp.checkpoints import checkpoint_iteration  # noqa: E402
 from hexwarp.experiments.curves import DEFAULT_TAGS, TAG_MEAN_EPISODE_LENGTH, TAG_TERRAIN_LEVEL  # noqa: E402
@@ -570,7 +571,7 @@ class _Child:
     label: str
     log_path: Path
     proc: subprocess.Popen
-    log_file: object
+    log_file: IO[str]
 
 
 @dataclass
