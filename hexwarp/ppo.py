@@ -55,8 +55,6 @@ class FastPPO(PPO):
         self.fast = (self.rnd is None and self.symmetry is None and not self.actor.is_recurrent
                      and not self.critic.is_recurrent and not self.is_multi_gpu
                      and isinstance(self.optimizer, torch.optim.Adam))
-        self.cuda_graph = (bool(cuda_graph) and self._on_cuda and self.fast and capturable is not False
-                           and not self.use_mixed_precision)
         self._graph: torch.cuda.CUDAGraph | None = None
         self._data: dict[str, Any] | None = None
         # float64 so that the device schedule is rsl_rl's Python-float arithmetic, bit for bit
@@ -67,6 +65,15 @@ class FastPPO(PPO):
         if self.fast and (self._on_cuda if capturable is None else capturable):
             self._lr_opt = torch.tensor(self._lr_value, dtype=torch.float32, device=self._device)
             self._configure_optimizer()
+        # a graph needs the capturable optimiser; autocast's cast cache does not belong in one
+        self.cuda_graph = (bool(cuda_graph) and self._on_cuda and self._lr_opt is not None
+                           and not self.use_mixed_precision)
+
+    def compile(self, mode: str | None = None) -> None:
+        """rsl_rl's torch.compile of the models; compiled models run the eager sync-free step."""
+        super().compile(mode)
+        if mode is not None:
+            self.cuda_graph = False
 
     # ------------------------------------------------------------------ learning rate
     @property
