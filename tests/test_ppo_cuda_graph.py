@@ -1,0 +1,95 @@
+"""On CUDA, FastPPO's CUDA-graph update is rsl_rl's PPO update: from identical copies and a fixed
+seed, the same losses, adaptive learning rate and weights, and a rollout after it samples the same
+actions (the graph draws the RNG stream stock PPO draws). Skipped without CUDA; the eager
+sync-free path is checked against rsl_rl on every device by tests/test_ppo_update.py."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from rsl_rl.algorithms import PPO
+from rsl_rl.models import MLPModel
+from rsl_rl.storage import RolloutStorage
+from tensordict import TensorDict
+
+from hexwarp.ppo import FastPPO
+
+pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="the CUDA-graph update needs CUDA")
+DEVICE = "cuda:0"
+N, T, A = 256, 8, 6
+OBS = {"policy": 13, "critic": 17}
+GROUPS = {"actor": ["policy"], "critic": ["critic"]}
+
+
+def _obs(gen: torch.Generator) -> TensorDict:
+    return TensorDict({k: 2.0 * torch.randn(N, d, generator=gen, device=DEVICE) + 0.5 for k, d in OBS.items()},
+                      batch_size=[N], device=DEVICE)
+
+
+def _make(cls: type[PPO], **kwargs) -> PPO:
+    torch.manual_seed(0)
+    obs = _obs(torch.Generator(device=DEVICE).manual_seed(0))
+    actor = MLPModel(obs, GROUPS, "actor", A, hidden_dims=[64, 32], obs_normalization=True,
+                     distribution_cfg={"class_name": "GaussianDistribution", "init_std": 1.0, "std_type": "scalar"})
+    critic = MLPModel(obs, GROUPS, "critic", 1, hidden_dims=[64, 32], obs_normalization=True)
+    storage = RolloutStorage("rl", N, T, obs, [A], DEVICE)
+    cfg = {"num_learning_epochs": 3, "num_mini_batches": 4, "learning_rate": 1e-3, "desired_kl": 0.01, **kwargs}
+    return cls(actor.to(DEVICE), critic.to(DEVICE), storage, device=DEVICE, **cfg)
+
+
+def _train(alg: PPO, iterations: int) -> tuple[list[dict], torch.Tensor]:
+    """`iterations` rollouts + updates, then the actions one more rollout step samples."""
+    torch.manual_seed(7)
+    log = []
+    for it in range(iterations):
+        gen = torch.Generator(device=DEVICE).manual_seed(100 + it)
+        obs = _obs(gen)
+        with torch.inference_mode():
+            for _ in range(T):
+                alg.act(obs)
+                obs = _obs(gen)
+                dones = (torch.rand(N, generator=gen, device=DEVICE) < 0.15).float()
+                extras = {"time_outs": (torch.rand(N, generator=gen, device=DEVICE) < 0.05).float()}
+                alg.process_env_step(obs, torch.randn(N, generator=gen, device=DEVICE), dones, extras)
+            alg.compute_returns(obs)
+        log.append({**alg.update(), "lr": alg.learning_rate})
+    with torch.inference_mode():
+        next_actions = alg.act(_obs(torch.Generator(device=DEVICE).manual_seed(999))).clone()
+    return log, next_actions
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"desired_kl": 1e-7}, {"schedule": "fixed"}])
+def test_cuda_graph_update_matches_rsl_rl(kwargs):
+    stock, fast = _make(PPO, **kwargs), _make(FastPPO, **kwargs)
+    assert fast.cuda_graph
+    stock_log, stock_next = _train(stock, 3)
+    with _no_warning():
+        fast_log, fast_next = _train(fast, 3)
+    assert fast._graph is not None, "the update did not run as a CUDA graph"
+    for s, f in zip(stock_log, fast_log):
+        assert f["lr"] == pytest.approx(s["lr"], rel=1e-6)
+        for key in ("value", "surrogate", "entropy"):
+            assert f[key] == pytest.approx(s[key], rel=1e-4, abs=1e-6), (key, f[key], s[key])
+    for (name, ps), pf in zip(stock.actor.state_dict().items(), fast.actor.state_dict().values()):
+        torch.testing.assert_close(pf, ps, rtol=1e-4, atol=1e-5, msg=lambda m: f"actor {name}: {m}")
+    for (name, ps), pf in zip(stock.critic.state_dict().items(), fast.critic.state_dict().values()):
+        torch.testing.assert_close(pf, ps, rtol=1e-4, atol=1e-5, msg=lambda m: f"critic {name}: {m}")
+    torch.testing.assert_close(fast_next, stock_next, rtol=1e-4, atol=1e-4)  # the same RNG stream
+
+
+class _no_warning:
+    """Fails if FastPPO falls back to the eager path (it warns when the capture fails)."""
+
+    def __enter__(self):
+        import warnings
+
+        self._catch = warnings.catch_warnings(record=True)
+        self._caught = self._catch.__enter__()
+        warnings.simplefilter("always")
+        return self
+
+    def __exit__(self, *exc):
+        self._catch.__exit__(*exc)
+        fallbacks = [w for w in self._caught if "CUDA-graph capture" in str(w.message)]
+        assert not fallbacks, fallbacks[0].message
+        return False
