@@ -18,8 +18,10 @@ if TYPE_CHECKING:
 
 EVAL_TERRAIN_TYPES: tuple[str, ...] = ("wave", "slope", "random_uniform")
 """Terrain column types of the success evaluation, as the terrain map names them."""
-TERRAIN_LABELS: Mapping[str, str] = {"wave": "waves", "slope": "slopes", "random_uniform": "random_uniform"}
-"""Map column type → label in records and figures (the names ``stats.TERRAIN_TYPES`` plots)."""
+TERRAIN_LABELS: Mapping[str, str] = {"wave": "waves", "slope": "slopes", "random_uniform": "random_uniform",
+                                     "stairs": "stairs", "stepping_stones": "stepping_stones"}
+"""Map column type → label in records and figures (``stats.TERRAIN_TYPES`` plots the paper's three; pass
+``terrain_types`` to plot stairs or stepping stones)."""
 MAP_MARGIN_M = 1.0
 """Extra flat border beyond the farthest reachable point: about the robot's half length."""
 
@@ -103,6 +105,22 @@ def whole_episode_blocks(terrain_cfg: Any, commands_cfg: Any, seconds: float,
     return {"terrain.block_size": (side, side), "terrain.num_cols": num_cols}
 
 
+def with_evaluated_types(terrain_cfg: Any, terrain_types: Sequence[str]) -> dict[str, Any]:
+    """A `terrain.type_proportions` override that adds the evaluated types the map lacks, {} if none.
+
+    So the paper's tasks can be scored on stairs (their training map has none): each missing type
+    joins with the weight of the heaviest type already there. A map that already holds every
+    evaluated type is left as it is, so the paper's evaluation map does not move.
+    """
+    weights = dict(terrain_cfg.type_proportions)
+    missing = [t for t in terrain_types if weights.get(t, 0.0) <= 0.0]
+    if not missing:
+        return {}
+    top = max(weights.values())
+    kept = tuple((name, weight) for name, weight in terrain_cfg.type_proportions if name not in missing)
+    return {"terrain.type_proportions": kept + tuple((name, top) for name in missing)}
+
+
 def on_map_border(terrain_cfg: Any, commands_cfg: Any, seconds: float) -> float:
     """Flat border wide enough that no robot can walk off the heightfield within ``seconds``.
 
@@ -123,7 +141,9 @@ def eval_task(task_name: str, num_envs: int, *, seed: int | None = None, seconds
     guard (a thrown robot must end as thrown, not as a time-out). ``keep_on_block`` enlarges the
     blocks to hold a whole episode (:func:`whole_episode_blocks`), ``keep_on_map`` widens the flat
     border (:func:`on_map_border`); an explicit ``terrain.block_size`` / ``terrain.num_cols`` or
-    ``terrain.border_size`` override wins over either.
+    ``terrain.border_size`` override wins over either. An evaluated type the task's map lacks (stairs
+    on a paper task) is added to it (:func:`with_evaluated_types`) unless ``terrain.type_proportions``
+    is given.
     """
     from hexwarp.envs.config import with_overrides
     from hexwarp.tasks import resolve_task
@@ -136,6 +156,10 @@ def eval_task(task_name: str, num_envs: int, *, seed: int | None = None, seconds
     if task.env.terrain is None:
         raise ValueError(f"task {task_name} has flat ground; the success evaluation needs a terrain task")
     episode_s = task.env.sim.episode_length_s
+    if "terrain.type_proportions" not in user:
+        added = with_evaluated_types(task.env.terrain, terrain_types)
+        if added:
+            task = dataclasses.replace(task, env=with_overrides(task.env, added))
     if keep_on_block and "terrain.block_size" not in user and "terrain.num_cols" not in user:
         blocks = whole_episode_blocks(task.env.terrain, task.env.commands, episode_s, terrain_types)
         if blocks:

@@ -38,8 +38,8 @@ def test_cell_assignments_spread_over_columns() -> None:
 
 def test_terrain_types_by_map_name_or_figure_label() -> None:
     assert map_terrain_type("waves") == "wave" and map_terrain_type("slope") == "slope"
-    with pytest.raises(ValueError, match="unknown terrain type 'stairs'"):
-        map_terrain_type("stairs")
+    with pytest.raises(ValueError, match="unknown terrain type 'lava'"):
+        map_terrain_type("lava")
 
 
 def test_slowest_speed_of_the_command_ranges() -> None:
