@@ -252,6 +252,9 @@ class HexapodController(nn.Module):
 
 def build_controller(env_cfg: EnvCfg, policy: nn.Module | None = None, substeps: int | None = None) -> HexapodController:
     """The controller module for ``env_cfg`` (policy: obs [B, obs_dim] → actions, normaliser included)."""
+    if env_cfg.height_scan.to_actor:  # the obs input below is the proprioceptive layout only
+        raise ValueError(f"height_scan.target = {env_cfg.height_scan.target!r}: the controller export has no "
+                         "height-scan input yet; export the policy alone (rsl_rl's policy.pt / policy.onnx)")
     ctrl = HexapodController(env_cfg, policy, substeps)
     ctrl.eval()
     return ctrl

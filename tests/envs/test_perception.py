@@ -112,3 +112,10 @@ def test_scan_task_step_captures_in_cuda_graph() -> None:
     assert env.step_is_captured
     scan = obs["policy"][:, PROPRIO:].double().cpu().numpy()
     np.testing.assert_allclose(scan, _reference_scan(env, tmap, env.cfg.height_scan), atol=2e-5, rtol=0)
+
+
+def test_controller_export_refuses_a_policy_that_sees_the_scan() -> None:
+    from hexwarp.export import build_controller
+
+    with pytest.raises(ValueError, match=r"height_scan.target = 'both': the controller export has no height-scan input"):
+        build_controller(TASKS["hexapod_rough_scan"].env)
