@@ -8,8 +8,12 @@
     python -m hexwarp.play --task hexapod_flat_cpg --env cpg.gait=ripple    # the plain CPG in another gait
     python -m hexwarp.play --task hexapod_flat --experiment_name tetrapod --print_config
 
-It always runs headless (--headless is accepted, as in legged_gym): no interactive viewer is built
-here; --video films the rollout instead.
+Where a display exists it opens an interactive viewer (Newton's ViewerGL, hexwarp/viewer.py) and plays
+in real time until the window closes (or --seconds), with keyboard velocity commands for every robot:
+I/K forward, J/L lateral, U/O yaw rate (within the task's command ranges, shown in the window and
+printed), P back to the middle of the ranges, C follow / free camera, R reset; W/A/S/D, arrows and Q/E
+move the camera, space pauses. It stays headless with --headless or --video, without a display, when
+stdin is not a terminal (a script or a job) or without pyglet, and says why in one line.
 
 The checkpoint is found (the newest run that holds one, unless named) and checked before the env is
 built, and the env config it was trained with is restored: its --env overrides need no retyping
@@ -30,6 +34,7 @@ import argparse
 import dataclasses
 import json
 import os
+from typing import TYPE_CHECKING
 
 from hexwarp.checkpoints import find_checkpoint
 from hexwarp.cli import (CliError, checkpoint_number, choose_device, configure_cpu_threads, experiment_dir,
@@ -37,6 +42,10 @@ from hexwarp.cli import (CliError, checkpoint_number, choose_device, configure_c
                          positive_float, positive_int, print_config, resolve_task, restore_config, run_main)
 from hexwarp.rollout import PlaySummary, rollout
 from hexwarp.tasks import TASKS
+
+if TYPE_CHECKING:
+    from hexwarp.envs.hexapod_env import HexapodEnv
+    from hexwarp.viewer import InteractiveViewer
 
 DEFAULT_LOG_ROOT = "logs"  # relative to the current directory, as train's
 PROG = "python -m hexwarp.play"
@@ -51,13 +60,13 @@ def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Name
     p.add_argument("--experiment_name", default=None,
                    help="folder under --log_root that holds the runs (default: the task's name), as train's")
     p.add_argument("--headless", action="store_true",
-                   help="accepted for legged_gym compatibility: play is always headless (no viewer is built; "
-                        "use --video)")
+                   help="no interactive viewer even where a display exists (as in legged_gym)")
     p.add_argument("--checkpoint", type=checkpoint_number, default=-1, help="iteration to load, -1 for the newest")
     p.add_argument("--num_envs", type=positive_int, default=None, help="default: 16 on a CPU, 1024 on a GPU")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--device", default=None)
-    p.add_argument("--seconds", type=positive_float, default=None, help="how long to play (default: one episode)")
+    p.add_argument("--seconds", type=positive_float, default=None,
+                   help="how long to play (default: one episode headless, until the window closes in the viewer)")
     p.add_argument("--log_root", default=DEFAULT_LOG_ROOT)
     p.add_argument("--out", default=None, help="folder for the summary (default: the run folder; for a kept "
                                                  "policy, logs/<task>/play/<run>)")
@@ -70,7 +79,7 @@ def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Name
     p.add_argument("--video_length", type=positive_float, default=10.0, help="seconds of video (capped at the rollout)")
     p.add_argument("--camera", choices=("follow", "fixed"), default="follow")
     p.add_argument("--video_robots", type=positive_int, default=9,
-                   help="robots drawn in the video (nearest to the filmed one)")
+                   help="robots drawn in the video or the viewer (nearest to the filmed one)")
     p.add_argument("--export", action="store_true",
                    help="also write exported/controller.onnx (+ .json): obs -> joint targets, CPG state in/out")
     p.add_argument("--record_env", type=nonnegative_int, default=0,
@@ -136,6 +145,25 @@ def _run_agent_config(task, checkpoint_path: str, agent: dict):
     return dataclasses.replace(train, experiment_name=task.train.experiment_name)
 
 
+def open_viewer(args: argparse.Namespace, env: HexapodEnv) -> InteractiveViewer | None:
+    """The interactive viewer where one can open (hexwarp.viewer), else None after a one-line reason
+    (none for --headless). Nothing of the viewer's GL is imported on the headless path."""
+    from hexwarp.viewer import viewer_unavailable_reason
+
+    reason = viewer_unavailable_reason(headless=args.headless, video=args.video)
+    if reason is None:
+        try:
+            from hexwarp.viewer import InteractiveViewer
+
+            return InteractiveViewer(env, follow_env=args.record_env, max_robots=args.video_robots)
+        except Exception as error:  # a display that refuses a GL context: play on, headless
+            first_line = (str(error).splitlines() or [""])[0]
+            reason = f"the window did not open ({type(error).__name__}: {first_line})"
+    if not args.headless:
+        print(f"[hexwarp] no interactive viewer: {reason}; playing headless")
+    return None
+
+
 def main(argv: list[str] | None = None, prog: str = PROG) -> dict:
     """Replay as the command line says; returns the summary written to play_summary.json."""
     args = parse_args(argv, prog=prog)
@@ -195,7 +223,18 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> dict:
                               seconds=min(args.video_length, steps * env.policy_dt), title=task.name,
                               follow_env=args.record_env, camera=args.camera, max_robots=args.video_robots)
     play_summary = PlaySummary()
-    rollout(env, policy, steps, [o for o in (play_summary, recorder, video) if o is not None])
+    observers = [o for o in (play_summary, recorder, video) if o is not None]
+    viewer = open_viewer(args, env)
+    if viewer is None:
+        rollout(env, policy, steps, observers)
+    else:
+        try:
+            ran = viewer.run(policy, steps if args.seconds else None, observers)
+        finally:
+            viewer.close()
+        if ran == 0 or play_summary.steps == 0:
+            print("[hexwarp] the viewer closed before a step was played: no summary")
+            return {}
     summary = {"task": task.name, "checkpoint": ckpt, "device": device, **play_summary.summary()}
     if video is not None:
         files["video"] = str(video.close(speed_in_name=True))

@@ -324,6 +324,27 @@ class HexapodEnv(VecEnv):
         """The observations of the current state, recomputed (what step and reset return; a copy)."""
         return self._observations()
 
+    def set_commands(self, commands: torch.Tensor, mask: torch.Tensor | None = None) -> TensorDict:
+        """Set the velocity command (vx, vy m/s, yaw rate rad/s) of the masked worlds (all by default),
+        for teleop and scripted evaluations; a reset still draws a new one. Returns the observations
+        recomputed with it (also what get_observations() returns now), so the next action sees it.
+        Not clamped to cfg.commands: a value outside the trained range is the caller's choice."""
+        n, dev = self.num_envs, self.device
+        commands = torch.as_tensor(commands, dtype=torch.float32, device=dev)
+        if commands.shape not in ((3,), (n, 3)):
+            raise ValueError(f"set_commands: commands must have shape (3,) or ({n}, 3), got {tuple(commands.shape)}")
+        if not bool(torch.isfinite(commands).all()):
+            raise ValueError(f"set_commands: commands must be finite, got {commands.tolist()}")
+        commands = commands.expand(n, 3)
+        if mask is not None:
+            mask = torch.as_tensor(mask, device=dev).bool()
+            if mask.shape != (n,):
+                raise ValueError(f"set_commands: mask must have shape ({n},), got {tuple(mask.shape)}")
+            commands = torch.where(mask[:, None], commands, self.commands)
+        self.commands.copy_(commands)  # in place: the observation kernel reads this buffer
+        self.obs = self._observations()
+        return self.obs
+
     @property
     def step_is_captured(self) -> bool:
         """Whether env.step now replays a recorded CUDA graph (sim.capture_env_step, after its first steps)."""
