@@ -1,7 +1,7 @@
 """play.py's interactive viewer: Newton's ViewerGL in a window, with keyboard velocity commands (teleop).
 
-Keys (Newton's own robot examples use the same ones; W/A/S/D, the arrows and Q/E move ViewerGL's
-camera, space pauses and "." steps once while paused, H hides the panel, ESC closes):
+Keys (I to O as in Newton's own robot examples, since W/A/S/D, the arrows and Q/E move ViewerGL's
+camera; space pauses and "." steps once while paused, H hides the panel, ESC closes):
 
     I / K   forward speed up / down          J / L   lateral speed left / right
     U / O   yaw rate left / right            P       back to the middle of the command ranges
@@ -10,7 +10,8 @@ camera, space pauses and "." steps once while paused, H hides the panel, ESC clo
 A held key moves its command across the task's whole range (``cfg.commands``) in ``ramp_s`` seconds;
 the command stays when the key is let go and never leaves the range. Every robot gets it (through
 ``env.set_commands``, so the policy sees it in its observation on the next step). The panel shows the
-commands, their ranges and the followed robot's measured speeds; every change is also printed.
+commands, their ranges and the followed robot's measured speeds (with imgui-bundle installed, which
+ViewerGL's panels need); every change is also printed.
 
 The window draws up to ``max_robots`` robots (the followed one and its nearest neighbours) from a CPU
 copy of the model whose body poses are copied from ``env.body_poses()`` each frame, so it works the
