@@ -1,7 +1,9 @@
 """FastPPO's update is rsl_rl's PPO update: from identical copies and a fixed seed, the same losses,
 adaptive learning rate, weights, Adam state, normaliser statistics and RNG stream (so the next
-rollout is the same too), on CPU where it runs the eager sync-free path. The warm-up a CUDA-graph
-capture needs is undone exactly; checkpoints stay in rsl_rl's format and keep the learning rate."""
+rollout is the same too), on CPU where it runs the eager sync-free path. The CUDA set-up's parts
+that run on a CPU are checked here too: Adam reading a tensor learning rate, no operator that reads
+back to the host, memory a captured step reads staying in place, the capture's warm-up undone
+exactly. Checkpoints stay in rsl_rl's format and keep the learning rate."""
 
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ from rsl_rl.algorithms import PPO
 from rsl_rl.models import MLPModel
 from rsl_rl.storage import RolloutStorage
 from tensordict import TensorDict
+from torch.utils._python_dispatch import TorchDispatchMode
 
 from hexwarp import runner as hexwarp_runner
 from hexwarp.envs.hexapod_env import HexapodEnv
@@ -227,6 +230,34 @@ def test_what_a_captured_step_reads_stays_in_place(capturable_adam_on_cpu):
     before = addresses()
     _train(fast, 2, seed=8)
     assert addresses() == before
+
+
+class _HostReads(TorchDispatchMode):
+    """Counts the operators that make the host wait for a device's result (.item(), bool(), nonzero)."""
+
+    OPS = {"_local_scalar_dense", "is_nonzero", "nonzero", "equal", "item"}
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.count = 0
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        self.count += func.overloadpacket.__name__ in self.OPS
+        return func(*args, **(kwargs or {}))
+
+
+def test_update_reads_nothing_back_but_its_result(capturable_adam_on_cpu):
+    """With the optimiser set up as on CUDA, the whole update runs no operator that reads a value
+    back to the host (its one read, the final `tolist` of losses and learning rate, is no operator);
+    rsl_rl's reads hundreds (the KL test, .item() of losses, Adam's step counts)."""
+    counts = {}
+    for name, alg in (("stock", _make(PPO)), ("fast", _make(FastPPO, capturable=True))):
+        torch.manual_seed(0)
+        _rollout(alg, data_seed=1)
+        with _HostReads() as reads:
+            alg.update()
+        counts[name] = reads.count
+    assert counts["fast"] == 0 and counts["stock"] > 100, counts
 
 
 def test_learning_rate_setter_reaches_the_optimiser():
