@@ -74,7 +74,8 @@ def pd_torque(
     wp.launch(
         pd_torque_kernel,
         dim=(n, nj),
-        inputs=[joint_q, joint_qd, q_target, kp, kd, effort_limit, gain_scale, coord_stride, coord_offset, dof_stride, dof_offset],
+        inputs=[joint_q, joint_qd, q_target, kp, kd, effort_limit, gain_scale, coord_stride, coord_offset, dof_stride,
+                dof_offset],
         outputs=[joint_f, torque],
         device=q_target.device,
     )

@@ -17,7 +17,7 @@ import warp as wp
 
 from hexwarp.envs.config import EnvCfg, with_overrides
 from hexwarp.envs.hexapod_env import HexapodEnv
-from hexwarp.envs.randomization import (DR_ON, RandomizationCfg, Randomizer, delay_actions, write_friction)
+from hexwarp.envs.randomization import DR_ON, RandomizationCfg, Randomizer, delay_actions
 from hexwarp.tasks import TASKS, resolve_task
 
 torch.set_num_threads(1)
