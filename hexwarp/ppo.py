@@ -27,6 +27,7 @@ rsl_rl's own update unchanged. A failed capture falls back to the eager sync-fre
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 from typing import Any
 
@@ -129,16 +130,18 @@ class FastPPO(PPO):
         indices = torch.randperm(self.num_mini_batches * mini_batch, requires_grad=False, device=st.device)
         self._stage(mini_batch)
         self._acc.zero_()
-        if self.cuda_graph and self._graph is None:
-            self._capture(indices[:mini_batch])
-        for _ in range(self.num_learning_epochs):
-            for i in range(self.num_mini_batches):
-                batch = indices[i * mini_batch:(i + 1) * mini_batch]
-                if self._graph is not None:
-                    self._idx.copy_(batch)
-                    self._graph.replay()
-                else:
-                    self._step(batch)
+        # graphs capture and replay on the current device's stream: make it this algorithm's device
+        with torch.cuda.device(self._device) if self._on_cuda else contextlib.nullcontext():
+            if self.cuda_graph and self._graph is None:
+                self._capture(indices[:mini_batch])
+            for _ in range(self.num_learning_epochs):
+                for i in range(self.num_mini_batches):
+                    batch = indices[i * mini_batch:(i + 1) * mini_batch]
+                    if self._graph is not None:
+                        self._idx.copy_(batch)
+                        self._graph.replay()
+                    else:
+                        self._step(batch)
         obs = st.observations.flatten(0, 1)
         update_normalization(self.actor, obs)
         update_normalization(self.critic, obs)
