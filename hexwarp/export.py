@@ -12,6 +12,7 @@ the ONNX file against the Warp kernels themselves.
 Modes (``EnvCfg.action.mode``):
 
 * ``cpg_rl``: inputs ``obs [B, obs_dim]``, ``cpg_x [B, 6]``, ``cpg_y [B, 6]``.
+* ``cpg_rl_freq``: as ``cpg_rl``; its 9th action scales the oscillators' omega (``action.omega_scale_range``).
 * ``foot_rl``: input ``obs`` only (no oscillator); the foot targets are constant over a policy step.
 * ``cpg`` (plain CPG, no policy): inputs ``cpg_x``, ``cpg_y`` only, fixed mapping parameters.
 
@@ -93,14 +94,17 @@ class HopfCPG(nn.Module):
         self.alpha, self.beta, self.mu2 = float(alpha), float(beta), float(mu) * float(mu)
         self.omega, self.k, self.dt = float(omega), float(coupling), float(dt)
 
-    def forward(self, x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, x: torch.Tensor, y: torch.Tensor,
+                omega_scale: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """omega_scale [B, 1]: each robot's factor on omega (``hopf_cpg_step_scaled``); None: omega itself."""
+        omega = self.omega if omega_scale is None else self.omega * omega_scale
         r = torch.clamp(torch.sqrt(x * x + y * y), min=R_EPS)
         s = (x + y) / r
         cx = s @ self.neg_sin_t
         cy = s @ self.cos_t
         g = self.mu2 - (x * x + y * y)
-        dx = self.alpha * g * x - self.omega * y - self.k * cx
-        dy = self.beta * g * y + self.omega * x + self.k * cy
+        dx = self.alpha * g * x - omega * y - self.k * cx
+        dy = self.beta * g * y + omega * x + self.k * cy
         return x + self.dt * dx, y + self.dt * dy
 
 
@@ -220,10 +224,10 @@ class HexapodController(nn.Module):
         clip = float(self.acfg.clip)
         return torch.clamp(torch.nan_to_num(raw, nan=0.0, posinf=clip, neginf=-clip), -clip, clip)
 
-    def _oscillate(self, x, y, k1, d_step, phi):
+    def _oscillate(self, x, y, k1, d_step, phi, omega_scale=None):
         qs = []
         for _ in range(self.substeps):  # per 1 kHz tick: CPG → mapping → IK (HexapodSim._substeps)
-            x, y = self.cpg(x, y)
+            x, y = self.cpg(x, y, omega_scale)
             qs.append(self.ik(self.mapping(x, y, k1, d_step, phi)))
         q_targets = torch.stack(qs, dim=1)
         return q_targets[:, -1], q_targets, x, y
@@ -329,6 +333,8 @@ def controller_metadata(env_cfg: EnvCfg, *, substeps: int | None = None, nominal
                    "k1_range": list(a.k1_range), "d_step_range": list(a.d_step_range), "phi_range": list(a.phi_range),
                    "k1_slots": [0, 6], "d_step_slot": 6, "phi_slot": 7, "k2": a.k2,
                    "foot_offset_scale": list(a.foot_offset_scale),
+                   **({"omega_scale_range": list(a.omega_scale_range), "omega_scale_slot": 8}
+                      if action_term_class(mode).modulates_frequency else {}),
                    "fixed": {"k1": a.fixed_k1, "d_step": a.fixed_d_step, "phi": a.fixed_phi}},
         "cpg": {"alpha": c.alpha, "beta": c.beta, "mu": c.mu, "omega": c.omega, "coupling": c.coupling,
                 "phases": list(c.phases), "r_eps": R_EPS, "integrator": "explicit Euler, dt = rates.cpg_dt",

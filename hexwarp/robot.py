@@ -712,7 +712,7 @@ def check_stride(spec: RobotSpec, cfg: Any) -> None:
                            f"its limits [{spec.q_lower[k]:.3f}, {spec.q_upper[k]:.3f}]")
     if bad:
         keys = {"cpg_rl": "action.d_step_range, action.k1_range", "cpg": "action.fixed_d_step, action.fixed_k1",
-                "foot_rl": ""}[cfg.action.mode]
+                "foot_rl": ""}.get(cfg.action.mode, "action.d_step_range, action.k1_range")
         raise ValueError(
             f"robot {spec.urdf_path}, action.mode {cfg.action.mode!r}: the nominal stance (robot.stance_radius = "
             f"{cfg.robot.stance_radius:g}, robot.stance_height = {cfg.robot.stance_height:g} m) or the action range "

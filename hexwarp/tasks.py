@@ -123,6 +123,8 @@ def _build_registry() -> dict[str, Task]:
     for rough in (False, True):
         ground = "rough" if rough else "flat"
         for mode, term in ACTION_TERMS.items():
+            if not term.paper_method:
+                continue  # beyond the paper: named tasks of their own below
             for reward in ("reward1", "reward2"):
                 if not term.uses_policy and reward == "reward2":
                     continue  # the plain CPG does not learn: the reward set changes nothing
@@ -158,6 +160,9 @@ def _scan_variant(base: Task) -> Task:
 
 
 TASKS: dict[str, Task] = _build_registry()
+# beyond the paper: CPG + RL that also sets the oscillators' frequency (action.mode cpg_rl_freq)
+TASKS.update({t.name: t for t in (_variant(f"hexapod_{g}_freq", "cpg_rl_freq", g == "rough", "reward1")
+                                  for g in ("flat", "rough"))})
 TASKS.update({task.name: task for task in map(_scan_variant, (TASKS["hexapod_rough"], TASKS["hexapod_rough_foot_rl"]))})
 
 

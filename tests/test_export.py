@@ -78,10 +78,11 @@ def _warp_reference(env_cfg, actions: torch.Tensor | None, x0: np.ndarray, y0: n
     k1 = wp.zeros((n, 6), dtype=wp.float32, device=d)
     d_step = wp.zeros(n, dtype=wp.float32, device=d)
     phi = wp.zeros(n, dtype=wp.float32, device=d)
+    omega_scale = wp.ones(n, dtype=wp.float32, device=d)
     feet = wp.array(np.tile(nominal_feet[None].astype(np.float32), (n, 1, 1)), dtype=wp.vec3, device=d)
     q_target = wp.zeros((n, NUM_JOINTS), dtype=wp.float32, device=d)
     views = SimpleNamespace(k1=wp.to_torch(k1), d_step=wp.to_torch(d_step), phi=wp.to_torch(phi),
-                            foot_targets=wp.to_torch(feet).view(n, 6, 3))
+                            omega_scale=wp.to_torch(omega_scale), foot_targets=wp.to_torch(feet).view(n, 6, 3))
     term = make_action_term(env_cfg.action)
     term.start(views)
     if term.uses_policy:  # HexapodEnv.step: nan_to_num + clamp, then the action term
@@ -91,7 +92,7 @@ def _warp_reference(env_cfg, actions: torch.Tensor | None, x0: np.ndarray, y0: n
     qs = []
     for _ in range(env_cfg.sim.substeps):  # HexapodSim._substeps, controller part
         if term.uses_cpg:
-            cpg_step(x, y, phases, params, env_cfg.sim.dt)
+            cpg_step(x, y, phases, params, env_cfg.sim.dt, omega_scale if term.modulates_frequency else None)
             foot_mapping(x, y, k1, d_step, phi, env_cfg.action.k2, nominal, feet)
         inverse_kinematics(feet, geometry, q_lower, q_upper, q_target)
         qs.append(q_target.numpy().copy())
@@ -100,9 +101,9 @@ def _warp_reference(env_cfg, actions: torch.Tensor | None, x0: np.ndarray, y0: n
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    """Export the three modes once (each export takes a few seconds)."""
+    """Export every mode once (each export takes a few seconds)."""
     out = {}
-    for name in ("hexapod_flat", "hexapod_flat_foot_rl", "hexapod_flat_cpg"):
+    for name in ("hexapod_flat", "hexapod_flat_foot_rl", "hexapod_flat_cpg", "hexapod_flat_freq"):
         task = get_task(name)
         env_cfg = dataclasses.replace(task.env, num_envs=2)
         n_obs = 3 + 3 + 18 + 18 + 3 + env_cfg.action.num_actions + 3
@@ -114,7 +115,7 @@ def exported(tmp_path_factory):
     return out
 
 
-@pytest.mark.parametrize("name", ["hexapod_flat", "hexapod_flat_foot_rl", "hexapod_flat_cpg"])
+@pytest.mark.parametrize("name", ["hexapod_flat", "hexapod_flat_foot_rl", "hexapod_flat_cpg", "hexapod_flat_freq"])
 def test_onnx_matches_warp_path(exported, name):
     e = exported[name]
     cfg = e.env_cfg
@@ -147,6 +148,9 @@ def test_onnx_matches_warp_path(exported, name):
     else:
         assert np.abs(got["cpg_x_out"] - x_ref).max() < TOL_CPG
         assert np.abs(got["cpg_y_out"] - y_ref).max() < TOL_CPG
+    if cfg.action.mode == "cpg_rl_freq":  # the robot side needs to know which action sets the frequency
+        assert load_metadata(e.onnx)["action"]["omega_scale_slot"] == 8
+        assert np.unique(np.round(got["actions"][:, 8], 3)).size > 2  # the 9th output moves (and saturates)
     # inside the joint limits, always
     spec = load_robot_spec(DEFAULT_URDF)
     assert (got["q_targets"] >= spec.q_lower - 1e-6).all() and (got["q_targets"] <= spec.q_upper + 1e-6).all()

@@ -3,6 +3,8 @@
 - cpg_rl (the paper's method): 8 numbers → k1 per leg, d_step, φ of the foot mapping.
 - foot_rl (the paper's RL baseline): 18 numbers → foot offsets around the nominal stance.
 - cpg (plain CPG): fixed mapping parameters; the policy output is ignored.
+- cpg_rl_freq (beyond the paper): cpg_rl's 8 numbers and a 9th that scales the oscillators' omega
+  per robot within ``action.omega_scale_range``, so the policy also sets the stepping frequency.
 Each range is affine in the clipped output: a = -1 gives the low end, +1 the high end. The action
 spaces are the paper's; the ranges are chosen here for this robot (`ActionCfg`, robots/README.md).
 
@@ -36,6 +38,8 @@ class ActionTerm:
     num_actions: ClassVar[int]
     uses_cpg: ClassVar[bool]  # the Hopf oscillators and the foot mapping run every substep
     uses_policy: ClassVar[bool] = True  # a policy produces the actions (the task is trainable)
+    modulates_frequency: ClassVar[bool] = False  # apply writes views.omega_scale (the CPG's per-robot omega factor)
+    paper_method: ClassVar[bool] = True  # one of the paper's three methods (the task registry's grid)
 
     def __init__(self, cfg: ActionCfg, device: torch.device | str = "cpu") -> None:
         if cfg.mode != self.mode:
@@ -79,17 +83,24 @@ class CpgRlTerm(ActionTerm):
 
     def __init__(self, cfg: ActionCfg, device: torch.device | str = "cpu") -> None:
         super().__init__(cfg, device)
-        # offset and slope of a in [-clip, clip] -> [lo, hi] for each of the 8 outputs, so the whole map is
-        # one fused multiply-add; made once on the device (a tensor built from a list every step would be
-        # a blocking host-to-device copy)
-        ranges = (cfg.k1_range,) * 6 + (cfg.d_step_range, cfg.phi_range)
+        # offset and slope of a in [-clip, clip] -> [lo, hi] for each output, so the whole map is one fused
+        # multiply-add; made once on the device (a tensor built from a list every step would be a blocking
+        # host-to-device copy)
+        ranges = self.ranges(cfg)
         lo = torch.tensor([r[0] for r in ranges], dtype=torch.float64)
         hi = torch.tensor([r[1] for r in ranges], dtype=torch.float64)
         half = 0.5 * (hi - lo)
         self.offset, self.slope = (lo + half).float().to(self.device), (half / cfg.clip).float().to(self.device)
 
+    @classmethod
+    def ranges(cls, cfg: ActionCfg) -> tuple[tuple[float, float], ...]:
+        """The (low, high) range of each output, in action order."""
+        return (cfg.k1_range,) * 6 + (cfg.d_step_range, cfg.phi_range)
+
     def apply(self, actions: torch.Tensor, views: TorchViews, nominal_feet: torch.Tensor) -> None:
-        mapped = torch.addcmul(self.offset, actions, self.slope)
+        self._write(torch.addcmul(self.offset, actions, self.slope), views)
+
+    def _write(self, mapped: torch.Tensor, views: TorchViews) -> None:
         views.k1.copy_(mapped[:, :6])
         views.d_step.copy_(mapped[:, 6])
         views.phi.copy_(mapped[:, 7])
@@ -98,6 +109,33 @@ class CpgRlTerm(ActionTerm):
         """ONNX export: (k1 [B, 6], d_step [B, 1], phi [B, 1]) from a = clipped actions / clip."""
         return (_affine(a[:, :6], self.cfg.k1_range), _affine(a[:, 6:7], self.cfg.d_step_range),
                 _affine(a[:, 7:8], self.cfg.phi_range))
+
+
+class CpgRlFreqTerm(CpgRlTerm):
+    """cpg_rl plus the oscillator frequency: output 9 scales cpg.omega per robot (action.omega_scale_range).
+
+    The scale changes how fast each robot's six oscillators turn, not the path a foot takes, so the
+    reach check is cpg_rl's. At the range's midpoint (output 0 with the default range) the scale is
+    exactly 1 and the robot moves bit for bit as under cpg_rl.
+    """
+
+    mode = "cpg_rl_freq"
+    description = "CPG + RL with the oscillator frequency as a 9th action"
+    num_actions = 9
+    modulates_frequency = True
+    paper_method = False
+
+    @classmethod
+    def ranges(cls, cfg: ActionCfg) -> tuple[tuple[float, float], ...]:
+        return super().ranges(cfg) + (cfg.omega_scale_range,)
+
+    def _write(self, mapped: torch.Tensor, views: TorchViews) -> None:
+        super()._write(mapped, views)
+        views.omega_scale.copy_(mapped[:, 8])
+
+    def export_gait(self, a: torch.Tensor | None, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """ONNX export: cpg_rl's (k1, d_step, phi) and the omega scale [B, 1]."""
+        return (*super().export_gait(a, x), _affine(a[:, 8:9], self.cfg.omega_scale_range))
 
 
 class FootRlTerm(ActionTerm):
@@ -154,7 +192,7 @@ def _affine(a: torch.Tensor, r: tuple[float, float]) -> torch.Tensor:
     return lo + (a + 1.0) * (0.5 * (hi - lo))
 
 
-ACTION_TERMS: dict[str, type[ActionTerm]] = {t.mode: t for t in (CpgRlTerm, FootRlTerm, CpgTerm)}
+ACTION_TERMS: dict[str, type[ActionTerm]] = {t.mode: t for t in (CpgRlTerm, FootRlTerm, CpgTerm, CpgRlFreqTerm)}
 
 
 def action_term_class(mode: str) -> type[ActionTerm]:

@@ -25,7 +25,7 @@ from hexwarp.envs.perception import HeightScanCfg
 from hexwarp.envs.randomization import RandomizationCfg
 from hexwarp.terrain import TerrainCfg
 
-ACTION_MODES = ("cpg_rl", "foot_rl", "cpg")
+ACTION_MODES = ("cpg_rl", "foot_rl", "cpg", "cpg_rl_freq")
 SIM_BACKENDS = ("mujoco_warp", "mujoco_c")
 
 
@@ -177,7 +177,8 @@ class CPGCfg:
 
 @dataclass(frozen=True)
 @checked("action", mode=one_of(*ACTION_MODES), clip=iv("(0, 10]"), k1_range=UNIT, d_step_range=iv("[-1, 1]"),
-         phi_range=ANGLE, k2=UNIT, foot_offset_scale=UNIT, fixed_k1=UNIT, fixed_d_step=iv("[-1, 1]"), fixed_phi=ANGLE)
+         phi_range=ANGLE, k2=UNIT, foot_offset_scale=UNIT, fixed_k1=UNIT, fixed_d_step=iv("[-1, 1]"), fixed_phi=ANGLE,
+         omega_scale_range=iv("[0.1, 3]"))
 class ActionCfg:
     """How policy outputs become controller inputs. Outputs are clipped to [-1, 1] then mapped affinely.
 
@@ -199,16 +200,19 @@ class ActionCfg:
     fixed_k1: float = 0.08
     fixed_d_step: float = 0.14  # measured 0.92 m/s on flat ground (CPU, kp 100, kd 5)
     fixed_phi: float = 0.0
+    # cpg_rl_freq (beyond the paper): a 9th output scales cpg.omega per robot within this range. Chosen:
+    # x0.5 - x1.5 locks the tripod at 1.06 - 2.82 Hz (2.00 Hz at x1; measured, tests/kernels/test_cpg.py)
+    omega_scale_range: tuple[float, float] = (0.5, 1.5)
 
     def __post_init__(self) -> None:
         # the checks store tuples of floats even when given lists (Python callers, JSON): the config stays
         # hashable, so per-config tensors can be cached on it
-        for name in ("k1_range", "d_step_range", "phi_range"):
+        for name in ("k1_range", "d_step_range", "phi_range", "omega_scale_range"):
             _check_range(f"action.{name}", getattr(self, name))
 
     @property
     def num_actions(self) -> int:
-        return {"cpg_rl": 8, "foot_rl": 18, "cpg": 8}[self.mode]
+        return {"cpg_rl": 8, "foot_rl": 18, "cpg": 8, "cpg_rl_freq": 9}[self.mode]
 
 
 @dataclass(frozen=True)

@@ -49,6 +49,7 @@ class TorchViews:
     k1: torch.Tensor  # (N, 6)
     d_step: torch.Tensor  # (N,)
     phi: torch.Tensor  # (N,)
+    omega_scale: torch.Tensor  # (N,) per-world factor on cpg.omega (read only by frequency-modulating action terms)
     overflow: torch.Tensor  # (N,) int32 bitmask ORed over the substeps of the last policy step
     ik_clamped: torch.Tensor  # (N,) int32 targets the IK clamped, over legs and substeps of the last policy step
     gain_scale: torch.Tensor  # (N, 3) per-world kp scale, kd scale, motor strength of the PD law (1 unless randomised)
@@ -198,6 +199,7 @@ class HexapodSim:
         self.k1 = wp.zeros((n, NUM_LEGS), dtype=f32, device=d)
         self.d_step = wp.zeros(n, dtype=f32, device=d)
         self.phi = wp.zeros(n, dtype=f32, device=d)
+        self.omega_scale = wp.ones(n, dtype=f32, device=d)
         self.foot_targets = wp.array(np.tile(self.nominal_feet[None].astype(np.float32), (n, 1, 1)),
                                      dtype=wp.vec3, device=d)
         self.q_target = wp.zeros((n, NUM_JOINTS), dtype=f32, device=d)
@@ -218,7 +220,8 @@ class HexapodSim:
             torque=wp.to_torch(self.torque), q_target=wp.to_torch(self.q_target),
             foot_targets=wp.to_torch(self.foot_targets).view(n, NUM_LEGS, 3),
             cpg_x=wp.to_torch(self.cpg_x), cpg_y=wp.to_torch(self.cpg_y), k1=wp.to_torch(self.k1),
-            d_step=wp.to_torch(self.d_step), phi=wp.to_torch(self.phi), overflow=wp.to_torch(self.overflow),
+            d_step=wp.to_torch(self.d_step), phi=wp.to_torch(self.phi),
+            omega_scale=wp.to_torch(self.omega_scale), overflow=wp.to_torch(self.overflow),
             ik_clamped=wp.to_torch(self.ik_clamped), gain_scale=wp.to_torch(self.gain_scale))
         self.nominal_q = self._nominal_joint_angles()
 
@@ -237,7 +240,8 @@ class HexapodSim:
         for i in range(self.cfg.sim.substeps):
             observables = self.observables if i == last else self.overflow_observables
             if self.action_term.uses_cpg:
-                cpg_step(self.cpg_x, self.cpg_y, self.phases, self.cpg_params, dt)
+                cpg_step(self.cpg_x, self.cpg_y, self.phases, self.cpg_params, dt,
+                         self.omega_scale if self.action_term.modulates_frequency else None)
                 foot_mapping(self.cpg_x, self.cpg_y, self.k1, self.d_step, self.phi, self.cfg.action.k2,
                              self.nominal, self.foot_targets)
             inverse_kinematics(self.foot_targets, self.geometry, self.q_lower, self.q_upper, self.q_target,

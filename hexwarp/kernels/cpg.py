@@ -48,6 +48,7 @@ __all__ = [
     "WAVE_PHASES",
     "NUM_LEGS",
     "hopf_cpg_step",
+    "hopf_cpg_step_scaled",
     "hopf_cpg_reset",
     "cpg_step",
     "cpg_reset",
@@ -79,11 +80,12 @@ class CPGParams:
 _vec6 = wp.types.vector(length=NUM_LEGS, dtype=wp.float32)
 
 
-@wp.kernel
-def hopf_cpg_step(
+@wp.func
+def _hopf_env_step(
     x: wp.array2d(dtype=wp.float32),
     y: wp.array2d(dtype=wp.float32),
     phases: wp.array(dtype=wp.float32),
+    e: int,
     alpha: wp.float32,
     beta: wp.float32,
     mu: wp.float32,
@@ -91,8 +93,7 @@ def hopf_cpg_step(
     k: wp.float32,
     dt: wp.float32,
 ):
-    """One Euler step, in place; one thread per env."""
-    e = wp.tid()
+    """One Euler step of env ``e``'s six oscillators, in place (the body of both step kernels)."""
     # Pass 1: the coupling only sees (x_j + y_j) / r_j, so cache that for all legs
     # before anything is written. Each leg's update then needs just its own x_i, y_i.
     s = _vec6()
@@ -121,6 +122,41 @@ def hopf_cpg_step(
 
 
 @wp.kernel
+def hopf_cpg_step(
+    x: wp.array2d(dtype=wp.float32),
+    y: wp.array2d(dtype=wp.float32),
+    phases: wp.array(dtype=wp.float32),
+    alpha: wp.float32,
+    beta: wp.float32,
+    mu: wp.float32,
+    omega: wp.float32,
+    k: wp.float32,
+    dt: wp.float32,
+):
+    """One Euler step, in place; one thread per env; the same omega for every env."""
+    e = wp.tid()
+    _hopf_env_step(x, y, phases, e, alpha, beta, mu, omega, k, dt)
+
+
+@wp.kernel
+def hopf_cpg_step_scaled(
+    x: wp.array2d(dtype=wp.float32),
+    y: wp.array2d(dtype=wp.float32),
+    phases: wp.array(dtype=wp.float32),
+    omega_scale: wp.array(dtype=wp.float32),
+    alpha: wp.float32,
+    beta: wp.float32,
+    mu: wp.float32,
+    omega: wp.float32,
+    k: wp.float32,
+    dt: wp.float32,
+):
+    """As ``hopf_cpg_step`` with env e's omega = omega * omega_scale[e] (a policy sets the frequency)."""
+    e = wp.tid()
+    _hopf_env_step(x, y, phases, e, alpha, beta, mu, omega * omega_scale[e], k, dt)
+
+
+@wp.kernel
 def hopf_cpg_reset(
     x: wp.array2d(dtype=wp.float32),
     y: wp.array2d(dtype=wp.float32),
@@ -143,19 +179,23 @@ def cpg_step(
     phases: wp.array,
     params: CPGParams,
     dt: float,
+    omega_scale: wp.array | None = None,
 ) -> None:
     """Advance every env's CPG by one Euler step of ``dt``, in place.
 
     In place, with no allocation and no host sync, so the launch can sit inside a captured
-    CUDA/CPU graph. ``params`` and ``dt`` are baked in at capture time.
+    CUDA/CPU graph. ``params`` and ``dt`` are baked in at capture time; ``omega_scale`` (float32, N),
+    when given, is read at every replay: env e runs at omega * omega_scale[e]. Without it the
+    kernel is the plain one, so the fixed-frequency tasks compute exactly what they always did.
     """
     n = x.shape[0]
-    wp.launch(
-        hopf_cpg_step,
-        dim=n,
-        inputs=[x, y, phases, params.alpha, params.beta, params.mu, params.omega, params.coupling, dt],
-        device=x.device,
-    )
+    p = params
+    if omega_scale is None:
+        wp.launch(hopf_cpg_step, dim=n, inputs=[x, y, phases, p.alpha, p.beta, p.mu, p.omega, p.coupling, dt],
+                  device=x.device)
+    else:
+        wp.launch(hopf_cpg_step_scaled, dim=n,
+                  inputs=[x, y, phases, omega_scale, p.alpha, p.beta, p.mu, p.omega, p.coupling, dt], device=x.device)
 
 
 def cpg_reset(

@@ -62,7 +62,7 @@ def training_digest() -> str:
         torch.set_num_threads(threads)
 
 
-@pytest.mark.parametrize("mode", ACTION_MODES)
+@pytest.mark.parametrize("mode", sorted(ROLLOUT_DIGESTS))
 def test_rollout_is_bit_identical_to_the_mode_string_code(mode):
     assert rollout_digest(mode) == ROLLOUT_DIGESTS[mode]
 
@@ -75,7 +75,9 @@ def test_every_config_mode_has_a_term_of_the_configs_size():
     assert tuple(ACTION_TERMS) == ACTION_MODES
     for mode, term in ACTION_TERMS.items():
         assert term.num_actions == ActionCfg(mode=mode).num_actions
-    assert [m for m, t in ACTION_TERMS.items() if t.uses_cpg] == ["cpg_rl", "cpg"]
+    assert [m for m, t in ACTION_TERMS.items() if t.uses_cpg] == ["cpg_rl", "cpg", "cpg_rl_freq"]
+    assert [m for m, t in ACTION_TERMS.items() if t.modulates_frequency] == ["cpg_rl_freq"]
+    assert [m for m, t in ACTION_TERMS.items() if t.paper_method] == ["cpg_rl", "foot_rl", "cpg"]
     assert [m for m, t in ACTION_TERMS.items() if not t.uses_policy] == ["cpg"]
 
 
@@ -125,3 +127,52 @@ def test_feet_driven_out_of_reach_are_counted_and_logged():
         _, _, _, extras = env.step(actions)
         assert env.sim.views.ik_clamped.tolist() == [0, 6 * env.cfg.sim.substeps]
     assert env.counters["ik_clamped_steps"].item() == 3 and extras["log"]["ik_clamped_steps"].item() == 3
+
+
+def test_cpg_rl_freq_maps_its_ninth_output_to_the_omega_scale_range():
+    cfg = ActionCfg(mode="cpg_rl_freq", omega_scale_range=(0.6, 1.4))
+    term = make_action_term(cfg)
+    views = type("Views", (), {})()
+    views.k1, views.d_step, views.phi, views.omega_scale = torch.zeros(3, 6), torch.zeros(3), torch.zeros(3), torch.ones(3)
+    term.apply(torch.tensor([[-cfg.clip] * 9, [cfg.clip] * 9, [0.0] * 8 + [0.5 * cfg.clip]]), views, torch.zeros(6, 3))
+    torch.testing.assert_close(views.omega_scale, torch.tensor([0.6, 1.4, 1.2]))
+    torch.testing.assert_close(views.k1[:2], torch.tensor([[cfg.k1_range[0]] * 6, [cfg.k1_range[1]] * 6]))
+    torch.testing.assert_close(views.d_step[:2], torch.tensor(cfg.d_step_range, dtype=torch.float32))
+    torch.testing.assert_close(views.phi[:2], torch.tensor(cfg.phi_range, dtype=torch.float32))
+    with pytest.raises(ValueError, match=r"^action.omega_scale_range = \(1.5, 0.5\): must be a \(low, high\) pair"):
+        ActionCfg(mode="cpg_rl_freq", omega_scale_range=(1.5, 0.5))
+
+
+def _cpg_envs(mode: str, actions: torch.Tensor, steps: int) -> HexapodEnv:
+    env = HexapodEnv(with_overrides(EnvCfg(num_envs=actions.shape[0], seed=3), {"action.mode": mode}), "cpu")
+    for _ in range(steps):
+        env.step(actions)
+    return env
+
+
+def test_cpg_rl_freq_at_unit_scale_moves_as_cpg_rl_to_the_bit_and_the_scale_sets_the_pace():
+    """Output 9 = 0 (scale exactly 1) gives cpg_rl's rollout bit for bit; at -1 / +1 (x0.5 / x1.5) the
+    oscillators of those robots turn slower / faster than at 1 over the same steps."""
+    g = torch.Generator().manual_seed(11)
+    gait = torch.rand(3, 8, generator=g) * 2 - 1
+    plain = _cpg_envs("cpg_rl", gait, 12)
+    freq = _cpg_envs("cpg_rl_freq", torch.cat([gait, torch.tensor([[0.0], [-1.0], [1.0]])], dim=1), 12)
+    assert torch.equal(freq.sim.views.joint_q[0], plain.sim.views.joint_q[0])
+    assert not torch.equal(freq.sim.views.joint_q[1:], plain.sim.views.joint_q[1:])
+    torch.testing.assert_close(freq.sim.views.omega_scale, torch.tensor([1.0, 0.5, 1.5]))
+
+    def angle(env: HexapodEnv) -> torch.Tensor:  # the LF oscillator's angle, per robot
+        return torch.atan2(env.sim.views.cpg_y[:, 5], env.sim.views.cpg_x[:, 5])
+
+    wrap = lambda a: torch.atan2(torch.sin(a), torch.cos(a))  # noqa: E731
+    advance = {"plain": torch.zeros(3), "freq": torch.zeros(3)}
+    for _ in range(60):  # 300 ms, summed per policy step (< 0.1 rad each), so no wrap is missed
+        before = {"plain": angle(plain), "freq": angle(freq)}
+        plain.step(gait)
+        freq.step(torch.cat([gait, torch.tensor([[0.0], [-1.0], [1.0]])], dim=1))
+        for name, env in (("plain", plain), ("freq", freq)):
+            advance[name] += wrap(angle(env) - before[name])
+    # the same robot (same start phase and gait outputs) at scale 1 and at x0.5 / x1.5; the locked ratios
+    # are 1.06 / 2.00 = 0.53 and 2.82 / 2.00 = 1.41 (tests/kernels/test_cpg.py), 0.39 and 1.45 over this window
+    ratio = advance["freq"] / advance["plain"]
+    assert ratio[0] == 1.0 and ratio[1] < 0.7 and ratio[2] > 1.25, ratio

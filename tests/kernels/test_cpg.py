@@ -20,8 +20,8 @@ N = 64
 DT = 1.0e-3
 
 
-def ref_step(x, y, phases, p: CPGParams, dt):
-    """float64 Euler step of the paper's eqs. (2)-(3); x, y: (N, 6)."""
+def ref_step(x, y, phases, p: CPGParams, dt, omega_scale=None):
+    """float64 Euler step of the paper's eqs. (2)-(3); x, y: (N, 6); omega_scale (N,): env e's omega factor."""
     x = np.asarray(x, np.float64)
     y = np.asarray(y, np.float64)
     ph = np.asarray(phases, np.float64)
@@ -35,8 +35,9 @@ def ref_step(x, y, phases, p: CPGParams, dt):
     sum_dx = -(s @ S.T)  # sum_j -sin(theta_ij) s_j
     sum_dy = s @ C.T  # sum_j  cos(theta_ij) s_j
     g = p.mu**2 - (x * x + y * y)
-    dx = p.alpha * g * x - p.omega * y - p.coupling * sum_dx
-    dy = p.beta * g * y + p.omega * x + p.coupling * sum_dy
+    omega = p.omega if omega_scale is None else p.omega * np.asarray(omega_scale, np.float64)[:, None]
+    dx = p.alpha * g * x - omega * y - p.coupling * sum_dx
+    dy = p.beta * g * y + omega * x + p.coupling * sum_dy
     return x + dt * dx, y + dt * dy
 
 
@@ -201,3 +202,73 @@ def test_reset_state_is_already_locked(device, table):
         cpg_step(x, y, phases, CPGParams(), DT)
     rel = _wrap(np.arctan2(y.numpy(), x.numpy()) - np.arctan2(y.numpy(), x.numpy())[:, 5:6])
     assert np.abs(_wrap(rel - rel0)).max() < 0.1
+
+
+# ----------------------------------------------------------------- per-env frequency (action.mode cpg_rl_freq)
+@pytest.mark.parametrize("table", [TRIPOD_PHASES, WAVE_PHASES], ids=["tripod", "wave"])
+def test_scaled_step_matches_reference(device, table):
+    """hopf_cpg_step_scaled: env e runs at omega * omega_scale[e] (float64 reference, random scales)."""
+    rng = np.random.default_rng(3)
+    x0 = rng.uniform(-1.5, 1.5, (N, 6)).astype(np.float32)
+    y0 = rng.uniform(-1.5, 1.5, (N, 6)).astype(np.float32)
+    x0[1, :] = y0[1, :] = 0.0
+    scale = rng.uniform(0.1, 3.0, N).astype(np.float32)
+    p = CPGParams(alpha=90.0, beta=110.0, mu=0.8, omega=2.5 * math.pi, coupling=1.5)
+    x = wp.array(x0, dtype=wp.float32, device=device)
+    y = wp.array(y0, dtype=wp.float32, device=device)
+    phases = wp.array(np.asarray(table, np.float32), dtype=wp.float32, device=device)
+    cpg_step(x, y, phases, p, DT, wp.array(scale, dtype=wp.float32, device=device))
+    xr, yr = ref_step(x0, y0, np.asarray(table, np.float32), p, DT, omega_scale=scale)
+    np.testing.assert_allclose(x.numpy(), xr, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(y.numpy(), yr, rtol=1e-5, atol=1e-6)
+    # and not the unscaled step: the scale reaches the update
+    xu, _ = ref_step(x0, y0, np.asarray(table, np.float32), p, DT)
+    assert np.abs(x.numpy() - xu).max() > 1e-3
+
+
+def test_unit_scale_is_the_plain_kernel_bit_for_bit(device):
+    """A scale of exactly 1 computes what the fixed-frequency kernel computes, to the bit."""
+    rng = np.random.default_rng(4)
+    x0 = rng.uniform(-1.2, 1.2, (N, 6)).astype(np.float32)
+    y0 = rng.uniform(-1.2, 1.2, (N, 6)).astype(np.float32)
+    phases = wp.array(np.asarray(TRIPOD_PHASES, np.float32), dtype=wp.float32, device=device)
+    out = []
+    for scale in (None, wp.ones(N, dtype=wp.float32, device=device)):
+        x = wp.array(x0, dtype=wp.float32, device=device)
+        y = wp.array(y0, dtype=wp.float32, device=device)
+        for _ in range(50):
+            cpg_step(x, y, phases, CPGParams(), DT, scale)
+        out.append((x.numpy(), y.numpy()))
+    assert np.array_equal(out[0][0], out[1][0]) and np.array_equal(out[0][1], out[1][1])
+
+
+def test_locked_frequency_follows_the_scale(device):
+    """Across action.omega_scale_range's default (x0.5 - x1.5) the tripod still locks, at 1.06 - 2.82 Hz.
+
+    The coupling adds to the frequency (x1: 2.00 Hz locked vs omega / 2 pi = 1.5 Hz), so the locked
+    frequency grows with the scale but not in proportion. Measured from upward zero crossings of x.
+    """
+    scales = np.array([0.5, 1.0, 1.5], np.float32)
+    expected_hz = np.array([1.061, 1.996, 2.823])  # periods 0.942, 0.501, 0.354 s
+    n = len(scales)
+    rng = np.random.default_rng(9)
+    x = wp.array(rng.uniform(-1, 1, (n, 6)).astype(np.float32), dtype=wp.float32, device=device)
+    y = wp.array(rng.uniform(-1, 1, (n, 6)).astype(np.float32), dtype=wp.float32, device=device)
+    table = np.asarray(TRIPOD_PHASES, np.float64)
+    phases = wp.array(table.astype(np.float32), dtype=wp.float32, device=device)
+    scale = wp.array(scales, dtype=wp.float32, device=device)
+    for _ in range(4000):
+        cpg_step(x, y, phases, CPGParams(), DT, scale)
+    th = np.arctan2(y.numpy().astype(np.float64), x.numpy().astype(np.float64))
+    assert np.abs(_wrap(th - th[:, 5:6] - (table - table[5]))).max() < 0.05  # still the tripod
+    rec = np.empty((2500, n))
+    for t in range(len(rec)):
+        cpg_step(x, y, phases, CPGParams(), DT, scale)
+        rec[t] = x.numpy()[:, 5]
+    hz = []
+    for e in range(n):
+        c = rec[:, e]
+        up = np.nonzero((c[:-1] < 0) & (c[1:] >= 0))[0]
+        tz = (up + (-c[up]) / (c[up + 1] - c[up])) * DT
+        hz.append(1.0 / np.diff(tz).mean())
+    np.testing.assert_allclose(hz, expected_hz, atol=0.01)
