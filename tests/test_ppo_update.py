@@ -32,29 +32,29 @@ def _obs(gen: torch.Generator) -> TensorDict:
     return TensorDict({k: 2.0 * torch.randn(N, d, generator=gen) + 0.5 for k, d in OBS.items()}, batch_size=[N])
 
 
-def _make(cls: type[PPO], model_seed: int = 0, **kwargs) -> PPO:
+def _make(cls: type[PPO], model_seed: int = 0, device: str = "cpu", **kwargs) -> PPO:
     torch.manual_seed(model_seed)
-    obs = _obs(torch.Generator().manual_seed(0))
+    obs = _obs(torch.Generator().manual_seed(0)).to(device)
     actor = MLPModel(obs, GROUPS, "actor", A, hidden_dims=[32, 16], obs_normalization=True,
                      distribution_cfg={"class_name": "GaussianDistribution", "init_std": 1.0, "std_type": "scalar"})
     critic = MLPModel(obs, GROUPS, "critic", 1, hidden_dims=[32, 16], obs_normalization=True)
-    storage = RolloutStorage("rl", N, T, obs, [A], "cpu")
+    storage = RolloutStorage("rl", N, T, obs, [A], device)
     cfg = {"num_learning_epochs": 3, "num_mini_batches": 4, "learning_rate": 1e-3, "desired_kl": 0.01, **kwargs}
-    return cls(actor, critic, storage, device="cpu", **cfg)
+    return cls(actor, critic, storage, device=device, **cfg)
 
 
 def _rollout(alg: PPO, data_seed: int) -> None:
     """T steps of random observations, rewards, dones and time-outs (independent of the global RNG,
     which drives the policy's action samples and the mini-batch permutation)."""
     gen = torch.Generator().manual_seed(data_seed)
-    obs = _obs(gen)
+    obs = _obs(gen).to(alg.device)
     with torch.inference_mode():
         for _ in range(T):
             alg.act(obs)
-            obs = _obs(gen)
-            rewards = torch.randn(N, generator=gen)
-            dones = (torch.rand(N, generator=gen) < 0.15).float()
-            extras = {"time_outs": (torch.rand(N, generator=gen) < 0.05).float()}
+            obs = _obs(gen).to(alg.device)
+            rewards = torch.randn(N, generator=gen).to(alg.device)
+            dones = (torch.rand(N, generator=gen) < 0.15).float().to(alg.device)
+            extras = {"time_outs": (torch.rand(N, generator=gen) < 0.05).float().to(alg.device)}
             alg.process_env_step(obs, rewards, dones, extras)
         alg.compute_returns(obs)
 
@@ -77,6 +77,8 @@ def _tensors(alg: PPO) -> dict[str, torch.Tensor]:
     for i, state in alg.optimizer.state_dict()["state"].items():
         out.update({f"adam/{i}/{k}": torch.as_tensor(v) for k, v in state.items()})
     out["rng"] = torch.get_rng_state()
+    if torch.device(alg.device).type == "cuda":
+        out["cuda_rng"] = torch.cuda.get_rng_state(alg.device)
     return out
 
 
@@ -299,3 +301,32 @@ def test_runner_uses_fast_update_by_default_and_trains_the_same(tmp_path):
 def test_fast_update_option_is_validated():
     with pytest.raises(Exception, match="fast_update"):
         resolve_task("hexapod_flat", agent_overrides={"fast_update": 1})
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("kwargs", [{"desired_kl": 1e-7, "learning_rate": 3e-5}, {"desired_kl": 0.9, "learning_rate": 4e-3},
+                                    {"schedule": "fixed"}, {}])
+def test_cuda_graph_update_matches_rsl_rl(kwargs):
+    """On CUDA: the captured step replayed per mini-batch gives its eager twin's numbers (the same
+    kernels and random draws), and rsl_rl's within float tolerance where the adaptive schedule is
+    far from a threshold (Adam's capturable arithmetic rounds differently; a KL next to one may
+    tip the other way)."""
+    import warnings
+
+    device = "cuda"
+    stock = _make(PPO, device=device, **kwargs)
+    graphed = _make(FastPPO, device=device, **kwargs)
+    eager = _make(FastPPO, device=device, cuda_graph=False, **kwargs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # a failed capture warns
+        logs = {name: _train(alg, 3) for name, alg in (("stock", stock), ("graphed", graphed), ("eager", eager))}
+    assert graphed._graph is not None and eager._graph is None
+    pairs = [("eager", eager, 1e-5)] + ([("stock", stock, 1e-4)] if kwargs else [])
+    for name, other, tol in pairs:
+        assert [r["lr"] for r in logs["graphed"]] == [r["lr"] for r in logs[name]]
+        for a, b in zip(logs["graphed"], logs[name]):
+            assert a == pytest.approx(b, rel=tol, abs=tol)
+        ta, tb = _tensors(graphed), _tensors(other)
+        for key in tb:
+            torch.testing.assert_close(ta[key].cpu(), tb[key].cpu(), rtol=tol, atol=tol,
+                                       msg=lambda m: f"graphed vs {name} {key}: {m}")
