@@ -14,13 +14,16 @@ Everything runs in torch or Warp on the env's device with no host sync, so the e
 included, still records as one CUDA graph. The model parameters (friction, mass, centre of mass)
 are written straight into the solver's per-world MuJoCo-Warp arrays (`geom_friction`, `body_mass`,
 `body_ipos`, `body_inertia`, `body_subtreemass`) instead of through `solver.notify_model_changed`:
-that call converts every world and recomputes MuJoCo's constants (`set_const`), host-side work that
-cannot sit in a captured step and would cost a conversion of all N worlds on every step that resets
-any. The price of the direct write: MuJoCo's derived constraint weights (`body_invweight0`,
-`dof_invweight0`, which scale how soft contacts and limits regularise, not the dynamics) keep their
-nominal-mass values, off by at most |added mass| / total mass (1 kg on 11.5 kg: 9 %). A later
-`notify_model_changed(SHAPE_PROPERTIES | BODY_INERTIAL_PROPERTIES)` would overwrite the drawn values
-with the nominal ones; nothing in hexwarp calls it, and `Randomizer.apply` writes them again.
+that call converts all N worlds and, for masses, reruns MuJoCo's `set_const` over all of them (10 ms
+for 2 worlds on a CPU, measured), and a masked step that resets some world every step would pay it
+every step. The price of the direct write: MuJoCo's derived constraint weights (`body_invweight0`,
+`dof_invweight0`, which set how soft contacts and limits regularise, not the dynamics) keep their
+nominal-mass values. Measured against notify_model_changed for +1 kg on the base: the base's weights
+move 9.2 % (translation) / 4.3 % (rotation), the feet's (the bodies that touch the ground) 0.2 % /
+0.5 %, the joints' at most 1.7 %. Newton's own copy of the base's mass, CoM and inertia is kept in
+step, so a later `notify_model_changed(BODY_INERTIAL_PROPERTIES)` reproduces the drawn values; one with
+SHAPE_PROPERTIES would put the nominal friction back (Newton's ground shape is one for all worlds, so
+its friction cannot be per world there). Nothing in hexwarp calls either; `Randomizer.apply` rewrites.
 The ground's friction is part of every world's contact pair (MuJoCo takes the larger of the two
 geoms' frictions), so `friction` sets every geom of the world, ground included. MuJoCo C (sim.backend
 = "mujoco_c") holds one model for all robots, so the two model terms need mujoco_warp.
@@ -120,10 +123,13 @@ def write_base_inertial(mj: dict[str, torch.Tensor], nominal: dict[str, torch.Te
     mj["body_ipos"][:, BASE].copy_(nominal["ipos"] + com_shift)
     mj["body_inertia"][:, BASE].copy_(nominal["inertia"] * ratio)
     mj["body_subtreemass"][:, :BASE + 1].copy_(nominal["subtreemass"] + added_mass[:, None])
-    # Newton's own copy: its joint_qd <-> MuJoCo qvel conversion reads the base's CoM offset
+    # Newton's own copy, kept in step: its joint_qd <-> MuJoCo qvel conversion reads the base's CoM offset,
+    # and notify_model_changed(BODY_INERTIAL_PROPERTIES) converts from it
     mj["newton_com"][:, 0].copy_(nominal["newton_com"] + com_shift)
     mj["newton_mass"][:, 0].copy_(mass)
     mj["newton_inv_mass"][:, 0].copy_(1.0 / mass)
+    mj["newton_inertia"][:, 0].copy_(nominal["newton_inertia"] * ratio[:, :, None])
+    mj["newton_inv_inertia"][:, 0].copy_(nominal["newton_inv_inertia"] / ratio[:, :, None])
 
 
 def push_base(joint_qd: torch.Tensor, due: torch.Tensor, kick: torch.Tensor) -> None:
@@ -203,11 +209,15 @@ class Randomizer:
         views["newton_com"] = wp.to_torch(model.body_com).view(n, -1, 3)
         views["newton_mass"] = wp.to_torch(model.body_mass).view(n, -1)
         views["newton_inv_mass"] = wp.to_torch(model.body_inv_mass).view(n, -1)
+        views["newton_inertia"] = wp.to_torch(model.body_inertia).view(n, -1, 3, 3)
+        views["newton_inv_inertia"] = wp.to_torch(model.body_inv_inertia).view(n, -1, 3, 3)
         self._mj = views
         self._nominal = {"mass": views["body_mass"][:, BASE].clone(), "ipos": views["body_ipos"][:, BASE].clone(),
                          "inertia": views["body_inertia"][:, BASE].clone(),
                          "subtreemass": views["body_subtreemass"][:, :BASE + 1].clone(),
-                         "newton_com": views["newton_com"][:, 0].clone()}
+                         "newton_com": views["newton_com"][:, 0].clone(),
+                         "newton_inertia": views["newton_inertia"][:, 0].clone(),
+                         "newton_inv_inertia": views["newton_inv_inertia"][:, 0].clone()}
 
     def _noise_vector(self, num_obs: int, obs_scales: tuple[float, float, float, float]) -> torch.Tensor:
         """Per-entry noise half-widths in the row layout of kernels/observations.py; the commands, the last

@@ -39,7 +39,11 @@ def _fake_sim(n: int, mujoco_c: bool = False) -> SimpleNamespace:
         body_subtreemass=wp.array(torch.full((n, nb), 11.4).numpy(), dtype=wp.float32, device=dev))
     model = SimpleNamespace(body_com=wp.zeros(n * 19, dtype=wp.vec3, device=dev),
                             body_mass=wp.array(torch.full((n * 19,), BASE_MASS).numpy(), dtype=wp.float32, device=dev),
-                            body_inv_mass=wp.zeros(n * 19, dtype=wp.float32, device=dev))
+                            body_inv_mass=wp.zeros(n * 19, dtype=wp.float32, device=dev),
+                            body_inertia=wp.array((torch.eye(3) * 0.1).expand(n * 19, 3, 3).numpy(), dtype=wp.mat33,
+                                                  device=dev),
+                            body_inv_inertia=wp.array((torch.eye(3) * 10.0).expand(n * 19, 3, 3).numpy(),
+                                                      dtype=wp.mat33, device=dev))
     views = SimpleNamespace(gain_scale=torch.ones(n, 3), joint_qd=torch.zeros(n, 24))
     return SimpleNamespace(device=wp.get_device(dev), num_envs=n, mujoco_c=mujoco_c, views=views,
                            solver=SimpleNamespace(mjw_model=mjw), model=model)
@@ -131,6 +135,10 @@ def test_draws_reach_the_solver_arrays() -> None:
     torch.testing.assert_close(wp.to_torch(m.body_subtreemass)[:, :2], (11.4 + p["added_mass"])[:, None].expand(n, 2))
     assert torch.equal(wp.to_torch(m.body_subtreemass)[:, 2:], torch.full((n, 18), 11.4))
     torch.testing.assert_close(wp.to_torch(sim.model.body_com).view(n, 19, 3)[:, 0], p["com_shift"])
+    ratio = (mass[:, 1] / BASE_MASS)[:, None, None]
+    torch.testing.assert_close(wp.to_torch(sim.model.body_inertia).view(n, 19, 3, 3)[:, 0], 0.1 * torch.eye(3) * ratio)
+    torch.testing.assert_close(wp.to_torch(sim.model.body_inv_inertia).view(n, 19, 3, 3)[:, 0],
+                               10.0 * torch.eye(3) / ratio)
     assert sim.views.gain_scale is p["gain_scale"]  # the PD kernel's own buffer
 
 
@@ -326,3 +334,43 @@ def test_captured_step_draws_the_same_randomisation_as_eager() -> None:
             assert torch.equal(graphed.randomizer.params[k], v), (t, k)
         assert torch.equal(graphed.randomizer.last_push, eager.randomizer.last_push), t
     assert graphed.step_is_captured
+
+
+def test_direct_writes_match_newtons_notify_model_changed() -> None:
+    """The base's mass, CoM, inertia and subtree masses written directly equal what Newton's own path
+    (edit the model, notify_model_changed) gives; only MuJoCo's derived constraint weights stay nominal,
+    and at the feet, the bodies that touch the ground, they move under 2 %."""
+    import newton
+
+    env = _env(RandomizationCfg(base_mass=True), n=2)
+    env.randomizer.set("added_mass", 0.0)  # back to the nominal base, in both copies (MuJoCo-Warp's and Newton's)
+    env.randomizer.set("com_shift", 0.0)
+    model, mj = env.sim.model, env.sim.solver.mjw_model
+    names = ("body_mass", "body_ipos", "body_inertia", "body_subtreemass", "body_invweight0")
+    added, shift = 1.0, torch.tensor([0.02, -0.01, 0.005])
+    base = 19  # world 1's base in Newton's flat body arrays
+    mass, com = wp.to_torch(model.body_mass), wp.to_torch(model.body_com)
+    inertia, inv_inertia = wp.to_torch(model.body_inertia), wp.to_torch(model.body_inv_inertia)
+    m0 = float(mass[base])
+    ratio = (m0 + added) / m0
+    mass[base] = m0 + added
+    wp.to_torch(model.body_inv_mass)[base] = 1.0 / (m0 + added)
+    com[base] += shift
+    inertia[base] *= ratio
+    inv_inertia[base] /= ratio
+    env.sim.solver.notify_model_changed(newton.ModelFlags.BODY_INERTIAL_PROPERTIES)  # world 1, Newton's way
+    notified = {k: wp.to_torch(getattr(mj, k))[1].clone() for k in names}
+    env.randomizer.set("added_mass", added)  # every world, directly
+    env.randomizer.set("com_shift", shift)
+    direct = {k: wp.to_torch(getattr(mj, k))[0].clone() for k in names}
+    for k in names[:-1]:
+        torch.testing.assert_close(direct[k], notified[k], rtol=1e-5, atol=1e-6, msg=k)
+    stale = (direct["body_invweight0"] - notified["body_invweight0"]).abs() / notified["body_invweight0"]
+    feet = [1 + 3 * leg + 3 for leg in range(6)]  # MuJoCo bodies: world 0, base 1, then coxa, femur, tibia per leg
+    assert float(stale[feet].max()) < 0.02, stale[feet]
+    assert float(stale[1].max()) > 0.01  # the base's own weight is what goes stale
+    env.randomizer.reset(torch.ones(2, dtype=torch.bool))  # fresh draws in both worlds
+    drawn = {k: wp.to_torch(getattr(mj, k)).clone() for k in names[:-1]}
+    env.sim.solver.notify_model_changed(newton.ModelFlags.BODY_INERTIAL_PROPERTIES)  # Newton's copy is in step
+    for k in names[:-1]:
+        torch.testing.assert_close(wp.to_torch(getattr(mj, k)), drawn[k], rtol=1e-5, atol=1e-6, msg=k)
