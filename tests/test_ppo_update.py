@@ -304,8 +304,8 @@ def test_fast_update_option_is_validated():
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
-@pytest.mark.parametrize("kwargs", [{"desired_kl": 1e-7, "learning_rate": 3e-5}, {"desired_kl": 0.9, "learning_rate": 4e-3},
-                                    {"schedule": "fixed"}, {}])
+@pytest.mark.parametrize("kwargs", [{"desired_kl": 1e-7, "learning_rate": 3e-5},
+                                    {"desired_kl": 0.9, "learning_rate": 4e-3}, {"schedule": "fixed"}, {}])
 def test_cuda_graph_update_matches_rsl_rl(kwargs):
     """On CUDA: the captured step replayed per mini-batch gives its eager twin's numbers (the same
     kernels and random draws), and rsl_rl's within float tolerance where the adaptive schedule is
