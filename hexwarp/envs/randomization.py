@@ -11,7 +11,7 @@ Every term is off by default (the paper's tasks); the `*_dr` tasks switch them a
 - step terms: `obs_noise` (uniform noise on the proprioceptive observations, legged_gym's scales).
 
 Everything runs in torch or Warp on the env's device with no host sync, so the env step, resets
-included, still records as one CUDA graph. The model parameters (friction, mass, centre of mass)
+included, can still be recorded as one CUDA graph (tests/envs/test_randomization.py checks it on CUDA). The model parameters (friction, mass, centre of mass)
 are written straight into the solver's per-world MuJoCo-Warp arrays (`geom_friction`, `body_mass`,
 `body_ipos`, `body_inertia`, `body_subtreemass`) instead of through `solver.notify_model_changed`:
 that call converts all N worlds and, for masses, reruns MuJoCo's `set_const` over all of them (10 ms
