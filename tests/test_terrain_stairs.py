@@ -108,3 +108,40 @@ def test_stair_edges_are_resolved_by_the_grid() -> None:
 def test_stairs_and_stones_validation(changes: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         replace(CFG, **changes)
+
+
+def test_spheres_rest_on_every_tread(tmap) -> None:
+    """On the Newton heightfield (MuJoCo contacts) a ball dropped on each tread of the top level's hill and
+    pit stays there at tread height + radius: the 0.1 m grid keeps every tread flat between its risers."""
+    import newton
+    import warp as wp
+
+    from hexwarp.terrain import add_terrain_to_builder
+
+    wp.config.log_level = wp.LOG_WARNING
+    radius, top, width = 0.05, CFG.num_levels - 1, CFG.stairs_step_width
+    step = CFG.stairs_step_height_at(top)
+    num_steps = int((4.0 - 0.5 * CFG.stairs_platform_size) // width)
+    drops, expected = [], []
+    for k, col in enumerate(c for c, name in enumerate(tmap.col_types) if name == "stairs"):
+        sign = 1.0 if k == 0 else -1.0
+        for tread in range(num_steps + 1):  # tread `num_steps` is the platform
+            # the tread's flat part spans [width * tread, width * tread + width - one cell] from the edge
+            drops.append((top * 8.0 + width * tread + 0.5 * (width - CFG.horizontal_scale), col * 8.0 + 4.0))
+            expected.append(sign * tread * step + radius)
+    builder = newton.ModelBuilder()
+    newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
+    builder.rigid_gap = 0.01
+    add_terrain_to_builder(builder, tmap, CFG)
+    for (x, y), z in zip(drops, expected):
+        body = builder.add_body(xform=wp.transform(wp.vec3(x, y, z + 0.1), wp.quat_identity()))
+        builder.add_shape_sphere(body, radius=radius)
+    model = builder.finalize(device="cpu")
+    solver = newton.solvers.SolverMuJoCo(model, use_mujoco_contacts=True, njmax=200, nconmax=100)
+    state, next_state, control = model.state(), model.state(), model.control()
+    for _ in range(500):  # 1 s at dt = 0.002
+        solver.step(state, next_state, control, None, 0.002)
+        state, next_state = next_state, state
+    final = state.body_q.numpy()[:, :3]
+    np.testing.assert_allclose(final[:, 2], expected, atol=2e-3)
+    assert np.linalg.norm(final[:, :2] - np.array(drops), axis=1).max() < 0.01  # nobody rolled off a tread
