@@ -106,7 +106,7 @@ class HexapodEnv(VecEnv):
             policy_dt=self.policy_dt, nominal_friction=cfg.sim.friction)
         # the height scan, where cfg.height_scan sends it (hexwarp.envs.perception; off: nothing changes)
         self.perception = Perception(cfg.height_scan, self.sim.state.joint_q, COORDS_PER_WORLD, self.num_obs,
-                                     self.sampler, n, dev)
+                                     self.sampler, n, dev, generator=self.generator)
         self.action_term.start(self.v)
         self.extras: dict = {"time_outs": torch.zeros(n, dtype=torch.bool, device=dev), "log": {}}
         self._capture_step = self.device.type == "cuda" and cfg.sim.capture_env_step

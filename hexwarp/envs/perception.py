@@ -35,7 +35,7 @@ SCAN_TARGETS: tuple[str, ...] = ("none", "actor", "critic", "both")
 
 @dataclass(frozen=True)
 @checked("height_scan", target=one_of(*SCAN_TARGETS), num_points=iv("[1, 101]"), spacing=iv("(0, 1]"),
-         clip=iv("[-10, 10]"))
+         clip=iv("[-10, 10]"), noise=iv("[0, 1]"))
 class HeightScanCfg:
     """A grid of terrain heights around the base, in its yaw frame (legged_gym's measured_points).
 
@@ -48,6 +48,9 @@ class HeightScanCfg:
     num_points: tuple[int, int] = (17, 11)  # along the heading (x) and to the left (y); legged_gym's grid
     spacing: float = 0.1  # m; the heightfield's cell, so every point reads a different cell
     clip: tuple[float, float] = (-1.0, 1.0)  # m
+    # m; uniform in [-noise, noise] per point and step, after the clip (legged_gym: 0.1 m). Actor and
+    # critic see the same noisy scan. Drawn from the env's generator only when > 0, so 0 changes no stream
+    noise: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.clip[0] < self.clip[1]:
@@ -75,8 +78,12 @@ class Perception:
     """Appends the height scan to the observation and splits the result into the env's groups."""
 
     def __init__(self, cfg: HeightScanCfg, joint_q: wp.array, coord_stride: int, num_proprio: int,
-                 sampler: TerrainHeightSampler | None, num_envs: int, device: torch.device) -> None:
+                 sampler: TerrainHeightSampler | None, num_envs: int, device: torch.device,
+                 generator: torch.Generator | None = None) -> None:
+        if cfg.enabled and cfg.noise > 0.0 and generator is None:
+            raise ValueError("height_scan.noise > 0 needs the env's generator (a seeded torch.Generator)")
         self.cfg = cfg
+        self.generator = generator
         self.num_envs = num_envs
         self.num_proprio = num_proprio
         self.num_scan = cfg.num_scan
@@ -117,7 +124,11 @@ class Perception:
         if not self.cfg.enabled:
             return obs
         self._launch.launch()
-        return torch.cat([obs, self.scan], dim=1)
+        scan = self.scan
+        if self.cfg.noise > 0.0:
+            uniform = torch.rand(scan.shape, generator=self.generator, device=scan.device)
+            scan = scan + self.cfg.noise * (2.0 * uniform - 1.0)
+        return torch.cat([obs, scan], dim=1)
 
     def groups(self, full: torch.Tensor) -> TensorDict:
         """The env's observation groups from `append`'s output (prefix views, no copies)."""

@@ -119,3 +119,19 @@ def test_controller_export_refuses_a_policy_that_sees_the_scan() -> None:
 
     with pytest.raises(ValueError, match=r"height_scan.target = 'both': the controller export has no height-scan input"):
         build_controller(TASKS["hexapod_rough_scan"].env)
+
+
+def test_scan_noise_is_uniform_per_point_and_leaves_proprioception_alone() -> None:
+    clean = _env("hexapod_flat", n=8, **{"height_scan.target": "both"})
+    noisy = _env("hexapod_flat", n=8, **{"height_scan.target": "both", "height_scan.noise": 0.05})
+    actions = torch.zeros(8, clean.num_actions)
+    deltas = []
+    for _ in range(3):
+        a, b = clean.step(actions)[0], noisy.step(actions)[0]
+        assert torch.equal(a["policy"][:, :PROPRIO], b["policy"][:, :PROPRIO])  # same robots, same draws
+        assert torch.equal(b["policy"], b["critic"])  # actor and critic see the same noisy scan
+        deltas.append((b["policy"][:, PROPRIO:] - a["policy"][:, PROPRIO:]).flatten())
+    delta = torch.cat(deltas)
+    assert float(delta.abs().max()) <= 0.05 + 1e-6 and float(delta.abs().max()) > 0.045
+    assert abs(float(delta.mean())) < 0.005 and float(delta.std()) == pytest.approx(0.05 / 3 ** 0.5, rel=0.1)
+    assert len(torch.unique(delta)) > 0.99 * delta.numel()  # a fresh draw per point and step
