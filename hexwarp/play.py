@@ -191,6 +191,9 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> dict:
         env_cfg = play_config(stored, ckpt, task, overrides, args.allow_config_change)
         del stored
     task = dataclasses.replace(task, env=env_cfg)
+    if args.export and task.env.height_scan.to_actor:  # refused here, not after the env and rollout are built
+        raise CliError(f"--export: height_scan.target = {task.env.height_scan.target!r}: the whole-controller export "
+                       "has no height-scan input yet; drop --export (policy.pt / policy.onnx are still written)")
     if args.print_config:
         print_config(task, device=device, checkpoint=ckpt)
         return {}

@@ -241,3 +241,14 @@ def test_a_config_field_the_checkpoint_predates_is_not_a_change(checkpoint, tmp_
     with pytest.raises(EnvBuilt):
         play.main(["--device", "cpu", "--log_root", str(tmp_path)])
     assert no_env[-1].sim.friction == resolve_task("hexapod_flat").env.sim.friction
+
+
+def test_play_export_of_a_scan_policy_is_refused_before_an_env_is_built(tmp_path, no_env):
+    """The whole-controller ONNX has no height-scan input: --export says so in one line, up front."""
+    base = ["--device", "cpu", "--num_envs", "2", "--log_root", str(tmp_path), "--task", "hexapod_rough_cpg",
+            "--env", 'height_scan.target="both"']
+    with pytest.raises(CliError, match=r"--export: height_scan.target = 'both': .*no height-scan input"):
+        play.main(base + ["--export"])
+    assert not no_env
+    with pytest.raises(EnvBuilt):  # a critic-only scan leaves the actor's input as exported
+        play.main(base[:-1] + ['height_scan.target="critic"', "--export"])
