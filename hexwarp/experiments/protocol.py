@@ -142,6 +142,9 @@ def make_scale(seeds: int | None = None, iterations: int | None = None, *, num_e
         raise ValueError(f"seeds must be >= 1, got {seeds}")
     if iterations is not None and iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations}")
+    for key, value in (("num_envs", num_envs), ("robots_per_cell", robots_per_cell)):
+        if value is not None and value < 1:  # else a traceback from the first task's config, or an empty eval
+            raise ValueError(f"{key} must be >= 1, got {value}")
     seed_list = scale.seeds if seeds is None else tuple(range(1, seeds + 1))
     flat = scale.flat_iterations if iterations is None else iterations
     rough = scale.rough_iterations if iterations is None else iterations

@@ -66,6 +66,13 @@ def test_reduced_scale(capsys: pytest.CaptureFixture[str]) -> None:
     assert success.count("cpg=hexapod_rough_cpg") == 2 and success.count("cpg_rl=hexapod_rough:") == 2
 
 
+@pytest.mark.parametrize("argv", [["--num_envs", "0"], ["--robots_per_cell", "0"], ["--num_envs", "-4"]])
+def test_sizes_below_one_are_one_line_errors(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    assert protocol.main(["--dry_run", "--concurrent", "1", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"error: {argv[0][2:]} must be >= 1, got {argv[1]}"
+
+
 def test_every_command_runs_the_tasks_own_physics(capsys: pytest.CaptureFixture[str]) -> None:
     commands = dry_run_commands(capsys, "--seeds", "1", "--iterations", "5")
     assert len([c for c in commands if " hexwarp.train " in c and "--task hexapod_rough" in c]) == 4
