@@ -69,6 +69,11 @@ class TrainCfg:
     # PPO update without host syncs, CUDA-graphed on CUDA (hexwarp.ppo.FastPPO); false: rsl_rl's own
     fast_update: bool = True
 
+    def __post_init__(self) -> None:
+        if not self.hidden_dims:  # rsl_rl's MLP needs one hidden layer (an IndexError after the env is built)
+            raise ValueError(f"train.hidden_dims = {self.hidden_dims}: must list at least one layer width, "
+                             "e.g. [512, 256, 128]")
+
     def _logger_cfg(self) -> str | dict[str, str]:
         """rsl_rl's writer: the plain "tensorboard", or the dict form its W&B writer wants (the
         string "wandb" is deprecated there)."""

@@ -79,6 +79,7 @@ def test_play_print_config_builds_nothing(no_env, capsys):
     ("num_mini_batches=2.5", ["train.num_mini_batches = 2.5", "int", "[1, 10000]"]),
     ("schedule=cosine", ["train.schedule = 'cosine'", "adaptive", "fixed"]),
     ("hidden_dims=[0]", ["train.hidden_dims", "[1, 65536]"]),
+    ("hidden_dims=[]", ["train.hidden_dims = ()", "at least one layer width"]),
     ("learning_rate", ["--agent expects KEY=VALUE", "'learning_rate'"]),
 ])
 def test_bad_agent_settings_are_one_line_errors(pair, words, no_env, monkeypatch, capsys):
