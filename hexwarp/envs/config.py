@@ -329,6 +329,11 @@ class EnvCfg:
 
     def __post_init__(self) -> None:
         _check(not (self.curriculum and self.terrain is None), "curriculum needs a terrain (terrain is None)")
+        r = self.randomization  # checked here so that the command line refuses it before an env is built
+        for name in ("friction", "base_mass"):
+            _check(not (getattr(r, name) and self.sim.backend == "mujoco_c"),
+                   f"randomization.{name} = True needs sim.backend = 'mujoco_warp' (its per-world model arrays); "
+                   "'mujoco_c' has one model for all robots")
 
 
 def parse_override_pairs(pairs: list[str] | tuple[str, ...]) -> dict[str, Any]:

@@ -268,3 +268,16 @@ def test_every_task_config_builds_and_survives_a_json_round_trip(name: str) -> N
     for cfg in (task.env, task.train):
         stored = json.loads(json.dumps(to_dict(cfg)))
         assert _from_dict(type(cfg), stored) == cfg
+
+
+def test_model_randomisation_on_the_single_model_backend_is_a_config_error() -> None:
+    """friction / base_mass write per-world MuJoCo-Warp arrays: refused when the config is built, not
+    when the env's randomizer is (so train.py and play.py stop in one line before any env)."""
+    dr = resolve_task("hexapod_flat_dr", num_envs=2)
+    for name in ("friction", "base_mass"):
+        with pytest.raises(ValueError, match=rf"^randomization.{name} = True needs sim.backend = 'mujoco_warp'"):
+            with_overrides(dr.env, {**{f"randomization.{o}": False for o in ("friction", "base_mass") if o != name},
+                                    "sim.backend": "mujoco_c"})
+    kept = with_overrides(dr.env, {"randomization.friction": False, "randomization.base_mass": False,
+                                   "sim.backend": "mujoco_c"})
+    assert kept.randomization.push and kept.sim.backend == "mujoco_c"  # the other terms run on either backend
