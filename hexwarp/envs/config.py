@@ -333,7 +333,7 @@ class EnvCfg:
         for name in ("friction", "base_mass"):
             _check(not (getattr(r, name) and self.sim.backend == "mujoco_c"),
                    f"randomization.{name} = True needs sim.backend = 'mujoco_warp' (its per-world model arrays); "
-                   "'mujoco_c' has one model for all robots")
+                   f"'mujoco_c' has one model for all robots (set randomization.{name}=false for it)")
 
 
 def parse_override_pairs(pairs: list[str] | tuple[str, ...]) -> dict[str, Any]:
