@@ -101,7 +101,8 @@ def test_stair_edges_are_resolved_by_the_grid() -> None:
     ({"stairs_direction": "sideways"}, "stairs_direction"),
     ({"stairs_platform_size": 9.0}, "stairs_platform_size must be in"),
     ({"stones_gap": (0.1, 0.3)}, r"terrain.stones_gap\[0\]=0.1 must be a whole number \(>= 2\)"),
-    ({"stones_size": (1.0, 0.45)}, r"terrain.stones_size\[1\]=0.45 must be a whole number"),
+    ({"stones_size": (1.0, 0.45)}, r"terrain.stones_size\[1\]=0.45 must be an even number \(>= 2\)"),
+    ({"stones_size": (0.5, 0.4)}, r"terrain.stones_size\[0\]=0.5 must be an even number"),  # not rounded to 0.4
     ({"stones_depth": 0.0}, r"terrain.stones_depth = 0.0: must be a float in \(0, 10\]"),
     ({"type_proportions": (("stair", 1.0),)}, "must be one of"),
 ])

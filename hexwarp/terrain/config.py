@@ -167,13 +167,17 @@ class TerrainCfg:
         if not low <= high:
             raise ValueError(f"terrain.stairs_step_height must be (low, high) with low <= high, got {self.stairs_step_height}")
         # lengths that become grid cells must be whole cells, or steps/stones would vary by a cell across a block
-        cells = {"stairs_step_width": (self.stairs_step_width, 3)}
-        cells.update({f"stones_size[{i}]": (v, 2) for i, v in enumerate(self.stones_size)})  # rounded to even cells
-        cells.update({f"stones_gap[{i}]": (v, 2) for i, v in enumerate(self.stones_gap)})
-        for name, (length, min_cells) in cells.items():
-            if not _is_multiple(length, self.horizontal_scale) or round(length / self.horizontal_scale) < min_cells:
+        # (length, fewest cells, cells a multiple of): a stone is centred on a vertex, so its side is an even
+        # number of cells; an odd end would be rounded to another size without a word (stones_at)
+        cells = {"stairs_step_width": (self.stairs_step_width, 3, 1)}
+        cells.update({f"stones_size[{i}]": (v, 2, 2) for i, v in enumerate(self.stones_size)})
+        cells.update({f"stones_gap[{i}]": (v, 2, 1) for i, v in enumerate(self.stones_gap)})
+        for name, (length, min_cells, every) in cells.items():
+            n = round(length / self.horizontal_scale)
+            if not _is_multiple(length, self.horizontal_scale) or n < min_cells or n % every:
+                kind = "an even" if every == 2 else "a whole"
                 raise ValueError(
-                    f"terrain.{name}={length} must be a whole number (>= {min_cells}) of horizontal_scale="
+                    f"terrain.{name}={length} must be {kind} number (>= {min_cells}) of horizontal_scale="
                     f"{self.horizontal_scale}, so the heightfield resolves its edges"
                 )
 
