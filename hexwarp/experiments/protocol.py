@@ -724,6 +724,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         value = getattr(args, name)
         if value is not None and (value <= 0 if name != "min_child_time" else value < 0):
             parser.error(f"--{name} must be {'>= 0' if name == 'min_child_time' else '> 0'}, got {value:g}")
+    if args.max_wall_time is not None and args.max_wall_time <= args.min_child_time:  # else exit 75 forever
+        parser.error(f"--max_wall_time {args.max_wall_time:g} leaves no training its --min_child_time "
+                     f"{args.min_child_time:g} s: give more time, or a smaller --min_child_time")
     return args
 
 

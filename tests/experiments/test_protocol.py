@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -335,6 +336,15 @@ def test_no_training_starts_without_the_time_to_run(tmp_path: Path, monkeypatch:
         raise AssertionError("no training may start with less than --min_child_time left")
 
     monkeypatch.setattr(protocol.subprocess, "Popen", refuse)
-    argv = [*TINY, "--log_root", str(tmp_path), "--max_wall_time", "30", "--min_child_time", "60"]
-    assert protocol.main(argv) == protocol.EXIT_UNFINISHED
+    argv = [*TINY, "--log_root", str(tmp_path), "--max_wall_time", "130", "--min_child_time", "60"]
+    assert protocol.main(argv, started=time.monotonic() - 100) == protocol.EXIT_UNFINISHED  # 30 s left
     assert "2 not started" in capsys.readouterr().out
+
+
+def test_a_wall_time_that_could_never_start_a_training_is_an_error(capsys: pytest.CaptureFixture[str]) -> None:
+    """Every rerun would exit 75 ("run it again") without starting anything."""
+    with pytest.raises(SystemExit) as stop:
+        protocol.parse_args(["--max_wall_time", "90"])  # below the default --min_child_time 120
+    assert stop.value.code == 2
+    assert "--max_wall_time 90 leaves no training its --min_child_time 120 s" in capsys.readouterr().err
+    assert protocol.parse_args(["--max_wall_time", "90", "--min_child_time", "30"]).max_wall_time == 90
