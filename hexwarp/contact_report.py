@@ -1,7 +1,7 @@
 """Foot-ground contact statistics of a task: how deep the feet sink, how the normals point, who is thrown.
 
     python -m hexwarp.contact_report --task hexapod_rough_foot_rl --ground flat_hfield --actions uniform
-    python -m hexwarp.contact_report --task hexapod_rough_foot_rl --ground plane \
+    python -m hexwarp.contact_report --task hexapod_rough_foot_rl --ground plane --actions policy \
         --checkpoint policies/hexapod_rough_foot_rl/2026-12-16_09-03-26_seed2/model_1499.pt
 
 After every policy step it reads the last physics step's foot-ground contacts (normal and signed
@@ -38,7 +38,8 @@ def ground_variant(env_cfg, ground: str):
         return dataclasses.replace(env_cfg, terrain=None, curriculum=False)
     if ground == "flat_hfield":
         if env_cfg.terrain is None:
-            raise ValueError("--ground flat_hfield needs a task with a terrain map (a rough task)")
+            raise ValueError("--ground flat_hfield needs a task with a terrain map (a rough task); "
+                             "--ground plane for a flat one")
         return dataclasses.replace(env_cfg, terrain=dataclasses.replace(env_cfg.terrain, type_proportions=(("flat", 1.0),)))
     return env_cfg
 
@@ -130,6 +131,10 @@ def main(argv: list[str] | None = None) -> dict:
     args = p.parse_args(argv)
     if args.num_envs < 1 or args.steps < 1:
         p.error(f"--num_envs and --steps must be >= 1, got {args.num_envs} and {args.steps}")
+    if (args.actions == "policy") != (args.checkpoint is not None):  # else a traceback after the env build,
+        p.error("--actions policy needs --checkpoint PATH, and --checkpoint is read only with --actions policy")
+    if args.checkpoint is not None and not Path(args.checkpoint).is_file():  # or a checkpoint silently unused
+        p.error(f"--checkpoint {args.checkpoint}: no such file")
     try:
         task = resolve_task(args.task, num_envs=args.num_envs, seed=args.seed,
                             env_overrides=parse_override_pairs(args.env))

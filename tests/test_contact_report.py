@@ -39,6 +39,12 @@ def test_cli_writes_its_json_and_rejects_bad_input(tmp_path, capsys) -> None:
     with pytest.raises(SystemExit):
         main(["--task", "hexapod_flat_foot_rl", "--ground", "flat_hfield", "--steps", "1"])  # no map to flatten
     assert "needs a task with a terrain map" in capsys.readouterr().err
+    for argv, words in ((["--actions", "policy"], "--actions policy needs --checkpoint PATH"),
+                        (["--checkpoint", str(path)], "read only with --actions policy"),
+                        (["--actions", "policy", "--checkpoint", str(tmp_path / "nope.pt")], "nope.pt: no such file")):
+        with pytest.raises(SystemExit):  # refused before any env is built
+            main(["--task", "hexapod_flat_foot_rl", "--ground", "plane", "--steps", "1", *argv])
+        assert words in capsys.readouterr().err
 
 
 def test_foot_contacts_are_the_foot_links_contacts_at_the_foot_centre() -> None:
