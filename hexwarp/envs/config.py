@@ -278,6 +278,9 @@ class RewardCfg:
         _check(not unknown, f"rewards.joint_sets: unknown reward terms {unknown}; valid: {sorted(REWARD_TERMS)}")
         other = [n for n, _ in self.joint_sets if n not in JOINT_TERMS]
         _check(not other, f"rewards.joint_sets: {other} sum over no joints; joint terms: {list(JOINT_TERMS)}")
+        names = [n for n, _ in self.joint_sets]  # two entries for one term: which one counts is not obvious
+        twice = sorted({n for n in names if names.count(n) > 1})
+        _check(not twice, f"rewards.joint_sets: {twice} named more than once; give each joint term one set")
 
     def joint_set(self, term: str) -> str:
         """The joint set `term` sums over: its `joint_sets` entry, else `joints`."""

@@ -158,5 +158,7 @@ def test_configs_stored_before_the_option_replay_with_all_joints():
 def test_joint_sets_name_only_joint_terms_and_joints_only_joint_sets():
     with pytest.raises(ValueError, match=r"^rewards.joint_sets: \['collision'\] sum over no joints"):
         RewardCfg(joint_sets=(("collision", "all"),))
+    with pytest.raises(ValueError, match=r"^rewards.joint_sets: \['joint_vel'\] named more than once"):
+        RewardCfg(joint_sets=(("joint_vel", "tibia"), ("torques", "all"), ("joint_vel", "coxa")))
     with pytest.raises(ValueError, match=r"^rewards.joints = 'hip': must be one of"):
         RewardCfg(joints="hip")
