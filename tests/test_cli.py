@@ -78,7 +78,9 @@ def test_user_errors_end_in_one_line_and_exit_2(tmp_path):
     """The real commands, as a user runs them: no traceback, one ``PROG: error: ...`` line."""
     cases = [(["train.py", "--task", "hexapod_nope"], "unknown task 'hexapod_nope'"),
              (["train.py", "--device", "cpu", "--env", "sim.nope=1"], "unknown config key 'sim.nope'"),
-             (["play.py", "--device", "cpu", "--log_root", str(tmp_path)], "no run with a checkpoint under")]
+             (["play.py", "--device", "cpu", "--log_root", str(tmp_path)], "no run with a checkpoint under"),
+             (["train.py", "--device", "cpu", "--num_envs", "2", "--log_root", str(tmp_path),
+               "--env", "robot.urdf=nope.urdf"], "robot file not found: nope.urdf")]
     if not torch.cuda.is_available():
         cases.append((["play.py", "--device", "cuda:0"], "no CUDA device: "))
     for argv, expected in cases:
