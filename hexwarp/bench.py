@@ -518,9 +518,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "device": device_name(device), "torch_device": str(device), "torch": torch.__version__,
         "warp": wp.config.version, "argv": sys.argv[1:] if argv is None else list(argv),
         "env_overrides": overrides, "agent_overrides": agent, "results": []}
+    try:  # every (task, N) resolved up front: a bad one is one line, not a traceback after the others ran
+        tasks = {(name, n): resolve_task(name, num_envs=n, seed=args.seed, env_overrides=overrides,
+                                         agent_overrides=agent) for name in args.task for n in args.num_envs}
+    except (KeyError, ValueError) as e:
+        raise SystemExit(str(e.args[0]) if e.args else str(e)) from None
     for name in args.task:
         for n in args.num_envs:
-            task = resolve_task(name, num_envs=n, seed=args.seed, env_overrides=overrides, agent_overrides=agent)
+            task = tasks[name, n]
             print(f"[bench] {name} N={n} on {report['device']}", flush=True)
             report["results"].append(bench_one(task, device, args.steps, args.repeats, args.warmup,
                                                args.train_iterations, False if args.no_nan_check else None,

@@ -113,12 +113,18 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                    help="env config override, e.g. --env sim.capture_env_step=false (repeatable; JSON values)")
     args = p.parse_args(argv)
+    if args.num_envs < 1 or args.steps < 1 or args.warmup < 0 or args.sample_every < 1:
+        p.error(f"--num_envs, --steps and --sample_every must be >= 1 and --warmup >= 0, got {args.num_envs}, "
+                f"{args.steps}, {args.sample_every} and {args.warmup}")
     if args.device == "cpu":
         torch.set_num_threads(1)
     try:
         overrides = parse_override_pairs(args.env)
-    except ValueError as e:
-        raise SystemExit(str(e)) from None
+        from hexwarp.tasks import resolve_task
+
+        resolve_task(args.task, num_envs=args.num_envs, env_overrides=overrides)  # a bad task or value: one line
+    except (KeyError, ValueError) as e:
+        p.error(str(e.args[0]) if e.args else str(e))
     result = run(args.task, args.num_envs, args.steps, args.device, args.warmup, args.sample_every,
                  env_overrides=overrides, progress_path=args.out)
     write_json(args.out, result)

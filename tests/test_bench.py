@@ -89,3 +89,18 @@ def test_kernel_timings_are_summed_per_name_and_ranked() -> None:
     assert (collide["ms_per_policy_step"], collide["launches_per_policy_step"], collide["share"]) == (3.0, 1.0, 0.75)
     assert rest["ms_per_policy_step"] == 0.5 and math.isclose(sum(k["share"] for k in profile["kernels"]), 1.0)
     assert "collide" in bench.format_kernel_profile(profile)
+
+
+def test_a_bad_task_or_size_anywhere_in_the_lists_stops_before_the_first_measurement(tmp_path, monkeypatch) -> None:
+    import pytest
+
+    def measured(*args, **kwargs):
+        raise AssertionError("nothing is measured before every (task, N) resolves")
+
+    monkeypatch.setattr(bench, "bench_one", measured)
+    out = tmp_path / "b.json"
+    for argv, words in ((["--task", "hexapod_flat", "hexapod_nope"], "unknown task 'hexapod_nope'"),
+                        (["--num_envs", "2", "0"], "num_envs = 0"), (["--agent", "fast=1"], "no field 'fast'")):
+        with pytest.raises(SystemExit, match=words):
+            bench.main(["--device", "cpu", "--num_envs", "2", "--out", str(out), *argv])
+    assert not out.exists()

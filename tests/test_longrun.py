@@ -32,3 +32,16 @@ def test_module_snapshot_sees_a_newly_loaded_kernel():
     after = longrun.loaded_warp_modules()
     assert set(after) - set(before), "a kernel module loaded after the snapshot must show up"
     assert np.all(a.numpy() == 3.0)
+
+
+def test_bad_sizes_tasks_and_values_are_one_line_errors_before_any_env(tmp_path, capsys):
+    import pytest
+
+    out = tmp_path / "lr.json"
+    for argv, words in ((["--steps", "0"], "--steps and --sample_every must be >= 1"),
+                        (["--task", "hexapod_nope"], "unknown task 'hexapod_nope'"),
+                        (["--env", "sim.dt=-1"], "sim.dt = -1")):
+        with pytest.raises(SystemExit):
+            longrun.main(["--task", "hexapod_flat", "--num_envs", "2", "--device", "cpu", "--out", str(out), *argv])
+        assert words in capsys.readouterr().err
+    assert not out.exists()  # no report of a run that did not happen
