@@ -8,6 +8,7 @@ graph (CUDA graph on GPU, Warp's APIC replay on CPU). The state is stepped in pl
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -142,6 +143,10 @@ class HexapodSim:
         if self.mujoco_c and str(device).startswith("cuda"):
             raise ValueError(f"sim.backend = 'mujoco_c' runs MuJoCo's C library on the CPU, got device {device!r}: "
                              "use device 'cpu' (or sim.backend=mujoco_warp on a GPU)")
+        # A Newton model sits in a reference cycle (a deprecated-alias closure on model.mujoco holds the
+        # model), so a dropped env's arrays wait for the cyclic collector; free them before building
+        # another, or a loop over envs (evaluations, sweeps) holds several at once.
+        gc.collect()
         self.device = wp.get_device(device)
         self.num_envs = n = cfg.num_envs
         # the action mode, chosen once: what the substep loop and the resets run for it

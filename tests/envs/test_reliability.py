@@ -75,3 +75,20 @@ def test_a_thrown_base_ends_like_a_time_out_with_no_reward():
     assert plain.counters["thrown_resets"].item() == 0
     with pytest.raises(ValueError, match="max_base_speed"):
         EnvCfg(max_base_speed=-1.0)
+
+
+def test_a_dropped_env_is_freed_before_the_next_is_built():
+    """Newton's model sits in a reference cycle, so without a collection a loop over envs (one per
+    evaluated method) would hold every earlier env's arrays at once."""
+    import gc
+    import weakref
+
+    env = HexapodEnv(EnvCfg(num_envs=2), device="cpu")
+    model = weakref.ref(env.sim.model)
+    del env
+    gc.disable()  # what the collector would do on its own schedule must not decide the outcome
+    try:
+        HexapodEnv(EnvCfg(num_envs=2), device="cpu")
+        assert model() is None, "the previous env's Newton model was still alive when the next env was built"
+    finally:
+        gc.enable()
