@@ -26,10 +26,11 @@ class CliError(Exception):
 
 def user_errors() -> tuple[type[BaseException], ...]:
     """The exception types that are the user's to fix (imported late: the runner pulls in torch)."""
+    from hexwarp.config_check import BuildCheckError  # a value the robot's geometry or masses rule out
     from hexwarp.robot import RobotFileError  # --env robot.urdf=...: a missing or malformed robot file
     from hexwarp.runner import CheckpointError
 
-    return CliError, CheckpointNotFoundError, CheckpointError, RobotFileError
+    return CliError, CheckpointNotFoundError, CheckpointError, RobotFileError, BuildCheckError
 
 
 def run_main(main: Callable[[], Any], prog: str) -> None:

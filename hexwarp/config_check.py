@@ -26,10 +26,15 @@ import typing
 from dataclasses import dataclass
 from typing import Any, Callable, TypeVar
 
-__all__ = ["Choices", "Interval", "check_fields", "checked", "config_key", "describe", "field_ranges", "field_types",
+__all__ = ["BuildCheckError", "Choices", "Interval", "check_fields", "checked", "config_key", "describe", "field_ranges", "field_types",
            "iv", "one_of"]
 
 T = TypeVar("T")
+
+
+class BuildCheckError(ValueError):
+    """A config value that fails a check only the build can make (against the robot's geometry or
+    masses): a user error, reported like a bad --env value."""
 
 
 @dataclass(frozen=True)

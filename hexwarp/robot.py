@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from hexwarp.config_check import BuildCheckError
+
 LEGS: tuple[str, ...] = ("RF", "RM", "RB", "LB", "LM", "LF")
 PARTS: tuple[str, ...] = ("coxa", "femur", "tibia")
 JOINT_NAMES: tuple[str, ...] = tuple(f"{leg}_{part}" for leg in LEGS for part in PARTS)
@@ -713,11 +715,11 @@ def check_stride(spec: RobotSpec, cfg: Any) -> None:
     if bad:
         keys = {"cpg_rl": "action.d_step_range, action.k1_range", "cpg": "action.fixed_d_step, action.fixed_k1",
                 "foot_rl": ""}.get(cfg.action.mode, "action.d_step_range, action.k1_range")
-        raise ValueError(
+        raise BuildCheckError(
             f"robot {spec.urdf_path}, action.mode {cfg.action.mode!r}: the nominal stance (robot.stance_radius = "
             f"{cfg.robot.stance_radius:g}, robot.stance_height = {cfg.robot.stance_height:g} m) or the action range "
-            f"is out of the robot's reach or joint limits:\n  - " + "\n  - ".join(bad)
-            + f"\nChange robot.stance_radius, robot.stance_height{', ' + keys if keys else ''} "
+            f"is out of the robot's reach or joint limits: " + "; ".join(bad)
+            + f". Change robot.stance_radius, robot.stance_height{', ' + keys if keys else ''} "
             "(or leave them at their defaults to get this robot's own sizes, robots/README.md)")
 
 

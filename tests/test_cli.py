@@ -80,7 +80,11 @@ def test_user_errors_end_in_one_line_and_exit_2(tmp_path):
              (["train.py", "--device", "cpu", "--env", "sim.nope=1"], "unknown config key 'sim.nope'"),
              (["play.py", "--device", "cpu", "--log_root", str(tmp_path)], "no run with a checkpoint under"),
              (["train.py", "--device", "cpu", "--num_envs", "2", "--log_root", str(tmp_path),
-               "--env", "robot.urdf=nope.urdf"], "robot file not found: nope.urdf")]
+               "--env", "robot.urdf=nope.urdf"], "robot file not found: nope.urdf"),
+             (["train.py", "--device", "cpu", "--num_envs", "2", "--log_root", str(tmp_path),
+               "--env", "robot.stance_radius=0.9"], "out of the robot's reach or joint limits: leg RF"),
+             (["train.py", "--task", "hexapod_flat_dr", "--device", "cpu", "--num_envs", "2", "--log_root",
+               str(tmp_path), "--env", "randomization.added_mass_range=[-7,-6.5]"], "would have a mass <= 0")]
     if not torch.cuda.is_available():
         cases.append((["play.py", "--device", "cuda:0"], "no CUDA device: "))
     for argv, expected in cases:

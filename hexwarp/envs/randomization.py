@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 import warp as wp
 
-from hexwarp.config_check import checked, iv
+from hexwarp.config_check import BuildCheckError, checked, iv
 
 if TYPE_CHECKING:
     from hexwarp.envs.sim import HexapodSim
@@ -191,7 +191,7 @@ class Randomizer:
         if cfg.friction or cfg.base_mass:
             self._bind_model(sim)
         if cfg.base_mass and not float(self._nominal["mass"][0]) + cfg.added_mass_range[0] > 0.0:
-            raise ValueError(f"randomization.added_mass_range = {cfg.added_mass_range}: the base "
+            raise BuildCheckError(f"randomization.added_mass_range = {cfg.added_mass_range}: the base "
                              f"({float(self._nominal['mass'][0]):g} kg) would have a mass <= 0")
         self._com_half_width = torch.tensor(cfg.com_shift, device=dev)  # made once: a copy per use would sync
         self.history = torch.zeros(n, cfg.latency_steps[1] + 1 if cfg.latency else 1, num_actions, device=dev)
