@@ -14,10 +14,10 @@ from hexwarp.terrain import (
     TerrainCurriculum,
     TerrainHeightSampler,
     TerrainMap,
-    add_terrain_to_builder,
     export_mesh,
     generate_terrain,
 )
+from sphere_drops import settle_spheres
 
 # 3 levels x 3 columns of 4 m blocks: one column each of random_uniform, wave, slope.
 SMALL_CFG = TerrainCfg(num_levels=3, num_cols=3, block_size=(4.0, 4.0), border_size=1.0, wave_wavelength=4.0, seed=7)
@@ -167,7 +167,6 @@ def test_sampler_matches_origins_and_numpy_twin(small_map: TerrainMap) -> None:
 
 def test_spheres_rest_on_newton_heightfield(small_map: TerrainMap) -> None:
     """Spheres dropped on the top level land at sampler height + radius: the heightfield is placed right."""
-    import newton
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING
@@ -189,21 +188,8 @@ def test_spheres_rest_on_newton_heightfield(small_map: TerrainMap) -> None:
     sampler = TerrainHeightSampler(small_map)
     ground = sampler.sample(torch.tensor(drop_xy)).tolist()
 
-    builder = newton.ModelBuilder()
-    newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
-    builder.rigid_gap = 0.01
-    add_terrain_to_builder(builder, small_map, SMALL_CFG)
-    for (x, y), z in zip(drop_xy, ground):
-        body = builder.add_body(xform=wp.transform(wp.vec3(x, y, z + radius + 0.1), wp.quat_identity()))
-        builder.add_shape_sphere(body, radius=radius)
-    model = builder.finalize(device="cpu")
-    solver = newton.solvers.SolverMuJoCo(model, use_mujoco_contacts=True, njmax=200, nconmax=100)
-    state, next_state, control = model.state(), model.state(), model.control()
-    for _ in range(500):  # 1 s at dt = 0.002
-        solver.step(state, next_state, control, None, 0.002)
-        state, next_state = next_state, state
-
-    final = torch.as_tensor(state.body_q.numpy()[:, :3])
+    starts = [(x, y, z + radius + 0.1) for (x, y), z in zip(drop_xy, ground)]
+    final = torch.as_tensor(settle_spheres(small_map, SMALL_CFG, starts, radius))
     rest_height = sampler.sample(final[:, :2]) + radius
     np.testing.assert_allclose(final[:, 2].numpy(), rest_height.numpy(), atol=0.01)
     # Each sphere stayed where it was dropped (stable points) or on its own block (rough terrain).

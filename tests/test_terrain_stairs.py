@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from hexwarp.terrain import TerrainCfg, generate_terrain
+from sphere_drops import settle_spheres
 
 # 4 levels x 4 columns of 8 m blocks: stairs hill, stairs pit, and two stepping-stone columns.
 CFG = TerrainCfg(num_levels=4, num_cols=4, border_size=1.0,
@@ -114,10 +115,7 @@ def test_stairs_and_stones_validation(changes: dict, message: str) -> None:
 def test_spheres_rest_on_every_tread(tmap) -> None:
     """On the Newton heightfield (MuJoCo contacts) a ball dropped on each tread of the top level's hill and
     pit stays there at tread height + radius: the 0.1 m grid keeps every tread flat between its risers."""
-    import newton
     import warp as wp
-
-    from hexwarp.terrain import add_terrain_to_builder
 
     wp.config.log_level = wp.LOG_WARNING
     radius, top, width = 0.05, CFG.num_levels - 1, CFG.stairs_step_width
@@ -130,19 +128,6 @@ def test_spheres_rest_on_every_tread(tmap) -> None:
             # the tread's flat part spans [width * tread, width * tread + width - one cell] from the edge
             drops.append((top * 8.0 + width * tread + 0.5 * (width - CFG.horizontal_scale), col * 8.0 + 4.0))
             expected.append(sign * tread * step + radius)
-    builder = newton.ModelBuilder()
-    newton.solvers.SolverMuJoCo.register_custom_attributes(builder)
-    builder.rigid_gap = 0.01
-    add_terrain_to_builder(builder, tmap, CFG)
-    for (x, y), z in zip(drops, expected):
-        body = builder.add_body(xform=wp.transform(wp.vec3(x, y, z + 0.1), wp.quat_identity()))
-        builder.add_shape_sphere(body, radius=radius)
-    model = builder.finalize(device="cpu")
-    solver = newton.solvers.SolverMuJoCo(model, use_mujoco_contacts=True, njmax=200, nconmax=100)
-    state, next_state, control = model.state(), model.state(), model.control()
-    for _ in range(500):  # 1 s at dt = 0.002
-        solver.step(state, next_state, control, None, 0.002)
-        state, next_state = next_state, state
-    final = state.body_q.numpy()[:, :3]
+    final = settle_spheres(tmap, CFG, [(x, y, z + 0.1) for (x, y), z in zip(drops, expected)], radius)
     np.testing.assert_allclose(final[:, 2], expected, atol=2e-3)
     assert np.linalg.norm(final[:, :2] - np.array(drops), axis=1).max() < 0.01  # nobody rolled off a tread
