@@ -64,6 +64,25 @@ def zero_actions(env: HexapodEnv) -> torch.Tensor:
     return torch.zeros(env.num_envs, env.num_actions, device=env.device)
 
 
+def start_observers(env: HexapodEnv, observers: Sequence[Any]) -> None:
+    """Call every observer's ``start`` (those that have one) with the env as it is now."""
+    for o in observers:
+        if hasattr(o, "start"):
+            o.start(env)
+
+
+def policy_step(env: HexapodEnv, policy: Policy | None, obs: TensorDict, index: int,
+                observers: Sequence[Any] = ()) -> TensorDict:
+    """One env step with ``policy``'s actions for ``obs`` (zeros without a policy), shown to every
+    observer as step ``index``; returns the next observations."""
+    actions = policy(obs) if policy is not None else zero_actions(env)
+    obs, reward, dones, extras = env.step(actions.to(env.device))
+    step = Step(env, index, obs, reward, dones, extras)
+    for o in observers:
+        o.observe(step)
+    return obs
+
+
 def rollout(env: HexapodEnv, policy: Policy | None, steps: int, observers: Sequence[Any] = ()) -> int:
     """Step ``env`` with ``policy`` up to ``steps`` times, from its current observations; returns the
     number of steps run. Runs under ``torch.inference_mode``."""
@@ -71,18 +90,12 @@ def rollout(env: HexapodEnv, policy: Policy | None, steps: int, observers: Seque
         raise ValueError(f"rollout steps must be >= 0, got {steps}")
     stoppable = [o for o in observers if hasattr(o, "done")]
     with torch.inference_mode():
-        for o in observers:
-            if hasattr(o, "start"):
-                o.start(env)
+        start_observers(env, observers)
         obs = env.get_observations()
         for i in range(steps):
             if stoppable and all(o.done for o in stoppable):
                 return i
-            actions = policy(obs) if policy is not None else zero_actions(env)
-            obs, reward, dones, extras = env.step(actions.to(env.device))
-            step = Step(env, i, obs, reward, dones, extras)
-            for o in observers:
-                o.observe(step)
+            obs = policy_step(env, policy, obs, i, observers)
     return steps
 
 

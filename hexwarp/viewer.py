@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 import torch
 
-from hexwarp.rollout import Policy, Step, zero_actions
+from hexwarp.rollout import Policy, policy_step, start_observers
 
 if TYPE_CHECKING:
     from hexwarp.envs.config import CommandCfg
@@ -263,9 +263,7 @@ def teleop_rollout(env: HexapodEnv, policy: Policy | None, window: Window, teleo
     prev_down: set[str] = set()
     printed, last_print = teleop.value, 0.0
     with torch.inference_mode():
-        for o in observers:
-            if hasattr(o, "start"):
-                o.start(env)
+        start_observers(env, observers)
         last = time.perf_counter()
         while window.is_running() and (steps is None or done_steps < steps):
             now = time.perf_counter()
@@ -277,9 +275,7 @@ def teleop_rollout(env: HexapodEnv, policy: Policy | None, window: Window, teleo
                 teleop.centre()
             if RESET_KEY in pressed:  # the observers start over with the new episodes (no jump in their sums)
                 env.reset()
-                for o in observers:
-                    if hasattr(o, "start"):
-                        o.start(env)
+                start_observers(env, observers)
                 print_fn("[hexwarp] reset every robot; the summary starts over")
             if teleop.value != printed and now - last_print > 0.25:
                 printed, last_print = teleop.value, now
@@ -287,11 +283,7 @@ def teleop_rollout(env: HexapodEnv, policy: Policy | None, window: Window, teleo
             if window.should_step():
                 for _ in range(every if steps is None else min(every, steps - done_steps)):
                     obs = env.set_commands(torch.tensor(teleop.value))
-                    actions = policy(obs) if policy is not None else zero_actions(env)
-                    obs, reward, dones, extras = env.step(actions.to(env.device))
-                    step = Step(env, done_steps, obs, reward, dones, extras)
-                    for o in observers:
-                        o.observe(step)
+                    policy_step(env, policy, obs, done_steps, observers)
                     done_steps += 1
             if draw is not None:
                 draw(done_steps, pressed)
