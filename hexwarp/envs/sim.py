@@ -32,7 +32,6 @@ from hexwarp.terrain import TerrainMap, add_terrain_to_builder, generate_terrain
 COORDS_PER_WORLD = 7 + NUM_JOINTS
 DOFS_PER_WORLD = 6 + NUM_JOINTS
 BODIES_PER_WORLD = 1 + NUM_JOINTS
-MJ_GEOM_PLANE, MJ_GEOM_HFIELD, MJ_GEOM_SPHERE = 0, 1, 2  # mjtGeom
 
 
 @dataclass
