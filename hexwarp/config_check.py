@@ -26,8 +26,8 @@ import typing
 from dataclasses import dataclass
 from typing import Any, Callable, TypeVar
 
-__all__ = ["BuildCheckError", "Choices", "Interval", "check_fields", "checked", "config_key", "describe", "field_ranges", "field_types",
-           "iv", "one_of"]
+__all__ = ["BuildCheckError", "Choices", "Interval", "check_fields", "check_low_high", "checked", "config_key",
+           "describe", "field_ranges", "field_types", "iv", "one_of"]
 
 T = TypeVar("T")
 
@@ -35,6 +35,12 @@ T = TypeVar("T")
 class BuildCheckError(ValueError):
     """A config value that fails a check only the build can make (against the robot's geometry or
     masses): a user error, reported like a bad --env value."""
+
+
+def check_low_high(key: str, pair: tuple[float, float]) -> None:
+    """A (low, high) range field: low above high is a one-line error naming the key and the value."""
+    if not pair[0] <= pair[1]:
+        raise ValueError(f"{key} = {pair}: must be a (low, high) pair with low <= high")
 
 
 @dataclass(frozen=True)

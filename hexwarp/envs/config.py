@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from hexwarp.config_check import checked, iv, one_of
+from hexwarp.config_check import check_low_high, checked, iv, one_of
 from hexwarp.envs.perception import HeightScanCfg
 from hexwarp.envs.randomization import RandomizationCfg
 from hexwarp.terrain import TerrainCfg
@@ -32,10 +32,6 @@ SIM_BACKENDS = ("mujoco_warp", "mujoco_c")
 def _check(cond: bool, msg: str) -> None:
     if not cond:
         raise ValueError(msg)
-
-
-def _check_range(name: str, r: tuple[float, float]) -> None:
-    _check(r[0] <= r[1], f"{name} = {r}: must be a (low, high) pair with low <= high")
 
 
 UNIT = iv("[0, 1]")
@@ -208,7 +204,7 @@ class ActionCfg:
         # the checks store tuples of floats even when given lists (Python callers, JSON): the config stays
         # hashable, so per-config tensors can be cached on it
         for name in ("k1_range", "d_step_range", "phi_range", "omega_scale_range"):
-            _check_range(f"action.{name}", getattr(self, name))
+            check_low_high(f"action.{name}", getattr(self, name))
 
     @property
     def num_actions(self) -> int:
@@ -227,7 +223,7 @@ class CommandCfg:
 
     def __post_init__(self) -> None:
         for name in ("lin_vel_x", "lin_vel_y", "ang_vel_yaw"):
-            _check_range(f"commands.{name}", getattr(self, name))
+            check_low_high(f"commands.{name}", getattr(self, name))
 
 
 JOINT_SETS = ("all", "coxa", "femur", "tibia")  # "coxa" = the hip joints (q_hip of Table I)

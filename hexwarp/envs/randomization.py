@@ -37,7 +37,8 @@ from typing import TYPE_CHECKING, Any
 import torch
 import warp as wp
 
-from hexwarp.config_check import BuildCheckError, checked, iv
+from hexwarp.config_check import BuildCheckError, check_low_high, checked, iv
+from hexwarp.robot import NUM_JOINTS
 
 if TYPE_CHECKING:
     from hexwarp.envs.sim import HexapodSim
@@ -79,9 +80,7 @@ class RandomizationCfg:
     def __post_init__(self) -> None:
         for name in ("friction_range", "added_mass_range", "kp_scale_range", "kd_scale_range",
                      "motor_strength_range", "push_interval_s", "latency_steps"):
-            lo, hi = getattr(self, name)
-            if not lo <= hi:
-                raise ValueError(f"randomization.{name} = {(lo, hi)}: must be a (low, high) pair with low <= high")
+            check_low_high(f"randomization.{name}", getattr(self, name))
 
     @property
     def any_on(self) -> bool:
@@ -192,7 +191,7 @@ class Randomizer:
             self._bind_model(sim)
         if cfg.base_mass and not float(self._nominal["mass"][0]) + cfg.added_mass_range[0] > 0.0:
             raise BuildCheckError(f"randomization.added_mass_range = {cfg.added_mass_range}: the base "
-                             f"({float(self._nominal['mass'][0]):g} kg) would have a mass <= 0")
+                                  f"({float(self._nominal['mass'][0]):g} kg) would have a mass <= 0")
         self._com_half_width = torch.tensor(cfg.com_shift, device=dev)  # made once: a copy per use would sync
         self.history = torch.zeros(n, cfg.latency_steps[1] + 1 if cfg.latency else 1, num_actions, device=dev)
         self.noise_half_width = self._noise_vector(num_obs, obs_scales) if cfg.obs_noise else None
@@ -224,7 +223,7 @@ class Randomizer:
         actions and anything appended after the proprioception get none."""
         lin, ang, grav, jpos, jvel = self.cfg.obs_noise_scales
         s_lin, s_ang, s_jpos, s_jvel = obs_scales
-        nj = 18
+        nj = NUM_JOINTS
         w = torch.zeros(num_obs)
         w[0:3], w[3:6] = lin * s_lin, ang * s_ang
         w[6:6 + nj], w[6 + nj:6 + 2 * nj] = jpos * s_jpos, jvel * s_jvel
