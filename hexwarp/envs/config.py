@@ -285,16 +285,17 @@ class RewardCfg:
 
 @dataclass(frozen=True)
 @checked("obs", lin_vel_scale=iv("[0, 1000]"), ang_vel_scale=iv("[0, 1000]"), joint_pos_scale=iv("[0, 1000]"),
-         joint_vel_scale=iv("[0, 1000]"), noise_std=iv("[0, 10]"), clip=iv("(0, 1e6]"))
+         joint_vel_scale=iv("[0, 1000]"), clip=iv("(0, 1e6]"))
 class ObsCfg:
-    """Observation scales (the policy normalises observations itself; scales stay 1) and optional noise."""
+    """Observation scales (the policy normalises observations itself; scales stay 1) and the clip.
 
-    # chosen: unit scales (rsl_rl's running normaliser does the scaling) and no noise
+    Observation noise is a randomisation term (`randomization.obs_noise`, legged_gym's per-group scales)."""
+
+    # chosen: unit scales (rsl_rl's running normaliser does the scaling)
     lin_vel_scale: float = 1.0
     ang_vel_scale: float = 1.0
     joint_pos_scale: float = 1.0
     joint_vel_scale: float = 1.0
-    noise_std: float = 0.0
     clip: float = 100.0  # chosen: only catches a diverged state
 
 

@@ -363,14 +363,10 @@ class HexapodEnv(VecEnv):
         return first, last_air
 
     def _observation_tensor(self) -> torch.Tensor:
-        """The policy input from the current state (the Warp buffer itself when there is no noise)."""
+        """The policy input from the current state (the Warp buffer itself unless noise is randomised)."""
         self.read_state()
         self._obs_launch.launch()
-        o, obs = self.cfg.obs, self._obs_view
-        if o.noise_std > 0:
-            noise = o.noise_std * torch.randn(obs.shape, generator=self.generator, device=self.device)
-            obs = torch.clamp(obs + noise, -o.clip, o.clip)
-        return self.randomizer.observe(obs)
+        return self.randomizer.observe(self._obs_view)
 
     def _observations(self) -> TensorDict:
         obs = self.perception.append(self._observation_tensor()).clone()  # the buffer is rewritten next step; rsl_rl keeps it
