@@ -34,6 +34,7 @@ def _check(cond: bool, msg: str) -> None:
         raise ValueError(msg)
 
 
+FOOT_LINK_SHAPES = ("all", "foot")
 UNIT = iv("[0, 1]")
 OPEN_UNIT = iv("(0, 1)")
 ANGLE = iv(f"[{-math.pi}, {math.pi}]")  # rad
@@ -42,7 +43,8 @@ PHASE = iv(f"[{-2 * math.pi}, {2 * math.pi}]")  # rad
 
 @dataclass(frozen=True)
 @checked("sim.contact", solref=(iv("(0, 1]"), iv("(0, 10]")),
-         solimp=(OPEN_UNIT, OPEN_UNIT, iv("(0, 1]"), OPEN_UNIT, iv("[1, 10]")), hfield_base=iv("(0, 10]"))
+         solimp=(OPEN_UNIT, OPEN_UNIT, iv("(0, 1]"), OPEN_UNIT, iv("[1, 10]")), hfield_base=iv("(0, 10]"),
+         foot_link_shapes=one_of(*FOOT_LINK_SHAPES))
 class ContactCfg:
     """MuJoCo contact parameters given to every robot and terrain shape (robots/README.md says why).
 
@@ -58,6 +60,10 @@ class ContactCfg:
     # Newton's own default is 1e-4 m: a flat field is then 0.2 mm thick prisms, against which a standing
     # foot got a straight-down normal (-1.0) now and then; from 0.05 m on it never did
     hfield_base: float = 1.0
+    # which collision shapes of a foot (tibia) link touch the ground: "all" of them, or only the "foot"
+    # (a sphere foot; a capsule foot is its link's one shape, so nothing changes there). The shank capsule
+    # above a sphere foot rarely touches the ground but is tested against it every step (the bench profile)
+    foot_link_shapes: str = "all"
 
 
 @dataclass(frozen=True)

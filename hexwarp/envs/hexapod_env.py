@@ -23,13 +23,11 @@ from hexwarp.envs.randomization import Randomizer
 from hexwarp.envs.perception import Perception
 from hexwarp.envs.rewards import RewardInputs, compute_rewards
 from hexwarp.envs.signals import Signals
-from hexwarp.envs.sim import BODIES_PER_WORLD, COORDS_PER_WORLD, DOFS_PER_WORLD, HexapodSim
+from hexwarp.envs.sim import BODIES_PER_WORLD, COLLISION_BODIES, COORDS_PER_WORLD, DOFS_PER_WORLD, FOOT_BODIES, HexapodSim
 from hexwarp.kernels.observations import assemble_observation, base_state
 from hexwarp.kernels.resets import reset_envs
 from hexwarp.robot import NUM_JOINTS, NUM_LEGS
 
-FOOT_BODIES = [3 + 3 * leg for leg in range(NUM_LEGS)]  # tibia links, per world
-COLLISION_BODIES = [0] + [b for leg in range(NUM_LEGS) for b in (1 + 3 * leg, 2 + 3 * leg)]  # base, coxa, femur
 JOINT_SET_INDEX = {"all": list(range(NUM_JOINTS)), "coxa": list(range(0, NUM_JOINTS, 3)),
                    "femur": list(range(1, NUM_JOINTS, 3)), "tibia": list(range(2, NUM_JOINTS, 3))}
 MAX_JOINT_SPEED = 1.0e3  # rad/s; beyond this a world is treated as diverged

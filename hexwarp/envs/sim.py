@@ -32,6 +32,8 @@ from hexwarp.terrain import TerrainMap, add_terrain_to_builder, generate_terrain
 COORDS_PER_WORLD = 7 + NUM_JOINTS
 DOFS_PER_WORLD = 6 + NUM_JOINTS
 BODIES_PER_WORLD = 1 + NUM_JOINTS
+FOOT_BODIES = [3 + 3 * leg for leg in range(NUM_LEGS)]  # tibia links, per world
+COLLISION_BODIES = [0] + [b for leg in range(NUM_LEGS) for b in (1 + 3 * leg, 2 + 3 * leg)]  # base, coxa, femur
 
 
 @dataclass
@@ -98,6 +100,8 @@ def build_world_model(cfg: EnvCfg, spec: RobotSpec, terrain: TerrainMap | None, 
     robot.default_shape_cfg.mu = cfg.sim.friction
     add_hexapod(robot, spec, wp.transform((0.0, 0.0, nominal_base_height(cfg, spec)), wp.quat_identity()),
                 armature=cfg.robot.armature)
+    if cfg.sim.contact.foot_link_shapes == "foot":
+        drop_shank_collisions(robot)
     world = newton.ModelBuilder()
     newton.solvers.SolverMuJoCo.register_custom_attributes(world)
     world.rigid_gap = cfg.sim.rigid_gap
@@ -117,6 +121,16 @@ def build_world_model(cfg: EnvCfg, spec: RobotSpec, terrain: TerrainMap | None, 
     model = world.finalize(device=device)
     apply_contact_cfg(model, cfg.sim.contact)
     return model
+
+
+def drop_shank_collisions(robot: newton.ModelBuilder) -> None:
+    """Take every shape of a foot link but its foot sphere out of collision (one robot's builder). A
+    foot link without a sphere has a capsule foot, which is its collision itself: it stays."""
+    sphere_links = {body for body, kind in zip(robot.shape_body, robot.shape_type, strict=True)
+                    if body in FOOT_BODIES and kind == newton.GeoType.SPHERE}
+    for shape, (body, kind) in enumerate(zip(robot.shape_body, robot.shape_type, strict=True)):
+        if body in sphere_links and kind != newton.GeoType.SPHERE:
+            robot.shape_flags[shape] &= ~int(newton.ShapeFlags.COLLIDE_SHAPES)
 
 
 def apply_contact_cfg(model: newton.Model, contact: ContactCfg) -> None:

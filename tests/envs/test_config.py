@@ -209,6 +209,7 @@ def test_unknown_reward_term_names_the_key() -> None:
     ("sim.substeps=2.5", "sim.substeps = 2.5: must be an int in [1, 100]"),
     ("sim.friction=-2", "sim.friction = -2: must be a float in [0, 10]"),
     ("sim.episode_length_s=1e9", "sim.episode_length_s = 1000000000.0: must be a float in (0, 3600]"),
+    ("sim.contact.foot_link_shapes=shin", "sim.contact.foot_link_shapes = 'shin': must be one of ('all', 'foot')"),
     ("obs.clip=0", "obs.clip = 0: must be a float in (0, 1000000]"),
     ("env_spacing=-3", "env_spacing = -3: must be a float in (0, 100]"),
     ("num_envs=0", "num_envs = 0: must be an int in [1, 1000000]"),

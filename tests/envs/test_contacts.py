@@ -143,3 +143,26 @@ def test_newtons_thin_heightfield_base_gives_a_standing_foot_a_downward_normal()
     thin = _stand(_standing_env("hfield", "mujoco_warp", contact=dataclasses.replace(EnvCfg().sim.contact,
                                                                                     hfield_base=1e-4)))
     assert thin["normal_z"].min() < 0.0
+
+
+def test_foot_only_collision_drops_the_shank_capsules_and_stands_the_same():
+    """sim.contact.foot_link_shapes = "foot": the six shank capsules above the foot spheres leave the
+    MuJoCo model (20 -> 14 geoms a world) and a standing robot does not notice."""
+    foot_only = dataclasses.replace(EnvCfg().sim.contact, foot_link_shapes="foot")
+    envs = {"all": _standing_env("hfield", "mujoco_warp"), "foot": _standing_env("hfield", "mujoco_warp", foot_only)}
+    types = {k: env.sim.solver.mjw_model.geom_type.numpy() for k, env in envs.items()}
+    capsule = int(mujoco.mjtGeom.mjGEOM_CAPSULE)
+    assert len(types["all"]) - len(types["foot"]) == 6
+    assert (types["all"] == capsule).sum() - (types["foot"] == capsule).sum() == 6
+    standing = {k: _stand(env, steps=60) for k, env in envs.items()}
+    assert np.abs(standing["all"]["height"] - standing["foot"]["height"]).max() < 1e-3
+
+
+def test_foot_only_collision_keeps_a_capsule_foot():
+    """A robot whose foot is its shank capsule's end cap (robots/small_hexapod.json) keeps that capsule."""
+    from hexwarp.tasks import make_env
+
+    geoms = {v: make_env("hexapod_rough", device="cpu", num_envs=1, env_overrides={
+        "robot.urdf": "robots/small_hexapod.json", "sim.contact.foot_link_shapes": v}).sim.solver.mjw_model.ngeom
+        for v in ("all", "foot")}
+    assert geoms["all"] == geoms["foot"]
