@@ -89,21 +89,21 @@ def test_stepping_stones_per_level(tmap) -> None:
 
 def test_stair_edges_are_resolved_by_the_grid() -> None:
     """A step must span whole cells: flat treads survive the heightfield's one-cell risers."""
-    with pytest.raises(ValueError, match=r"terrain.stairs_step_width=0.25 must be a whole number \(>= 3\)"):
+    with pytest.raises(ValueError, match=r"terrain.stairs_step_width = 0.25: must be a whole number \(>= 3\)"):
         replace(CFG, stairs_step_width=0.25)
-    with pytest.raises(ValueError, match=r"terrain.stairs_step_width=0.2 must be a whole number \(>= 3\)"):
+    with pytest.raises(ValueError, match=r"terrain.stairs_step_width = 0.2: must be a whole number \(>= 3\)"):
         replace(CFG, stairs_step_width=0.2)
     replace(CFG, stairs_step_width=0.2, horizontal_scale=0.05)  # four 5 cm cells: fine
 
 
 @pytest.mark.parametrize(("changes", "message"), [
-    ({"stairs_step_height": (0.1, 0.05)}, "stairs_step_height must be .* low <= high"),
+    ({"stairs_step_height": (0.1, 0.05)}, r"terrain.stairs_step_height = \(0.1, 0.05\): must be a \(low, high\) pair with low <= high"),
     ({"stairs_step_height": (-0.1, 0.05)}, r"terrain.stairs_step_height\[0\] = -0.1: must be a float in \[0, 1\]"),
     ({"stairs_direction": "sideways"}, "stairs_direction"),
-    ({"stairs_platform_size": 9.0}, "stairs_platform_size must be in"),
-    ({"stones_gap": (0.1, 0.3)}, r"terrain.stones_gap\[0\]=0.1 must be a whole number \(>= 2\)"),
-    ({"stones_size": (1.0, 0.45)}, r"terrain.stones_size\[1\]=0.45 must be an even number \(>= 2\)"),
-    ({"stones_size": (0.5, 0.4)}, r"terrain.stones_size\[0\]=0.5 must be an even number"),  # not rounded to 0.4
+    ({"stairs_platform_size": 9.0}, r"terrain.stairs_platform_size = 9.0: must be in"),
+    ({"stones_gap": (0.1, 0.3)}, r"terrain.stones_gap\[0\] = 0.1: must be a whole number \(>= 2\)"),
+    ({"stones_size": (1.0, 0.45)}, r"terrain.stones_size\[1\] = 0.45: must be an even number \(>= 2\)"),
+    ({"stones_size": (0.5, 0.4)}, r"terrain.stones_size\[0\] = 0.5: must be an even number"),  # not rounded to 0.4
     ({"stones_depth": 0.0}, r"terrain.stones_depth = 0.0: must be a float in \(0, 10\]"),
     ({"type_proportions": (("stair", 1.0),)}, "must be one of"),
 ])

@@ -54,7 +54,7 @@ class HeightScanCfg:
 
     def __post_init__(self) -> None:
         if not self.clip[0] < self.clip[1]:
-            raise ValueError(f"height_scan.clip = {self.clip}: must be (low, high) with low < high")
+            raise ValueError(f"height_scan.clip = {self.clip}: must be a (low, high) pair with low < high")
 
     @property
     def enabled(self) -> bool:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hexwarp.config_check import checked, iv, one_of
+from hexwarp.config_check import check_low_high, checked, iv, one_of
 
 TERRAIN_TYPES: tuple[str, ...] = ("flat", "random_uniform", "wave", "slope", "stairs", "stepping_stones")
 """Terrain types a column can have (the paper's map uses the first four; stairs and stepping stones are extra)."""
@@ -116,56 +116,55 @@ class TerrainCfg:
         for axis, size in zip("xy", self.block_size):
             if not _is_multiple(size, self.horizontal_scale) or round(size / self.horizontal_scale) < 2:
                 raise ValueError(
-                    f"terrain.block_size[{axis}]={size} must be a whole number (>= 2) of "
-                    f"horizontal_scale={self.horizontal_scale}"
+                    f"terrain.block_size[{axis}] = {size}: must be a whole number (>= 2) of "
+                    f"horizontal_scale = {self.horizontal_scale}"
                 )
         if not _is_multiple(self.border_size, self.horizontal_scale):
             raise ValueError(
-                f"terrain.border_size={self.border_size} must be a whole number of horizontal_scale={self.horizontal_scale}"
+                f"terrain.border_size = {self.border_size}: must be a whole number of horizontal_scale = "
+                f"{self.horizontal_scale}"
             )
         if not self.spawn_scatter <= 0.5 * min(self.block_size):
-            raise ValueError(f"terrain.spawn_scatter must be in [0, half the block size = "
-                             f"{0.5 * min(self.block_size)}], got {self.spawn_scatter}")
+            raise ValueError(f"terrain.spawn_scatter = {self.spawn_scatter}: must be in [0, half the block size = "
+                             f"{0.5 * min(self.block_size)}]")
 
     def _validate_proportions(self) -> None:
         seen: set[str] = set()
         for name, _ in self.type_proportions:
             if name in seen:
-                raise ValueError(f"terrain.type_proportions: terrain type {name!r} listed twice")
+                raise ValueError(f"terrain.type_proportions = {self.type_proportions}: terrain type {name!r} listed twice")
             seen.add(name)
         if sum(weight for _, weight in self.type_proportions) <= 0.0:
-            raise ValueError("terrain.type_proportions: at least one terrain type needs a positive weight")
+            raise ValueError(f"terrain.type_proportions = {self.type_proportions}: at least one terrain type needs a "
+                             "positive weight")
 
     def _validate_terrain_parameters(self) -> None:
-        low, high = self.random_height_range
-        if not low <= high:
-            raise ValueError(f"terrain.random_height_range must be (low, high) with low <= high, got {self.random_height_range}")
+        check_low_high("terrain.random_height_range", self.random_height_range)
         if not _is_multiple(self.random_cell_size, self.horizontal_scale):
             raise ValueError(
-                f"terrain.random_cell_size={self.random_cell_size} must be a positive whole number of "
-                f"horizontal_scale={self.horizontal_scale}"
+                f"terrain.random_cell_size = {self.random_cell_size}: must be a positive whole number of "
+                f"horizontal_scale = {self.horizontal_scale}"
             )
         for axis, size in zip("xy", self.block_size):
             if not _is_multiple(size, self.random_cell_size):
                 raise ValueError(
-                    f"terrain.block_size[{axis}]={size} must be a whole number of random_cell_size={self.random_cell_size}"
+                    f"terrain.block_size[{axis}] = {size}: must be a whole number of random_cell_size = "
+                    f"{self.random_cell_size}"
                 )
             if not _is_multiple(size, self.wave_wavelength):
                 raise ValueError(
-                    f"terrain.block_size[{axis}]={size} must hold whole wave periods "
-                    f"(wave_wavelength={self.wave_wavelength}) so wave blocks meet their neighbours at z = 0"
+                    f"terrain.block_size[{axis}] = {size}: must hold whole wave periods "
+                    f"(wave_wavelength = {self.wave_wavelength}) so wave blocks meet their neighbours at z = 0"
                 )
         for name in ("slope_platform_size", "stairs_platform_size", "stones_platform_size"):
             if not getattr(self, name) < min(self.block_size):
                 raise ValueError(
-                    f"terrain.{name} must be in [0, min(block_size)={min(self.block_size)}), got {getattr(self, name)}"
+                    f"terrain.{name} = {getattr(self, name)}: must be in [0, min(block_size) = {min(self.block_size)})"
                 )
         self._validate_stairs_and_stones()
 
     def _validate_stairs_and_stones(self) -> None:
-        low, high = self.stairs_step_height
-        if not low <= high:
-            raise ValueError(f"terrain.stairs_step_height must be (low, high) with low <= high, got {self.stairs_step_height}")
+        check_low_high("terrain.stairs_step_height", self.stairs_step_height)
         # lengths that become grid cells must be whole cells, or steps/stones would vary by a cell across a block
         # (length, fewest cells, cells a multiple of): a stone is centred on a vertex, so its side is an even
         # number of cells; an odd end would be rounded to another size without a word (stones_at)
@@ -177,7 +176,7 @@ class TerrainCfg:
             if not _is_multiple(length, self.horizontal_scale) or n < min_cells or n % every:
                 kind = "an even" if every == 2 else "a whole"
                 raise ValueError(
-                    f"terrain.{name}={length} must be {kind} number (>= {min_cells}) of horizontal_scale="
+                    f"terrain.{name} = {length}: must be {kind} number (>= {min_cells}) of horizontal_scale = "
                     f"{self.horizontal_scale}, so the heightfield resolves its edges"
                 )
 

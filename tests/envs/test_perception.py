@@ -43,7 +43,7 @@ def _reference_scan(env: HexapodEnv, tmap, cfg: HeightScanCfg) -> np.ndarray:
 def test_config_validation() -> None:
     with pytest.raises(ValueError, match=r"height_scan.target = 'policy': must be one of"):
         HeightScanCfg(target="policy")
-    with pytest.raises(ValueError, match=r"height_scan.clip = \(1.0, -1.0\): must be \(low, high\) with low < high"):
+    with pytest.raises(ValueError, match=r"height_scan.clip = \(1.0, -1.0\): must be a \(low, high\) pair with low < high"):
         HeightScanCfg(clip=(1.0, -1.0))
     with pytest.raises(ValueError, match=r"height_scan.num_points\[0\] = 0: must be an int in \[1, 101\]"):
         HeightScanCfg(num_points=(0, 11))
