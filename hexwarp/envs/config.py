@@ -62,7 +62,8 @@ class ContactCfg:
     hfield_base: float = 1.0
     # which collision shapes of a foot (tibia) link touch the ground: "all" of them, or only the "foot"
     # (a sphere foot; a capsule foot is its link's one shape, so nothing changes there). The shank capsule
-    # above a sphere foot rarely touches the ground but is tested against it every step (the bench profile)
+    # above a sphere foot is tested against the heightfield every step but touched it in none of 480 evaluation
+    # episodes (robots/README.md, Contacts): a speed option to A/B with the bench, off by default
     foot_link_shapes: str = "all"
 
 

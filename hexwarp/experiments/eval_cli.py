@@ -65,7 +65,7 @@ def run_success_eval(args: argparse.Namespace) -> None:
     sources = [policy_source(spec, args.log_root) for spec in specs]  # fail on a bad checkpoint before simulating
     outcomes: list[EpisodeOutcome] = []
     for index, (spec, (make_policy, where)) in enumerate(zip(specs, sources, strict=True)):
-        print(f"[success-eval] {where}", flush=True)
+        print(f"[success-eval] {where} (env seed {args.seed + index})", flush=True)
         try:
             outcomes += evaluate_success_episodes(
                 spec.task, spec.method, robots_per_cell=args.robots_per_cell, levels=args.levels,
@@ -150,7 +150,9 @@ def add_success_eval_command(subparsers: argparse._SubParsersAction) -> None:
                     "the whole episode; success = no base-ground contact, at least --min_progress of the commanded "
                     "distance covered, and not thrown (a thrown episode is a failure, named in the episodes CSV). "
                     "Writes PREFIX_records.csv (re-plot with `success`), PREFIX_episodes.csv, PREFIX.csv, PREFIX.png. "
-                    "Repeating a NAME pools its entries (e.g. one per training seed).")
+                    "Repeating a NAME pools its entries (e.g. one per training seed). The i-th --methods entry "
+                    "(from 0) runs with env seed --seed + i, so entries are independent samples and an entry's "
+                    "episodes depend on its position in the list, not on the other entries.")
     _add_common(parser)
     parser.add_argument("--robots_per_cell", type=int, required=True, metavar="M",
                         help="robots per (terrain type, level) and --methods entry")
