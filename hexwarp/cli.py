@@ -298,6 +298,19 @@ def play_config(checkpoint: dict, path: str, task: Any, overrides: dict, allow_c
     return cfg
 
 
+def trained_env_overrides(path: str, task: Any) -> dict[str, Any]:
+    """The ``--env`` overrides that turn ``task``'s env config into the one checkpoint ``path`` was
+    trained with (empty when the file stores none): what an evaluation replays it with, so nobody
+    retypes them. num_envs and seed stay the evaluation's; fields added or removed since are left out."""
+    from hexwarp.runner import checkpoint_meta, read_checkpoint
+
+    stored = checkpoint_meta(read_checkpoint(path))["env_cfg"]
+    if stored is None:
+        return {}
+    changed, _ = _split_schema_changes(config_changes(stored, task.env))
+    return {key: value for key, value, _ in changed if key not in ("num_envs", "seed")}
+
+
 def _with_overrides(cfg: Any, overrides: dict) -> Any:
     from hexwarp.envs.config import with_overrides
 

@@ -369,18 +369,40 @@ def to_dict(cfg: Any) -> Any:
 
 
 def with_overrides(cfg: Any, overrides: dict[str, Any]) -> Any:
-    """Copy of `cfg` with dotted-key overrides, e.g. {"sim.dt": 0.002}; unknown keys are errors."""
+    """Copy of `cfg` with dotted-key overrides, e.g. {"sim.dt": 0.002}; unknown keys are errors.
+
+    Each config section is rebuilt once with all of its overridden fields, so its checks see them
+    together and the order of the keys does not matter (a block size and the wavelength it must hold)."""
+    tree = _OverrideTree()
     for key, value in overrides.items():
-        cfg = _replace_path(cfg, key.split("."), value, key)
-    return cfg
+        node, parts = tree, key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, _OverrideTree())
+            if not isinstance(node, _OverrideTree):
+                raise KeyError(f"config key {key!r}: {part!r} is given a value as well as fields")
+        if isinstance(node.get(parts[-1]), _OverrideTree):
+            raise KeyError(f"config key {key!r} is given a value as well as fields")
+        node[parts[-1]] = value
+    return _apply_tree(cfg, tree, "")
 
 
-def _replace_path(obj: Any, path: list[str], value: Any, full_key: str) -> Any:
+class _OverrideTree(dict):
+    """The overrides of one config section: field name -> value, or -> the tree of a nested section."""
+
+
+def _apply_tree(obj: Any, tree: _OverrideTree, prefix: str) -> Any:
     if obj is None or not dataclasses.is_dataclass(obj):
-        raise KeyError(f"unknown config key {full_key!r}: {type(obj).__name__} has no fields")
+        first, node = prefix, tree
+        while isinstance(node, _OverrideTree):  # the whole dotted key of the first override below here
+            name = next(iter(node))
+            first, node = first + name + ("." if isinstance(node[name], _OverrideTree) else ""), node[name]
+        raise KeyError(f"unknown config key {first!r}: {type(obj).__name__} has no fields")
     names = [f.name for f in dataclasses.fields(obj)]
-    if path[0] not in names:
-        raise KeyError(f"unknown config key {full_key!r}: {type(obj).__name__} has no field {path[0]!r}; valid: {names}")
-    if len(path) == 1:
-        return dataclasses.replace(obj, **{path[0]: value})
-    return dataclasses.replace(obj, **{path[0]: _replace_path(getattr(obj, path[0]), path[1:], value, full_key)})
+    changes: dict[str, Any] = {}
+    for name, value in tree.items():
+        if name not in names:
+            raise KeyError(f"unknown config key {prefix + name!r}: {type(obj).__name__} has no field {name!r}; "
+                           f"valid: {names}")
+        nested = isinstance(value, _OverrideTree)
+        changes[name] = _apply_tree(getattr(obj, name), value, f"{prefix}{name}.") if nested else value
+    return dataclasses.replace(obj, **changes)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -44,12 +45,39 @@ def setup_device(device: str | None) -> str:
     return device
 
 
-def policy_source(spec: MethodSpec, log_root: str) -> tuple[PolicyFactory | None, str]:
-    """The policy factory of a spec (None for the plain CPG) and a line saying where it comes from."""
+# what an evaluation decides, not the training run: its map (terrain.*), its episode length, and that
+# robots stay on their block (no curriculum) and a thrown one ends as thrown (no speed guard)
+EVALUATION_KEYS = ("curriculum", "max_base_speed", "sim.episode_length_s")
+
+
+@dataclass(frozen=True)
+class PolicySource:
+    """Where a --methods entry's policy comes from, and the env config it was trained with."""
+
+    make_policy: PolicyFactory | None  # None: the plain CPG
+    where: str  # a line for the log
+    trained_overrides: dict[str, Any]  # --env keys of its training run that the evaluation does not set itself
+
+    def env_overrides(self, user: dict[str, Any]) -> dict[str, Any]:
+        """The training run's config with this command's --env on top (a stress test or a held-out
+        terrain seed changes what it names, and only that)."""
+        return {**self.trained_overrides, **user}
+
+
+def policy_source(spec: MethodSpec, log_root: str) -> PolicySource:
+    """The policy of a spec, read and checked before anything is simulated."""
+    from hexwarp.cli import trained_env_overrides
+    from hexwarp.tasks import get_task
+
     path = resolve_checkpoint(spec, log_root)
     if path is None:
-        return None, f"{spec.method}: {spec.task} (no checkpoint)"
-    return checkpoint_policy(path), f"{spec.method}: {path}"
+        return PolicySource(None, f"{spec.method}: {spec.task} (no checkpoint)", {})
+    restored = {key: value for key, value in trained_env_overrides(path, get_task(spec.task)).items()
+                if key not in EVALUATION_KEYS and not key.startswith("terrain.")}
+    where = f"{spec.method}: {path}"
+    if restored:
+        where += "; env config of its training run: " + ", ".join(f"{k}={v!r}" for k, v in sorted(restored.items()))
+    return PolicySource(checkpoint_policy(path), where, restored)
 
 
 def run_success_eval(args: argparse.Namespace) -> None:
@@ -64,13 +92,14 @@ def run_success_eval(args: argparse.Namespace) -> None:
     device = setup_device(args.device)
     sources = [policy_source(spec, args.log_root) for spec in specs]  # fail on a bad checkpoint before simulating
     outcomes: list[EpisodeOutcome] = []
-    for index, (spec, (make_policy, where)) in enumerate(zip(specs, sources, strict=True)):
-        print(f"[success-eval] {where} (env seed {args.seed + index})", flush=True)
+    for index, (spec, source) in enumerate(zip(specs, sources, strict=True)):
+        print(f"[success-eval] {source.where} (env seed {args.seed + index})", flush=True)
         try:
             outcomes += evaluate_success_episodes(
                 spec.task, spec.method, robots_per_cell=args.robots_per_cell, levels=args.levels,
-                terrain_types=args.terrain_types, seconds=args.seconds, make_policy=make_policy, device=device,
-                seed=args.seed + index, env_overrides=overrides, max_envs=args.max_envs,
+                terrain_types=args.terrain_types, seconds=args.seconds, make_policy=source.make_policy,
+                device=device, seed=args.seed + index, env_overrides=source.env_overrides(overrides),
+                max_envs=args.max_envs,
                 keep_on_block=not args.training_blocks, min_progress=args.min_progress)
         except (ValueError, KeyError) as error:
             raise EvalCliError(f"{spec.method}: {error}") from None
@@ -106,12 +135,12 @@ def run_gait_eval(args: argparse.Namespace) -> None:
     sources = [policy_source(spec, args.log_root) for spec in specs]
     prefix = Path(args.out)
     metrics: dict[str, dict[str, Any]] = {}
-    for spec, (make_policy, where) in zip(specs, sources, strict=True):
-        print(f"[gait-eval] {where}", flush=True)
+    for spec, source in zip(specs, sources, strict=True):
+        print(f"[gait-eval] {source.where}", flush=True)
         try:
             rollout = rollout_gait(spec.task, spec.method, num_envs=args.num_envs, seconds=args.seconds,
-                                   warmup_s=args.warmup, make_policy=make_policy, device=device, seed=args.seed,
-                                   env_overrides=overrides)
+                                   warmup_s=args.warmup, make_policy=source.make_policy, device=device,
+                                   seed=args.seed, env_overrides=source.env_overrides(overrides))
         except (ValueError, KeyError) as error:
             raise EvalCliError(f"{spec.method}: {error}") from None
         metrics[spec.method] = gait_metrics(rollout)

@@ -282,3 +282,18 @@ def test_model_randomisation_on_the_single_model_backend_is_a_config_error() -> 
     kept = with_overrides(dr.env, {"randomization.friction": False, "randomization.base_mass": False,
                                    "sim.backend": "mujoco_c"})
     assert kept.randomization.push and kept.sim.backend == "mujoco_c"  # the other terms run on either backend
+
+
+def test_overrides_of_one_section_are_checked_together_in_any_order() -> None:
+    """A block size and the wave length it must hold: either order works, as on the command line."""
+    from hexwarp.tasks import get_task
+
+    rough = get_task("hexapod_rough").env
+    pairs = [("terrain.block_size", (4.0, 4.0)), ("terrain.wave_wavelength", 4.0)]
+    for ordered in (pairs, pairs[::-1]):
+        cfg = with_overrides(rough, dict(ordered))
+        assert (cfg.terrain.block_size, cfg.terrain.wave_wavelength) == ((4.0, 4.0), 4.0)
+    with pytest.raises(ValueError, match="must hold whole wave periods"):
+        with_overrides(rough, {"terrain.block_size": (4.0, 4.0)})  # alone it still fails, with the reason
+    with pytest.raises(KeyError, match="given a value as well as fields"):
+        with_overrides(rough, {"sim": {}, "sim.dt": 0.002})

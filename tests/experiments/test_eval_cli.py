@@ -120,3 +120,27 @@ def test_cli_gait_eval_plain_cpg(tmp_path: Path, capsys: pytest.CaptureFixture[s
     with pytest.raises(SystemExit) as exit_info:
         main([*argv[:3], "cpg=hexapod_flat_cpg", *argv[3:]])
     assert exit_info.value.code == 2 and "each method name may appear once" in capsys.readouterr().err
+
+
+def test_cli_evaluations_replay_a_run_with_the_env_config_it_was_trained_with(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """No retyped --env: the checkpoint's stored config comes back, except what the evaluation decides
+    (its map, the speed guard); this command's --env wins."""
+    from hexwarp.envs.hexapod_env import HexapodEnv
+    from hexwarp.runner import HexwarpRunner
+    from hexwarp.tasks import resolve_task
+
+    trained = {"sim.contact.foot_link_shapes": "foot", "max_base_speed": 10.0, "terrain.seed": 3,
+               "curriculum": False, **TINY_TERRAIN}
+    task = resolve_task("hexapod_rough", num_envs=2, env_overrides=trained)
+    run_dir = tmp_path / "hexapod_rough" / "2026-01-01_00-00-00_seed1"
+    HexwarpRunner(HexapodEnv(task.env), task.train.rsl_rl_dict(), log_dir=None).save(str(run_dir / "model_3.pt"))
+    calls: list[dict[str, Any]] = []
+    monkeypatch.setattr(success_eval, "evaluate_success_episodes", fake_evaluation(calls))
+    base = ["success-eval", "--methods", "cpg_rl=hexapod_rough", "--robots_per_cell", "1", "--device", "cpu",
+            "--log_root", str(tmp_path), "--out", str(tmp_path / "fig7")]
+    assert main(base) == 0
+    assert calls[-1]["env_overrides"] == {"sim.contact.foot_link_shapes": "foot"}
+    assert "env config of its training run: sim.contact.foot_link_shapes='foot'" in capsys.readouterr().out
+    assert main([*base, "--env", "sim.contact.foot_link_shapes=\"all\"", "--env", "terrain.seed=7"]) == 0
+    assert calls[-1]["env_overrides"] == {"sim.contact.foot_link_shapes": "all", "terrain.seed": 7}

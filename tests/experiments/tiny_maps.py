@@ -5,9 +5,9 @@ from __future__ import annotations
 from hexwarp.experiments.maps import EVAL_TERRAIN_TYPES, TERRAIN_LABELS
 from hexwarp.terrain import TerrainCfg, assign_column_types
 
-# 2 levels x 3 columns (one per type) of 4 m blocks; the wavelength must divide the block, and it
-# is overridden first because every override is validated on its own. Naming terrain.block_size
-# keeps these blocks (an explicit override wins over the whole-episode blocks).
+# 2 levels x 3 columns (one per type) of 4 m blocks; the wavelength must divide the block (the two are
+# checked together). Naming terrain.block_size keeps these blocks (an explicit override wins over the
+# whole-episode blocks).
 TINY_TERRAIN = {
     "terrain.wave_wavelength": 4.0,
     "terrain.block_size": (4.0, 4.0),
