@@ -161,7 +161,8 @@ def run_gait_eval(args: argparse.Namespace) -> None:
 
 def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--methods", nargs="+", required=True, metavar="NAME=TASK[:RUN[:CKPT]]",
-                        help="one entry per method; RUN: folder, -1 (newest) or glob; CKPT: iteration or -1")
+                        help="one entry per method; RUN: folder, -1 (newest), glob, or a path with a / to a run "
+                             "folder; CKPT: iteration or -1")
     parser.add_argument("--out", required=True, metavar="PREFIX")
     parser.add_argument("--device", default=None, help="cuda:0, cpu, ... (default: cuda if available)")
     parser.add_argument("--seed", type=int, default=1, help="env seed (spawn points, commands, CPG phases)")

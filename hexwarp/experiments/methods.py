@@ -34,7 +34,8 @@ class MethodSpec:
     """``NAME=TASK[:RUN[:CKPT]]`` of the command line: a method label, its task and checkpoint.
 
     RUN is a run folder under ``<log_root>/<task>/``, ``-1`` for the newest, or a glob such as
-    ``*_seed2`` (the newest match is used); CKPT an iteration or ``-1`` for the newest.
+    ``*_seed2`` (the newest match is used); with a ``/`` it is a path to a run folder (or a glob of
+    them), e.g. one that train.py's ``--experiment_name`` put elsewhere. CKPT: an iteration or ``-1``.
     """
 
     method: str
@@ -74,6 +75,8 @@ def resolve_checkpoint(spec: MethodSpec, log_root: str | Path = "logs") -> str |
         return None
     task_dir = Path(log_root) / spec.task
     run = spec.load_run
+    if "/" in run:  # a path to the run folder itself
+        task_dir, run = Path(run).parent, Path(run).name
     if any(ch in run for ch in "*?["):
         matches = sorted(Path(p).name for p in glob.glob(str(task_dir / run)) if Path(p).is_dir())
         if not matches:

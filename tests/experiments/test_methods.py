@@ -60,3 +60,14 @@ def test_a_trained_task_needs_exactly_one_policy_source() -> None:
         build_policy(trained, None, None, None)
     with pytest.raises(ValueError, match="not both"):
         build_policy(trained, None, policy, lambda task, env: policy)
+
+
+def test_resolve_checkpoint_takes_a_path_to_a_run_folder(tmp_path: Path) -> None:
+    """A run that train.py's --experiment_name put in another folder than its task's."""
+    folder = tmp_path / "small_hexapod_flat" / "2026-01-01_00-00-00_seed1"
+    folder.mkdir(parents=True)
+    (folder / "model_20.pt").touch()
+    found = resolve_checkpoint(parse_method_spec(f"a=hexapod_flat:{folder}:-1"), "elsewhere")
+    assert found.endswith("small_hexapod_flat/2026-01-01_00-00-00_seed1/model_20.pt")
+    by_glob = resolve_checkpoint(parse_method_spec(f"a=hexapod_flat:{tmp_path}/small_hexapod_flat/*_seed1"), "x")
+    assert by_glob == found
