@@ -25,13 +25,18 @@ def test_every_policy_is_listed_with_its_digest() -> None:
 
 @pytest.mark.parametrize("path", POLICY_FILES, ids=lambda p: p.relative_to(REPO / "policies").as_posix())
 def test_policy_loads_strictly_and_acts(path: Path) -> None:
+    from hexwarp.cli import trained_env_overrides
     from hexwarp.envs.hexapod_env import HexapodEnv
     from hexwarp.experiments.methods import checkpoint_policy
-    from hexwarp.tasks import resolve_task
+    from hexwarp.runner import checkpoint_meta, read_checkpoint
+    from hexwarp.tasks import get_task, resolve_task
 
-    task_name = path.parts[-3]
+    # the task the file stores (an --experiment_name folder is not a task's name), else its folder's
+    task_name = checkpoint_meta(read_checkpoint(str(path)))["task"] or path.parts[-3]
+    trained = {k: v for k, v in trained_env_overrides(str(path), get_task(task_name)).items()
+               if not k.startswith("terrain.")}  # its robot and physics, on a small map
     small = {"terrain.num_levels": 2, "terrain.num_cols": 3} if "rough" in task_name else {}
-    task = resolve_task(task_name, num_envs=2, env_overrides=small)
+    task = resolve_task(task_name, num_envs=2, env_overrides={**trained, **small})
     env = HexapodEnv(task.env, device="cpu")
     policy = checkpoint_policy(str(path))(task, env)  # strict: every actor weight and normaliser buffer
     with torch.no_grad():
