@@ -23,7 +23,8 @@ from hexwarp.envs.randomization import Randomizer
 from hexwarp.envs.perception import Perception
 from hexwarp.envs.rewards import RewardInputs, compute_rewards
 from hexwarp.envs.signals import Signals
-from hexwarp.envs.sim import BODIES_PER_WORLD, COLLISION_BODIES, COORDS_PER_WORLD, DOFS_PER_WORLD, FOOT_BODIES, HexapodSim
+from hexwarp.envs.sim import (BODIES_PER_WORLD, COLLISION_BODIES, COORDS_PER_WORLD, DOFS_PER_WORLD, FOOT_BODIES,
+                              HexapodSim)
 from hexwarp.kernels.observations import assemble_observation, base_state
 from hexwarp.kernels.resets import reset_envs
 from hexwarp.robot import NUM_JOINTS, NUM_LEGS

@@ -132,7 +132,8 @@ class TerrainCfg:
         seen: set[str] = set()
         for name, _ in self.type_proportions:
             if name in seen:
-                raise ValueError(f"terrain.type_proportions = {self.type_proportions}: terrain type {name!r} listed twice")
+                raise ValueError(f"terrain.type_proportions = {self.type_proportions}: terrain type {name!r} "
+                                 "listed twice")
             seen.add(name)
         if sum(weight for _, weight in self.type_proportions) <= 0.0:
             raise ValueError(f"terrain.type_proportions = {self.type_proportions}: at least one terrain type needs a "
