@@ -37,6 +37,7 @@ from typing import Any, Callable
 import torch
 import warp as wp
 
+from hexwarp.cli import error_message
 from hexwarp.envs.config import parse_override_pairs, to_dict
 from hexwarp.tasks import TASKS, Task, resolve_task
 
@@ -522,7 +523,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         tasks = {(name, n): resolve_task(name, num_envs=n, seed=args.seed, env_overrides=overrides,
                                          agent_overrides=agent) for name in args.task for n in args.num_envs}
     except (KeyError, ValueError) as e:
-        raise SystemExit(str(e.args[0]) if e.args else str(e)) from None
+        raise SystemExit(error_message(e)) from None
     for name in args.task:
         for n in args.num_envs:
             task = tasks[name, n]

@@ -113,7 +113,7 @@ def parse_overrides(pairs: list[str]) -> dict:
     try:
         return parse_override_pairs(pairs)
     except (ValueError, KeyError, TypeError) as error:
-        raise CliError(_message(error)) from None
+        raise CliError(error_message(error)) from None
 
 
 def parse_agent_overrides(pairs: list[str]) -> dict:
@@ -162,11 +162,11 @@ def resolve_task(name: str, **kwargs: Any):
     try:
         return tasks.resolve_task(name, **kwargs)
     except (ValueError, KeyError, TypeError) as error:
-        raise CliError(_message(error)) from None
+        raise CliError(error_message(error)) from None
 
 
-def _message(error: BaseException) -> str:
-    # str(KeyError("x")) is "'x'": the message itself reads better
+def error_message(error: BaseException) -> str:
+    """An exception as one line of text for the user (str(KeyError("x")) is "'x'": the message reads better)."""
     text = str(error.args[0]) if isinstance(error, KeyError) and error.args else str(error)
     return " ".join(text.split()) or type(error).__name__
 
@@ -286,12 +286,11 @@ def play_config(checkpoint: dict, path: str, task: Any, overrides: dict, allow_c
     try:
         cfg = restore_config(task.env, stored)
     except (ValueError, TypeError, KeyError) as error:
-        raise CliError(f"{path}: its stored env config is not valid here: {_message(error)}") from None
+        raise CliError(f"{path}: its stored env config is not valid here: {error_message(error)}") from None
     cfg = dataclasses.replace(cfg, num_envs=task.env.num_envs, seed=task.env.seed)
     if conflicts:
         cfg = with_overrides(cfg, {k: overrides[k] for k, _, _ in conflicts})
-    restored, _ = _split_schema_changes(config_changes(stored, task.env))
-    restored = [(k, v, d) for k, v, d in restored if k not in ("num_envs", "seed")]
+    restored = stored_env_changes(stored, task.env)
     if restored:
         print("[hexwarp] env config restored from the checkpoint: "
               + ", ".join(f"{k}={v!r}" for k, v, _ in restored))
@@ -307,8 +306,14 @@ def trained_env_overrides(path: str, task: Any) -> dict[str, Any]:
     stored = checkpoint_meta(read_checkpoint(path))["env_cfg"]
     if stored is None:
         return {}
-    changed, _ = _split_schema_changes(config_changes(stored, task.env))
-    return {key: value for key, value, _ in changed if key not in ("num_envs", "seed")}
+    return {key: value for key, value, _ in stored_env_changes(stored, task.env)}
+
+
+def stored_env_changes(stored: dict, env_cfg: Any) -> list[tuple[str, Any, Any]]:
+    """(key, stored value, value now) where a checkpoint's env config differs from ``env_cfg``, less
+    num_envs and seed (the replay's own) and fields added or removed since."""
+    changed, _ = _split_schema_changes(config_changes(stored, env_cfg))
+    return [(key, value, now) for key, value, now in changed if key not in ("num_envs", "seed")]
 
 
 def _with_overrides(cfg: Any, overrides: dict) -> Any:
@@ -317,7 +322,7 @@ def _with_overrides(cfg: Any, overrides: dict) -> Any:
     try:
         return with_overrides(cfg, overrides)
     except (ValueError, KeyError, TypeError) as error:
-        raise CliError(_message(error)) from None
+        raise CliError(error_message(error)) from None
 
 
 # ------------------------------------------------------------------------------ folders kept in git

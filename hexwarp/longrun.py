@@ -20,6 +20,7 @@ import torch
 import warp as wp
 
 from hexwarp.bench import write_json
+from hexwarp.cli import error_message
 from hexwarp.envs.config import parse_override_pairs
 from hexwarp.rollout import Observer, Step, rollout
 
@@ -124,7 +125,7 @@ def main(argv: list[str] | None = None) -> dict:
 
         resolve_task(args.task, num_envs=args.num_envs, env_overrides=overrides)  # a bad task or value: one line
     except (KeyError, ValueError) as e:
-        p.error(str(e.args[0]) if e.args else str(e))
+        p.error(error_message(e))
     result = run(args.task, args.num_envs, args.steps, args.device, args.warmup, args.sample_every,
                  env_overrides=overrides, progress_path=args.out)
     write_json(args.out, result)

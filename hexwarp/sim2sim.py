@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hexwarp.cli import error_message
 from hexwarp.contact_report import THROWN_SPEED
 from hexwarp.envs.config import SIM_BACKENDS, parse_override_pairs
 from hexwarp.envs.hexapod_env import FOOT_BODIES, HexapodEnv
@@ -249,7 +250,7 @@ def main(argv: list[str] | None = None) -> dict:
         report = compare(args.task, args.checkpoint, args.num_envs, args.steps, parse_override_pairs(args.env),
                          args.seed, args.device)
     except (ValueError, KeyError, FileNotFoundError) as error:
-        raise SystemExit(f"sim2sim: {error.args[0] if error.args else error}") from None
+        raise SystemExit(f"sim2sim: {error_message(error)}") from None
     print(format_table(report["rows"], header(report["setup"])))
     print(footer(report["end_gap_m"]))
     if args.out:
