@@ -438,3 +438,67 @@ class OnnxController:
     def __call__(self, **inputs: np.ndarray) -> dict[str, np.ndarray]:
         feed = {k: np.ascontiguousarray(inputs[k], dtype=np.float32) for k in self.input_names}
         return dict(zip(self.output_names, self.session.run(None, feed), strict=True))
+
+
+# ----------------------------------------------------------------------------- command line
+PROG = "python -m hexwarp.export"
+CLI_DOC = """Write a run's whole controller (policy + CPG + mapping + IK) as controller.onnx + controller.json,
+without playing it (docs/deploy.md). The checkpoint is found as play.py finds it and its stored env
+config is restored; a plain-CPG task (*_cpg) needs no checkpoint.
+
+    python -m hexwarp.export --task hexapod_flat                       # newest run -> <run>/exported/
+    python -m hexwarp.export --task hexapod_rough --load_run 2026-12-16_09-03-26 --checkpoint 1499
+    python -m hexwarp.export --task hexapod_flat --substeps 1 --out exported_1khz   # one PD tick per call
+"""
+
+
+def parse_args(argv: list[str] | None = None) -> Any:
+    import argparse
+
+    from hexwarp.cli import checkpoint_number, positive_int
+    from hexwarp.tasks import TASKS
+
+    p = argparse.ArgumentParser(prog=PROG, description=CLI_DOC, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", default="hexapod_flat", help=f"one of: {', '.join(sorted(TASKS))}")
+    p.add_argument("--load_run", default="-1",
+                   help="run folder under <log_root>/<experiment_name>/, -1: the newest with a checkpoint")
+    p.add_argument("--checkpoint", type=checkpoint_number, default=-1, help="iteration to load, -1 for the newest")
+    p.add_argument("--experiment_name", default=None, help="folder under --log_root that holds the runs")
+    p.add_argument("--log_root", default="logs")
+    p.add_argument("--out", default=None,
+                   help="folder for the two files (default: <run>/exported; for a kept policy logs/<task>/play/<run>/exported)")
+    p.add_argument("--substeps", type=positive_int, default=None,
+                   help="PD ticks per call (default: the env's substeps, one policy step per call)")
+    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="env config override")
+    p.add_argument("--allow_config_change", action="store_true",
+                   help="export with --env values other than the checkpoint was trained with")
+    args = p.parse_args(argv)
+    args.seed = None  # what play's checkpoint lookup reads; the export has no random state
+    return args
+
+
+def main(argv: list[str] | None = None) -> dict[str, str]:
+    """Export as the command line says; returns the two paths written."""
+    from hexwarp.cli import CliError, parse_overrides
+    from hexwarp.play import checkpoint_and_config, export_whole_controller, load_runner, output_folder
+
+    args = parse_args(argv)
+    agent = {} if args.experiment_name is None else {"experiment_name": args.experiment_name}
+    task, ckpt, slim = checkpoint_and_config(args, 1, parse_overrides(args.env), agent)
+    if task.env.height_scan.to_actor:
+        raise CliError(f"height_scan.target = {task.env.height_scan.target!r}: the whole-controller export has no "
+                       "height-scan input yet; play.py still writes the policy alone (exported/policy.onnx)")
+    out_dir = args.out or os.path.join(output_folder(args, task.train.experiment_name or task.name, ckpt, slim),
+                                       "exported")
+    runner = None
+    if ckpt is not None:  # rsl_rl builds the actor from an env's observation sizes: one world on the CPU
+        from hexwarp.envs.hexapod_env import HexapodEnv
+
+        runner = load_runner(task, HexapodEnv(task.env, device="cpu"), ckpt, "cpu")
+    return export_whole_controller(task, runner, out_dir, ckpt, substeps=args.substeps)
+
+
+if __name__ == "__main__":
+    from hexwarp.cli import run_main
+
+    run_main(main, prog=PROG)

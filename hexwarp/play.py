@@ -116,12 +116,13 @@ def output_folder(args: argparse.Namespace, task_name: str, checkpoint_path: str
     return run_dir
 
 
-def export_whole_controller(task, runner, export_dir: str, checkpoint: str | None) -> dict:
+def export_whole_controller(task, runner, export_dir: str, checkpoint: str | None,
+                            substeps: int | None = None) -> dict:
     """exported/controller.onnx + controller.json: observation -> joint targets (docs/deploy.md)."""
     from hexwarp.export import export_controller, policy_from_runner
 
     policy = policy_from_runner(runner) if runner is not None else None
-    onnx_path, json_path = export_controller(task.env, policy, export_dir,
+    onnx_path, json_path = export_controller(task.env, policy, export_dir, substeps=substeps,
                                              extra_metadata={"task": task.name, "checkpoint": checkpoint})
     print(f"[hexwarp] exported the whole controller: {onnx_path} (+ {os.path.basename(json_path)})")
     return {"controller_onnx": str(onnx_path), "controller_json": str(json_path)}
@@ -143,6 +144,26 @@ def _run_agent_config(task, checkpoint_path: str, agent: dict):
     except (ValueError, TypeError, KeyError) as error:
         raise CliError(f"{stored_path}: its agent config is not valid here: {error}") from None
     return dataclasses.replace(train, experiment_name=task.train.experiment_name)
+
+
+def checkpoint_and_config(args: argparse.Namespace, num_envs: int, overrides: dict, agent: dict):
+    """(task, checkpoint path or None, slim) for --task/--log_root/--load_run/--checkpoint: the checkpoint
+    is found and checked before any env is built, and the task carries the env and agent config it was
+    trained with (this command's --env on top, as play_config allows)."""
+    task = resolve_task(args.task, num_envs=num_envs, seed=args.seed, agent_overrides=agent)
+    ckpt, slim = None, False
+    env_cfg = resolve_task(args.task, num_envs=num_envs, seed=args.seed, env_overrides=overrides).env
+    if task.trainable:
+        from hexwarp.runner import is_slim, read_checkpoint
+
+        ckpt = find_checkpoint(experiment_dir(args.log_root, task), args.load_run, args.checkpoint)
+        task = dataclasses.replace(task, train=_run_agent_config(task, ckpt, agent))
+        print(f"[hexwarp] run {os.path.basename(os.path.dirname(ckpt))}, checkpoint {os.path.basename(ckpt)}")
+        stored = read_checkpoint(ckpt)
+        slim = is_slim(stored)
+        env_cfg = play_config(stored, ckpt, task, overrides, args.allow_config_change)
+        del stored
+    return dataclasses.replace(task, env=env_cfg), ckpt, slim
 
 
 def open_viewer(args: argparse.Namespace, env: HexapodEnv) -> InteractiveViewer | None:
@@ -177,20 +198,8 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> dict:
     agent = parse_agent_overrides(args.agent)
     if args.experiment_name is not None:
         agent["experiment_name"] = args.experiment_name
-    task = resolve_task(args.task, num_envs=num_envs, seed=args.seed, agent_overrides=agent)
-    policy, runner, ckpt, slim = None, None, None, False
-    env_cfg = resolve_task(args.task, num_envs=num_envs, seed=args.seed, env_overrides=overrides).env
-    if task.trainable:  # the checkpoint is found and checked before any env is built
-        from hexwarp.runner import is_slim, read_checkpoint
-
-        ckpt = find_checkpoint(experiment_dir(args.log_root, task), args.load_run, args.checkpoint)
-        task = dataclasses.replace(task, train=_run_agent_config(task, ckpt, agent))
-        print(f"[hexwarp] playing run {os.path.basename(os.path.dirname(ckpt))}, checkpoint {os.path.basename(ckpt)}")
-        stored = read_checkpoint(ckpt)
-        slim = is_slim(stored)
-        env_cfg = play_config(stored, ckpt, task, overrides, args.allow_config_change)
-        del stored
-    task = dataclasses.replace(task, env=env_cfg)
+    task, ckpt, slim = checkpoint_and_config(args, num_envs, overrides, agent)
+    policy, runner = None, None
     if args.export and task.env.height_scan.to_actor:  # refused here, not after the env and rollout are built
         raise CliError(f"--export: height_scan.target = {task.env.height_scan.target!r}: the whole-controller export "
                        "has no height-scan input yet; drop --export (policy.pt / policy.onnx are still written)")

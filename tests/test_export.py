@@ -238,3 +238,35 @@ def test_one_substep_export_called_five_times_equals_one_policy_step(exported, t
         x, y = out["cpg_x_out"], out["cpg_y_out"]
         np.testing.assert_allclose(out["q_target"], ref["q_targets"][:, k], atol=1e-6)
     np.testing.assert_allclose(x, ref["cpg_x_out"], atol=1e-6)
+
+
+# ----------------------------------------------------------------------------- python -m hexwarp.export
+def test_cli_exports_a_kept_policy_with_its_stored_robot(tmp_path):
+    """The command finds the newest checkpoint, restores the env config it was trained with (here another
+    robot, which no --env names) and writes both files without a rollout."""
+    from hexwarp.export import main
+    from hexwarp.runner import checkpoint_meta, read_checkpoint
+
+    files = main(["--task", "hexapod_flat", "--experiment_name", "small_hexapod_flat", "--log_root", "policies",
+                  "--out", str(tmp_path)])
+    meta = load_metadata(files["controller_onnx"])
+    stored = checkpoint_meta(read_checkpoint(meta["checkpoint"]))["env_cfg"]
+    assert meta["checkpoint"].endswith("model_499.pt") and meta["task"] == "hexapod_flat"
+    assert meta["env_cfg"]["robot"]["urdf"] == stored["robot"]["urdf"] and stored["robot"]["urdf"].endswith("small_hexapod.json")
+    assert not np.allclose(meta["geometry"]["femur"], load_robot_spec(DEFAULT_URDF).femur_length)
+    ctrl = OnnxController(files["controller_onnx"])
+    x, y = ctrl.initial_state(3)
+    out = ctrl(obs=np.zeros((3, meta["observation"]["dim"]), np.float32), cpg_x=x, cpg_y=y)
+    assert out["q_targets"].shape == (3, meta["rates"]["substeps"], NUM_JOINTS) and np.isfinite(out["q_targets"]).all()
+
+
+def test_cli_plain_cpg_needs_no_checkpoint_and_a_scan_policy_is_refused(tmp_path):
+    from hexwarp.cli import CliError
+    from hexwarp.export import main
+
+    files = main(["--task", "hexapod_flat_cpg", "--substeps", "1", "--out", str(tmp_path)])
+    meta = load_metadata(files["controller_onnx"])
+    assert meta["checkpoint"] is None and meta["mode"] == "cpg" and meta["rates"]["substeps"] == 1
+    assert "obs" not in OnnxController(files["controller_onnx"]).input_names
+    with pytest.raises(CliError, match="height_scan.target"):
+        main(["--task", "hexapod_flat_cpg", "--env", "height_scan.target=actor", "--out", str(tmp_path)])
