@@ -1,12 +1,19 @@
 """Action terms: one object per action mode, chosen once at build, and the same physics as before.
 
-The two digests below were computed with the mode-string code that the action terms replaced; a
-term that maps, resets or orders its writes differently changes them.
+The rollout digests below were computed with the mode-string code that the action terms replaced; a
+term that maps, resets or orders its writes differently changes them. The training digest pins the
+action-term code's training after it had matched the mode-string code's: it is computed with torch's
+CPU-independent math (generic ATen kernels, MKL's reproducible code path, one thread), since the
+vectorised kernels round differently on CPUs with other instruction sets.
 """
 
 from __future__ import annotations
 
 import hashlib
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import pytest
 import torch
@@ -21,8 +28,11 @@ ROLLOUT_DIGESTS = {
     "foot_rl": "4220634ff44206790385a46ac43081e33c6413f68b4d05fb6bae61225890118c",
     "cpg": "843cba65d41d34bdb90e56e069bca683af5304ea831dbc89c90101d0941fed72",
 }
-# sha256 of the actor's weights after 2 PPO iterations of hexapod_flat (4 envs, 4 steps per env, seed 5)
-TRAINING_DIGEST = "2a996fc339dd1459a22da23dd662544aebef60dac5c2845ea89f37a8256a30e9"
+# sha256 of the actor's weights after 2 PPO iterations of hexapod_flat (4 envs, 4 steps per env, seed 5),
+# in a process with CPU_INDEPENDENT_MATH
+TRAINING_DIGEST = "64de61f2c6a20f33a3846ace72c518c0dbc104ec851aa19a09d7f181595afee8"
+# environment variables that make torch's CPU results the same on every x86-64 CPU (read at import)
+CPU_INDEPENDENT_MATH = {"ATEN_CPU_CAPABILITY": "default", "MKL_CBWR": "COMPATIBLE", "OMP_NUM_THREADS": "1"}
 
 
 def _digest(tensors: list[torch.Tensor]) -> str:
@@ -68,7 +78,12 @@ def test_rollout_is_bit_identical_to_the_mode_string_code(mode):
 
 
 def test_training_is_bit_identical_to_the_mode_string_code():
-    assert training_digest() == TRAINING_DIGEST
+    here = Path(__file__).resolve().parent
+    code = f"import sys; sys.path.insert(0, {str(here)!r}); import test_actions; print(test_actions.training_digest())"
+    done = subprocess.run([sys.executable, "-c", code], env={**os.environ, **CPU_INDEPENDENT_MATH},
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split()[-1] == TRAINING_DIGEST
 
 
 def test_every_config_mode_has_a_term_of_the_configs_size():
