@@ -87,11 +87,13 @@ def test_user_errors_end_in_one_line_and_exit_2(tmp_path):
                str(tmp_path), "--env", "randomization.added_mass_range=[-7,-6.5]"], "would have a mass <= 0")]
     if not torch.cuda.is_available():
         cases.append((["play.py", "--device", "cuda:0"], "no CUDA device: "))
-    for argv, expected in cases:
-        done = subprocess.run([sys.executable, *argv], cwd=REPO, capture_output=True, text=True, timeout=300)
-        lines = done.stderr.strip().splitlines()
-        assert done.returncode == 2, (argv, done.stderr)
-        assert "Traceback" not in done.stderr and lines[-1].startswith(f"{argv[0]}: error: "), (argv, done.stderr)
+    started = [subprocess.Popen([sys.executable, *argv], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                text=True) for argv, _ in cases]  # side by side: each one is mostly imports
+    for (argv, expected), process in zip(cases, started, strict=True):
+        _, stderr = process.communicate(timeout=300)
+        lines = stderr.strip().splitlines()
+        assert process.returncode == 2, (argv, stderr)
+        assert "Traceback" not in stderr and lines[-1].startswith(f"{argv[0]}: error: "), (argv, stderr)
         assert expected in lines[-1], (argv, lines[-1])
     assert not list(tmp_path.iterdir())  # nothing created by failed starts
 
