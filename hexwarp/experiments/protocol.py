@@ -10,7 +10,8 @@ rough) x seed runs ``python -m hexwarp.train --task T --seed k --run_name seed<k
 time on one device (K from the device's memory, ``--concurrent`` overrides; one at a time on a CPU),
 each a child process with its output in ``<log_root>/protocol/<task>_seed<k>.log``. Then one command
 per figure: learning curves for Figs. 4, 6 and 8 (``curves``), the per-terrain success rate for
-Fig. 7 (``success-eval``) and the gait quality for Fig. 8 (``gait-eval``).
+Fig. 7 (``success-eval``, once on the training map's seed and once on a held-out terrain seed) and
+the gait quality for Fig. 8 (``gait-eval``).
 
 Run again, the same command skips finished trainings and resumes the others from their newest
 checkpoint (``--max_wall_time S`` gives every training a deadline inside S, so each saves and
@@ -225,6 +226,10 @@ def _run_glob(log_root: str, task: str) -> str:
     return f"{log_root}/{task}/*_seed*"
 
 
+HELD_OUT_TERRAIN_SEED = 7
+"""The map seed of the held-out success evaluation: every training builds its map with terrain.seed 0."""
+
+
 def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, log_root: str, out_dir: str,
                     device: str | None) -> list[Step]:
     """One command per figure whose runs are all in ``runs`` (a figure missing a series is skipped)."""
@@ -259,10 +264,13 @@ def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, l
         for method in TRAINED_METHODS:
             task = task_name(method, "rough")
             specs += [f"{method}={task}:*_seed{seed}:-1" for seed in scale.seeds]
-        steps.append(Step("figure", "fig7_success", tuple(
-            cli + ["success-eval", "--methods", *specs, "--robots_per_cell", str(scale.robots_per_cell),
-                   "--out", f"{out_dir}/fig7_success", "--log_root", log_root,
-                   "--note", f"{note}; last checkpoint of every seed", *dev, *env])))
+        for label, terrain, where in (("fig7_success", [], ""),
+                                      ("fig7_success_heldout", ["--env", f"terrain.seed={HELD_OUT_TERRAIN_SEED}"],
+                                       f"; held-out terrain seed {HELD_OUT_TERRAIN_SEED}")):
+            steps.append(Step("figure", label, tuple(
+                cli + ["success-eval", "--methods", *specs, "--robots_per_cell", str(scale.robots_per_cell),
+                       "--out", f"{out_dir}/{label}", "--log_root", log_root,
+                       "--note", f"{note}; last checkpoint of every seed{where}", *dev, *env, *terrain])))
 
     gait_series = [(m, r) for r in REWARD_SETS for m in TRAINED_METHODS if (m, r, "flat") in have]
     if gait_series:

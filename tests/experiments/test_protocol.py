@@ -25,7 +25,7 @@ from hexwarp.tasks import TASKS
 
 REPO = Path(__file__).resolve().parents[2]
 FIGURES = {"fig4_flat_curves", "fig6_rough_curves", "fig8_flat_reward_curves", "fig8_rough_reward_curves",
-           "fig7_success", "fig8_gait"}
+           "fig7_success", "fig7_success_heldout", "fig8_gait"}
 
 
 def dry_run_commands(capsys: pytest.CaptureFixture[str], *argv: str) -> list[str]:
@@ -46,7 +46,7 @@ def test_every_trained_task_exists() -> None:
         task_name("cpg", "flat", "reward2")
 
 
-def test_paper_dry_run_lists_38_commands(capsys: pytest.CaptureFixture[str]) -> None:
+def test_paper_dry_run_lists_39_commands(capsys: pytest.CaptureFixture[str]) -> None:
     commands = dry_run_commands(capsys)
     trainings = [c for c in commands if " hexwarp.train " in c]
     assert len(trainings) == 2 * 2 * 2 * 4 and len(commands) == 32 + len(FIGURES)
@@ -77,7 +77,7 @@ def test_sizes_below_one_are_one_line_errors(argv: list[str], capsys: pytest.Cap
 def test_every_command_runs_the_tasks_own_physics(capsys: pytest.CaptureFixture[str]) -> None:
     commands = dry_run_commands(capsys, "--seeds", "1", "--iterations", "5")
     assert len([c for c in commands if " hexwarp.train " in c and "--task hexapod_rough" in c]) == 4
-    assert not any("--env" in c for c in commands)
+    assert not any("--env" in c for c in commands if "fig7_success_heldout" not in c)  # only the map's seed there
     success = next(c for c in commands if "success-eval" in c)
     assert "--training_blocks" not in success  # whole-episode blocks, success-eval's default
     with pytest.raises(SystemExit) as exit_info:  # the rough-only rate option is gone
@@ -90,7 +90,7 @@ def test_env_overrides_reach_every_simulating_command_and_get_their_own_logs(
     two_khz = ("--env", "sim.dt=0.0005", "--env", "sim.substeps=10")
     commands = dry_run_commands(capsys, "--seeds", "1", "--iterations", "5", *two_khz)
     simulating = [c for c in commands if " hexwarp.train " in c or "success-eval" in c or "gait-eval" in c]
-    assert len(simulating) == 8 + 2
+    assert len(simulating) == 8 + 3
     assert all("--env sim.dt=0.0005 --env sim.substeps=10" in c for c in simulating)
     assert not any("--env" in c for c in commands if " curves " in c)  # curves read logs, they simulate nothing
     scale = make_scale(1, 5, env=two_khz[1::2])
@@ -134,6 +134,18 @@ def test_figures_read_the_runs_the_trainings_write() -> None:
         if step.run is not None:
             assert step.argv[:3] == ("py", "-m", "hexwarp.train")
             assert f"L/{step.run.task}/*_seed*" in " ".join(" ".join(f.argv) for f in plan.figures)
+
+
+def test_the_held_out_evaluation_uses_a_map_no_training_built() -> None:
+    plan = build_protocol(make_scale(seeds=2, iterations=10), log_root="L", out_dir="F", python="py")
+    seen, held_out = (next(s for s in plan.figures if s.label == label) for label in ("fig7_success",
+                                                                                      "fig7_success_heldout"))
+    extra = list(held_out.argv[len(seen.argv):])
+    assert extra == ["--env", f"terrain.seed={protocol.HELD_OUT_TERRAIN_SEED}"]
+    same = [a.replace("_heldout", "") for a in held_out.argv[:len(seen.argv)] if "held-out" not in a]
+    assert same == [a for a in seen.argv if "last checkpoint" not in a]  # the same methods, robots and map size
+    maps = {TASKS[r.task].env.terrain.seed for r in plan.training if TASKS[r.task].env.terrain is not None}
+    assert maps == {0} != {protocol.HELD_OUT_TERRAIN_SEED}
 
 
 def test_has_finished_run(tmp_path: Path) -> None:
