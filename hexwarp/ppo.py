@@ -34,7 +34,8 @@ from typing import Any
 import torch
 import torch.nn as nn
 from rsl_rl.algorithms import PPO
-from rsl_rl.modules import EmpiricalNormalization
+from rsl_rl.models import MLPModel
+from rsl_rl.modules import EmpiricalNormalization, GaussianDistribution
 from tensordict import TensorDict
 
 LR_MIN, LR_MAX, LR_FACTOR = 1e-5, 1e-2, 1.5  # rsl_rl's adaptive schedule
@@ -180,7 +181,7 @@ class FastPPO(PPO):
                 advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
         with torch.amp.autocast(device_type=self._device.type, enabled=self.use_mixed_precision,
                                 dtype=torch.bfloat16):
-            self.actor(obs, stochastic_output=True)  # samples, as rsl_rl's does: the same RNG draws
+            self._stochastic_forward(obs)
             actions_log_prob = self.actor.get_output_log_prob(actions)
             values = self.critic(obs)
             distribution_params = self.actor.output_distribution_params
@@ -211,6 +212,22 @@ class FastPPO(PPO):
         with torch.no_grad():
             self._acc += torch.stack([value_loss.detach().double(), surrogate_loss.detach().double(),
                                       entropy.mean().detach().double()])
+
+    def _stochastic_forward(self, obs: TensorDict) -> None:
+        """The actor's forward with stochastic output, as rsl_rl's update runs it: it sets the
+        distribution the losses read, and its sample (unused) advances the RNG. A Gaussian's sample
+        is drawn as ``normal_`` on a fresh tensor, the same Philox draws as ``torch.normal(mean, std)``
+        (which is normal_(0, 1), then * std + mean) without that op's host-side ``std >= 0`` check,
+        which no CUDA graph can hold."""
+        actor = self.actor
+        distribution = getattr(actor, "distribution", None)
+        if type(actor) is not MLPModel or type(distribution) is not GaussianDistribution:
+            actor(obs, stochastic_output=True)
+            return
+        distribution.update(actor.mlp(actor.get_latent(obs)))
+        normal = distribution._distribution
+        with torch.no_grad():
+            torch.empty(normal.batch_shape, dtype=normal.loc.dtype, device=normal.loc.device).normal_()
 
     # ------------------------------------------------------------------ CUDA graph
     def _params(self) -> list[torch.Tensor]:
@@ -268,6 +285,7 @@ class FastPPO(PPO):
             self._graph = None
             self.cuda_graph = False
             torch.cuda.synchronize(self._device)
+            _rearm_cuda_generator(self._device)
             self.restore(saved)
             self.optimizer.zero_grad(set_to_none=True)
             warnings.warn(f"FastPPO: CUDA-graph capture of the PPO mini-batch step failed ({error}); "
@@ -292,6 +310,16 @@ class FastPPO(PPO):
         if self._lr_opt is not None:
             self._configure_optimizer()
         return result
+
+
+def _rearm_cuda_generator(device: torch.device) -> None:
+    """A capture that failed leaves the default CUDA generator marked as capturing, so every later
+    random op raises; one capture that ends cleanly (a draw inside, never replayed) clears that."""
+    with torch.cuda.device(device):
+        graph = torch.cuda.CUDAGraph()
+        with torch.cuda.graph(graph):
+            torch.randn(1, device=device)
+        del graph
 
 
 def update_normalization(model: nn.Module, obs: TensorDict) -> None:

@@ -77,6 +77,28 @@ def test_cuda_graph_update_matches_rsl_rl(kwargs):
     torch.testing.assert_close(fast_next, stock_next, rtol=1e-4, atol=1e-4)  # the same RNG stream
 
 
+def test_a_failed_capture_falls_back_to_the_eager_update_and_the_rng_still_works(monkeypatch):
+    """A step that cannot be captured (here a host read inside it) must leave a working eager update:
+    a failed capture marks the CUDA generator as capturing, after which every random op raised."""
+    stock, fast = _make(PPO), _make(FastPPO)
+    step = FastPPO._step
+
+    def step_with_a_host_read(self, idx):
+        step(self, idx)
+        if torch.cuda.is_current_stream_capturing():
+            float(self._acc.sum())  # not allowed while capturing: the capture fails
+
+    monkeypatch.setattr(FastPPO, "_step", step_with_a_host_read)
+    stock_log, stock_next = _train(stock, 2)
+    with pytest.warns(RuntimeWarning, match="CUDA-graph capture of the PPO mini-batch step failed"):
+        fast_log, fast_next = _train(fast, 2)
+    assert fast._graph is None and not fast.cuda_graph
+    for s, f in zip(stock_log, fast_log):
+        for key in ("value", "surrogate", "entropy"):
+            assert f[key] == pytest.approx(s[key], rel=1e-4, abs=1e-6), (key, f[key], s[key])
+    torch.testing.assert_close(fast_next, stock_next, rtol=1e-4, atol=1e-4)
+
+
 class _no_warning:
     """Fails if FastPPO falls back to the eager path (it warns when the capture fails)."""
 
