@@ -235,16 +235,20 @@ def test_what_a_captured_step_reads_stays_in_place(capturable_adam_on_cpu):
 
 
 class _HostReads(TorchDispatchMode):
-    """Counts the operators that make the host wait for a device's result (.item(), bool(), nonzero)."""
+    """Counts the operators that make the host wait for a device's result (.item(), bool(), nonzero),
+    and those that do so inside their kernel: torch.normal with a tensor std checks std >= 0 with a
+    host read, which no CUDA graph can hold (it broke every capture of the PPO step on a GPU)."""
 
     OPS = {"_local_scalar_dense", "is_nonzero", "nonzero", "equal", "item"}
+    READING_OVERLOADS = {"aten::normal.Tensor_Tensor", "aten::normal.float_Tensor",
+                         "aten::normal.Tensor_Tensor_out", "aten::normal.float_Tensor_out"}
 
     def __init__(self) -> None:
         super().__init__()
         self.count = 0
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-        self.count += func.overloadpacket.__name__ in self.OPS
+        self.count += func.overloadpacket.__name__ in self.OPS or func.name() in self.READING_OVERLOADS
         return func(*args, **(kwargs or {}))
 
 
