@@ -54,6 +54,7 @@ __all__ = [
     "load_metadata",
     "observation_layout",
     "policy_from_runner",
+    "unexportable_reason",
 ]
 
 CONTROLLER_FILENAME = "controller.onnx"
@@ -254,11 +255,20 @@ class HexapodController(nn.Module):
         return ((obs,) if self.term.uses_policy else ()) + ((x, y) if self.term.uses_cpg else ())
 
 
+def unexportable_reason(env_cfg: EnvCfg) -> str | None:
+    """Why this config's whole controller cannot be exported, or None: the controller's obs input is the
+    proprioceptive layout only (commands check this before they build anything)."""
+    if env_cfg.height_scan.to_actor:
+        return (f"height_scan.target = {env_cfg.height_scan.target!r}: the controller export has no height-scan "
+                "input yet; export the policy alone (rsl_rl's policy.pt / policy.onnx, which play.py writes)")
+    return None
+
+
 def build_controller(env_cfg: EnvCfg, policy: nn.Module | None = None, substeps: int | None = None) -> HexapodController:
     """The controller module for ``env_cfg`` (policy: obs [B, obs_dim] → actions, normaliser included)."""
-    if env_cfg.height_scan.to_actor:  # the obs input below is the proprioceptive layout only
-        raise ValueError(f"height_scan.target = {env_cfg.height_scan.target!r}: the controller export has no "
-                         "height-scan input yet; export the policy alone (rsl_rl's policy.pt / policy.onnx)")
+    reason = unexportable_reason(env_cfg)
+    if reason:
+        raise ValueError(reason)
     ctrl = HexapodController(env_cfg, policy, substeps)
     ctrl.eval()
     return ctrl
@@ -455,16 +465,11 @@ config is restored; a plain-CPG task (*_cpg) needs no checkpoint.
 def parse_args(argv: list[str] | None = None) -> Any:
     import argparse
 
-    from hexwarp.cli import checkpoint_number, positive_int
-    from hexwarp.tasks import TASKS
+    from hexwarp.cli import positive_int
+    from hexwarp.play import add_checkpoint_arguments
 
     p = argparse.ArgumentParser(prog=PROG, description=CLI_DOC, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--task", default="hexapod_flat", help=f"one of: {', '.join(sorted(TASKS))}")
-    p.add_argument("--load_run", default="-1",
-                   help="run folder under <log_root>/<experiment_name>/, -1: the newest with a checkpoint")
-    p.add_argument("--checkpoint", type=checkpoint_number, default=-1, help="iteration to load, -1 for the newest")
-    p.add_argument("--experiment_name", default=None, help="folder under --log_root that holds the runs")
-    p.add_argument("--log_root", default="logs")
+    add_checkpoint_arguments(p)
     p.add_argument("--out", default=None,
                    help="folder for the two files (default: <run>/exported; for a kept policy logs/<task>/play/<run>/exported)")
     p.add_argument("--substeps", type=positive_int, default=None,
@@ -472,9 +477,7 @@ def parse_args(argv: list[str] | None = None) -> Any:
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="env config override")
     p.add_argument("--allow_config_change", action="store_true",
                    help="export with --env values other than the checkpoint was trained with")
-    args = p.parse_args(argv)
-    args.seed = None  # what play's checkpoint lookup reads; the export has no random state
-    return args
+    return p.parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> dict[str, str]:
@@ -484,10 +487,10 @@ def main(argv: list[str] | None = None) -> dict[str, str]:
 
     args = parse_args(argv)
     agent = {} if args.experiment_name is None else {"experiment_name": args.experiment_name}
-    task, ckpt, slim = checkpoint_and_config(args, 1, parse_overrides(args.env), agent)
-    if task.env.height_scan.to_actor:
-        raise CliError(f"height_scan.target = {task.env.height_scan.target!r}: the whole-controller export has no "
-                       "height-scan input yet; play.py still writes the policy alone (exported/policy.onnx)")
+    task, ckpt, slim = checkpoint_and_config(args, 1, None, parse_overrides(args.env), agent)
+    reason = unexportable_reason(task.env)
+    if reason:
+        raise CliError(reason)
     out_dir = args.out or os.path.join(output_folder(args, task.train.experiment_name or task.name, ckpt, slim),
                                        "exported")
     runner = None

@@ -51,23 +51,28 @@ DEFAULT_LOG_ROOT = "logs"  # relative to the current directory, as train's
 PROG = "python -m hexwarp.play"
 
 
-def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog=prog, description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def add_checkpoint_arguments(p: argparse.ArgumentParser) -> None:
+    """The arguments that name a task and one of its checkpoints (read by checkpoint_and_config)."""
     p.add_argument("--task", default="hexapod_flat", help=f"one of: {', '.join(sorted(TASKS))}")
     p.add_argument("--load_run", default="-1",
                    help="run folder under <log_root>/<experiment_name>/, -1: the newest with a checkpoint")
+    p.add_argument("--checkpoint", type=checkpoint_number, default=-1, help="iteration to load, -1 for the newest")
     p.add_argument("--experiment_name", default=None,
                    help="folder under --log_root that holds the runs (default: the task's name), as train's")
+    p.add_argument("--log_root", default=DEFAULT_LOG_ROOT)
+
+
+def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog=prog, description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_checkpoint_arguments(p)
     p.add_argument("--headless", action="store_true",
                    help="no interactive viewer even where a display exists (as in legged_gym)")
-    p.add_argument("--checkpoint", type=checkpoint_number, default=-1, help="iteration to load, -1 for the newest")
     p.add_argument("--num_envs", type=positive_int, default=None, help="default: 16 on a CPU, 1024 on a GPU")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--device", default=None)
     p.add_argument("--seconds", type=positive_float, default=None,
                    help="how long to play (default: one episode headless, until the window closes in the viewer)")
-    p.add_argument("--log_root", default=DEFAULT_LOG_ROOT)
     p.add_argument("--out", default=None, help="folder for the summary (default: the run folder; for a kept "
                                                  "policy, logs/<task>/play/<run>)")
     p.add_argument("--no_export", action="store_true")
@@ -146,13 +151,13 @@ def _run_agent_config(task, checkpoint_path: str, agent: dict):
     return dataclasses.replace(train, experiment_name=task.train.experiment_name)
 
 
-def checkpoint_and_config(args: argparse.Namespace, num_envs: int, overrides: dict, agent: dict):
-    """(task, checkpoint path or None, slim) for --task/--log_root/--load_run/--checkpoint: the checkpoint
-    is found and checked before any env is built, and the task carries the env and agent config it was
-    trained with (this command's --env on top, as play_config allows)."""
-    task = resolve_task(args.task, num_envs=num_envs, seed=args.seed, agent_overrides=agent)
+def checkpoint_and_config(args: argparse.Namespace, num_envs: int, seed: int | None, overrides: dict, agent: dict):
+    """(task, checkpoint path or None, slim) for add_checkpoint_arguments' arguments and
+    --allow_config_change: the checkpoint is found and checked before any env is built, and the task
+    carries the env and agent config it was trained with (this command's --env on top, as play_config allows)."""
+    task = resolve_task(args.task, num_envs=num_envs, seed=seed, agent_overrides=agent)
     ckpt, slim = None, False
-    env_cfg = resolve_task(args.task, num_envs=num_envs, seed=args.seed, env_overrides=overrides).env
+    env_cfg = resolve_task(args.task, num_envs=num_envs, seed=seed, env_overrides=overrides).env
     if task.trainable:
         from hexwarp.runner import is_slim, read_checkpoint
 
@@ -198,11 +203,14 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> dict:
     agent = parse_agent_overrides(args.agent)
     if args.experiment_name is not None:
         agent["experiment_name"] = args.experiment_name
-    task, ckpt, slim = checkpoint_and_config(args, num_envs, overrides, agent)
+    task, ckpt, slim = checkpoint_and_config(args, num_envs, args.seed, overrides, agent)
     policy, runner = None, None
-    if args.export and task.env.height_scan.to_actor:  # refused here, not after the env and rollout are built
-        raise CliError(f"--export: height_scan.target = {task.env.height_scan.target!r}: the whole-controller export "
-                       "has no height-scan input yet; drop --export (policy.pt / policy.onnx are still written)")
+    if args.export:  # refused here, not after the env and rollout are built
+        from hexwarp.export import unexportable_reason
+
+        reason = unexportable_reason(task.env)
+        if reason:
+            raise CliError(f"--export: {reason}")
     if args.print_config:
         print_config(task, device=device, checkpoint=ckpt)
         return {}
