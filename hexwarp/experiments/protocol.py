@@ -570,7 +570,8 @@ def format_plan(rows: Sequence[PlanRow], k: int, k_reason: str, card: str, rates
     wide = concurrent_hours(rows, measurements, k, card) if not missing else None
     if k > 1:
         lines.append(f"K = {k} at a time: {wide:.2f} h of wall time if they share the GPU like one training of "
-                     f"K x N envs (its measured rate)" if wide is not None else
+                     f"K x N envs (its measured rate; optimistic: two hexapod_rough trainings at "
+                     f"once ran at 1.02 x one alone on an H200, docs/performance.md)" if wide is not None else
                      f"K = {k} at a time: no rate measured at K x N envs, so no gain over one at a time assumed")
     return "\n".join(f"# {line}" for line in lines)
 
