@@ -227,7 +227,8 @@ def _run_glob(log_root: str, task: str) -> str:
 
 
 HELD_OUT_TERRAIN_SEED = 7
-"""The map seed of the held-out success evaluation: every training builds its map with terrain.seed 0."""
+"""The map seed of the held-out success evaluation: every training builds its map with terrain.seed 0.
+A seed redraws the random-uniform blocks only; waves and slopes depend on their level alone."""
 
 
 def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, log_root: str, out_dir: str,
