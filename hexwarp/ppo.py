@@ -225,9 +225,8 @@ class FastPPO(PPO):
             actor(obs, stochastic_output=True)
             return
         distribution.update(actor.mlp(actor.get_latent(obs)))
-        normal = distribution._distribution
-        with torch.no_grad():
-            torch.empty(normal.batch_shape, dtype=normal.loc.dtype, device=normal.loc.device).normal_()
+        with torch.no_grad():  # the sample's shape is the mean's (the std broadcasts to it)
+            torch.empty_like(distribution.mean).normal_()
 
     # ------------------------------------------------------------------ CUDA graph
     def _params(self) -> list[torch.Tensor]:
