@@ -197,6 +197,8 @@ class ContactMeter:
         self.contact_sum = torch.zeros(n, device=env.device)
         self.nefc_max = torch.zeros(n, device=env.device)
         self.nefc_sum = torch.zeros(n, device=env.device)
+        self.niter_step_max = torch.zeros((), device=env.device)  # the slowest world's, summed over samples
+        self.niter_sum = torch.zeros(n, device=env.device)
         self.samples = 0
 
     def sample(self) -> None:
@@ -205,6 +207,9 @@ class ContactMeter:
         self.contact_sum += per_world
         self.nefc_max = torch.maximum(self.nefc_max, rows)
         self.nefc_sum += rows
+        niter = self.sim.solver_iterations()
+        self.niter_step_max += niter.max()
+        self.niter_sum += niter
         self.samples += 1
 
     def summary(self) -> dict[str, float]:
@@ -213,6 +218,8 @@ class ContactMeter:
                 "contacts_per_world_mean": float(self.contact_sum.sum()) / count,
                 "nefc_per_world_max": float(self.nefc_max.max()),
                 "nefc_per_world_mean": float(self.nefc_sum.sum()) / count,
+                "solver_iterations_mean": float(self.niter_sum.sum()) / count,
+                "solver_iterations_slowest_world_mean": float(self.niter_step_max) / max(self.samples, 1),
                 "samples": self.samples}
 
 
@@ -431,7 +438,7 @@ def device_name(device: torch.device) -> str:
 def format_table(results: list[dict[str, Any]]) -> str:
     """One line per (task, N): rates in env-steps/s (policy steps x envs per second)."""
     head = (f"{'task':<15} {'N':>6} {'ceiling':>11} {'env.step':>11} {'ratio':>6} {'sim.step':>11} "
-            f"{'train':>11} {'torch%':>7} {'MiB/env':>8} {'con max/mean':>13} {'nefc max/mean':>14} {'syncs':>6}")
+            f"{'train':>11} {'torch%':>7} {'MiB/env':>8} {'con max/mean':>13} {'nefc max/mean':>14} {'iters':>6} {'syncs':>6}")
     lines = [head, "-" * len(head)]
     for r in results:
         c = r["contacts"]
@@ -444,6 +451,7 @@ def format_table(results: list[dict[str, Any]]) -> str:
             f"{100 * r['profile_ms']['torch_fraction']:>6.1f}% {r['memory']['bytes_per_env'] / BYTES_PER_MIB:>8.3f} "
             f"{c['contacts_per_world_max']:>5.0f}/{c['contacts_per_world_mean']:<7.1f} "
             f"{c['nefc_per_world_max']:>5.0f}/{c['nefc_per_world_mean']:<8.1f} "
+            f"{c.get('solver_iterations_slowest_world_mean', float('nan')):>6.1f} "
             f"{'-' if syncs is None else f'{syncs:.1f}':>6}")
     return "\n".join(lines)
 

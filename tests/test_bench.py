@@ -59,6 +59,7 @@ def test_contact_meter_matches_solver_contact_list() -> None:
     actions = torch.zeros(env.num_envs, env.num_actions)
     expected_max = np.zeros(env.num_envs)
     data = env.sim.solver.mjw_data
+    iterations, slowest = np.zeros(env.num_envs), 0.0
     for _ in range(4):
         env.step(actions)
         meter.sample()
@@ -66,9 +67,14 @@ def test_contact_meter_matches_solver_contact_list() -> None:
         per_world = np.bincount(data.contact.worldid.numpy()[:nacon], minlength=env.num_envs)
         expected_max = np.maximum(expected_max, per_world)
         np.testing.assert_array_equal(meter.nefc_max.numpy() >= data.nefc.numpy(), True)
+        iterations += data.solver_niter.numpy()
+        slowest += data.solver_niter.numpy().max()
     np.testing.assert_array_equal(meter.contact_max.numpy(), expected_max)
     summary = meter.summary()
     assert summary["samples"] == 4 and summary["contacts_per_world_max"] == expected_max.max()
+    assert iterations.min() >= 4, "standing robots' feet are in contact: every step iterates the solver"
+    assert summary["solver_iterations_mean"] == iterations.mean() / 4
+    assert summary["solver_iterations_slowest_world_mean"] == slowest / 4
 
 
 def test_parse_overrides() -> None:

@@ -35,6 +35,7 @@ def _check(cond: bool, msg: str) -> None:
 
 
 FOOT_LINK_SHAPES = ("all", "foot")
+FRICTION_CONES = ("pyramidal", "elliptic")
 UNIT = iv("[0, 1]")
 OPEN_UNIT = iv("(0, 1)")
 ANGLE = iv(f"[{-math.pi}, {math.pi}]")  # rad
@@ -70,7 +71,8 @@ class ContactCfg:
 @dataclass(frozen=True)
 @checked("sim", dt=iv("(0, 0.01]"), substeps=iv("[1, 100]"), episode_length_s=iv("(0, 3600]"), rigid_gap=iv("[0, 1]"),
          njmax=iv("[1, 10000]"), nconmax=iv("[1, 10000]"), solver_iterations=iv("[0, 1000]"),
-         ls_iterations=iv("[0, 1000]"), friction=iv("[0, 10]"), backend=one_of(*SIM_BACKENDS))
+         ls_iterations=iv("[0, 1000]"), solver_tolerance=iv("[0, 1]"), ls_tolerance=iv("[0, 1]"),
+         cone=one_of(*FRICTION_CONES), friction=iv("[0, 10]"), backend=one_of(*SIM_BACKENDS))
 class SimCfg:
     """Physics timing and contact budget (paper: 1 kHz physics, 200 Hz policy, 20 s episodes)."""
 
@@ -94,6 +96,11 @@ class SimCfg:
     # raise the physics ceiling but can soften contacts: A/B them with the bench and check the gait.
     solver_iterations: int = 0
     ls_iterations: int = 0
+    # early-exit tolerances of the solver and its line search (0: Newton's 1e-6 and 0.01). On a GPU the
+    # solver loop runs until the slowest world converges, so the tolerance sets the iteration count
+    solver_tolerance: float = 0.0
+    ls_tolerance: float = 0.0
+    cone: str = "pyramidal"  # friction cone; Newton's default
     friction: float = 1.0
     contact: ContactCfg = field(default_factory=ContactCfg)
     # physics engine: "mujoco_warp" (batched, CPU or CUDA, graph replay) or "mujoco_c" (MuJoCo's C library

@@ -175,7 +175,9 @@ class HexapodSim:
         self.solver = newton.solvers.SolverMuJoCo(
             self.model, use_mujoco_contacts=True, use_mujoco_cpu=self.mujoco_c,
             njmax=cfg.sim.njmax * per_world, nconmax=cfg.sim.nconmax * per_world,
-            iterations=cfg.sim.solver_iterations or None, ls_iterations=cfg.sim.ls_iterations or None)
+            iterations=cfg.sim.solver_iterations or None, ls_iterations=cfg.sim.ls_iterations or None,
+            tolerance=cfg.sim.solver_tolerance or None, ls_tolerance=cfg.sim.ls_tolerance or None,
+            cone=cfg.sim.cone)
         self.state = self.model.state()
         self.control = self.model.control()
         self.sensor = SensorContact(self.model, sensing_bodies="*", request_contact_attributes=False)
@@ -349,6 +351,13 @@ class HexapodSim:
         world = worldid.long().clamp(0, self.num_envs - 1)
         per_world = torch.zeros(self.num_envs, device=valid.device).index_add_(0, world, valid)
         return per_world, nefc.float()
+
+    def solver_iterations(self) -> torch.Tensor:
+        """Solver iterations of each world's last physics step, float (N,), on the device with no host sync.
+        A GPU launch iterates until its slowest world has converged, so the max is what the step pays."""
+        if self.mujoco_c:
+            raise ValueError("solver_iterations() reads MuJoCo-Warp's buffers; sim.backend is 'mujoco_c'")
+        return wp.to_torch(self.solver.mjw_data.solver_niter).float()
 
     def solver_time(self) -> np.ndarray:
         """Each world's simulated time as the solver counts it, s (host copy: a diagnostic, it syncs)."""

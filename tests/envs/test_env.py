@@ -194,6 +194,24 @@ def test_solver_iteration_caps_reach_mujoco():
         make_env("hexapod_flat", num_envs=2, env_overrides={"sim.solver_iterations": -1})
 
 
+def test_solver_tolerances_and_cone_reach_mujoco():
+    """0 keeps Newton's tolerances (1e-6, 0.01) and its pyramidal cone; set values reach the
+    MuJoCo-Warp model; an unknown cone is refused naming the key and the choices."""
+    from hexwarp.envs.config import EnvCfg, with_overrides
+
+    default = make_env("hexapod_flat", num_envs=2).sim.solver.mjw_model.opt
+    assert default.tolerance.numpy()[0] == pytest.approx(1e-6) and default.ls_tolerance.numpy()[0] == pytest.approx(0.01)
+    assert default.cone == 0
+    opt = make_env("hexapod_flat", num_envs=2, env_overrides={
+        "sim.solver_tolerance": 1e-5, "sim.ls_tolerance": 0.1, "sim.cone": "elliptic"}).sim.solver.mjw_model.opt
+    assert opt.tolerance.numpy()[0] == pytest.approx(1e-5) and opt.ls_tolerance.numpy()[0] == pytest.approx(0.1)
+    assert opt.cone == 1
+    with pytest.raises(ValueError, match=r"sim\.cone.*pyramidal"):
+        with_overrides(EnvCfg(), {"sim.cone": "round"})
+    with pytest.raises(ValueError, match="solver_tolerance"):
+        with_overrides(EnvCfg(), {"sim.solver_tolerance": -1.0})
+
+
 def test_command_line_overrides_of_nested_tuples_build_a_valid_config():
     """`--env terrain.type_proportions=[["wave", 1.0]]` (JSON lists at every depth) must pass build-time validation."""
     from hexwarp.envs.config import parse_override_pairs
