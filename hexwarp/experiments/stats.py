@@ -270,7 +270,7 @@ class LevelSummary:
 
     method: str
     terrain_type: str
-    highest_level: int  # highest L with rate >= min_rate on every level 0..L; -1 if level 0 fails
+    highest_level: int  # highest L with rate >= min_rate on every evaluated level up to L; -1 if the lowest fails
     highest_any: int  # highest level with rate >= min_rate anywhere; -1 if none
     mean_rate: float  # success rate pooled over all the type's evaluated episodes
     n: int
@@ -282,9 +282,10 @@ SUMMARY_COLUMNS = ("method", "terrain_type", "min_rate", "highest_level", "highe
 def level_summary(table: Iterable[SuccessCell], min_rate: float = 0.8) -> list[LevelSummary]:
     """Per (method, terrain type): the levels it keeps walking at (rate >= min_rate).
 
-    `highest_level` counts up from level 0 and stops at the first level below min_rate (or at a
-    level that was not evaluated), so one lucky hard level cannot hide a failure on an easier one;
-    `highest_any` is reported beside it.
+    `highest_level` counts up from the lowest evaluated level (0 unless `--levels` starts higher, as a
+    stress test of levels 5-9 does) and stops at the first level below min_rate or at a gap in the
+    evaluated levels, so one lucky hard level cannot hide a failure on an easier one; `highest_any` is
+    reported beside it.
     """
     if not 0.0 < min_rate <= 1.0:
         raise ValueError(f"min_rate must be in (0, 1], got {min_rate}")
@@ -293,9 +294,9 @@ def level_summary(table: Iterable[SuccessCell], min_rate: float = 0.8) -> list[L
         groups.setdefault((cell.method, cell.terrain_type), {})[cell.level] = cell
     out = []
     for (method, terrain_type), cells in sorted(groups.items()):
-        highest = -1
-        while highest + 1 in cells and cells[highest + 1].rate >= min_rate:
-            highest += 1
+        highest, level = -1, min(cells)
+        while level in cells and cells[level].rate >= min_rate:
+            highest, level = level, level + 1
         passing = [level for level, cell in cells.items() if cell.rate >= min_rate]
         successes = sum(c.successes for c in cells.values())
         n = sum(c.n for c in cells.values())
@@ -309,7 +310,7 @@ def write_level_summary(path: str | Path, summary: Iterable[LevelSummary], min_r
 
 
 def format_level_summary(summary: Iterable[LevelSummary], min_rate: float) -> str:
-    lines = [f"highest level walked (success rate >= {min_rate:.0%} on it and on every easier level):"]
+    lines = [f"highest level walked (success rate >= {min_rate:.0%} on it and on every easier evaluated level):"]
     for s in summary:
         lines.append(f"  {s.method:<16} {s.terrain_type:<15} level {s.highest_level:>2} "
                      f"(any level: {s.highest_any:>2}), pooled success {s.mean_rate:.1%} of {s.n}")

@@ -197,6 +197,16 @@ def test_level_summary_stops_at_the_first_failing_level() -> None:
         level_summary(success_table(records), min_rate=0.0)
 
 
+def test_level_summary_counts_from_the_lowest_evaluated_level() -> None:
+    """A stress test of levels 5-9 only: walking all of them is level 9, failing level 5 is -1."""
+    records = (_cells("cpg_rl", {5: (8, 8), 6: (8, 8), 7: (8, 8), 8: (7, 8), 9: (8, 8)})
+               + _cells("cpg", {5: (5, 8), 6: (8, 8)}) + _cells("foot_rl", {5: (8, 8), 6: (7, 8), 7: (3, 8)}))
+    summary = {s.method: s for s in level_summary(success_table(records), min_rate=0.8)}
+    assert summary["cpg_rl"].highest_level == 9
+    assert (summary["cpg"].highest_level, summary["cpg"].highest_any) == (-1, 6)
+    assert summary["foot_rl"].highest_level == 6
+
+
 def test_cli_success_missing_file_as_subprocess(tmp_path: Path) -> None:
     missing = tmp_path / "nope.csv"
     result = subprocess.run(
