@@ -451,7 +451,7 @@ def format_table(results: list[dict[str, Any]]) -> str:
             f"{100 * r['profile_ms']['torch_fraction']:>6.1f}% {r['memory']['bytes_per_env'] / BYTES_PER_MIB:>8.3f} "
             f"{c['contacts_per_world_max']:>5.0f}/{c['contacts_per_world_mean']:<7.1f} "
             f"{c['nefc_per_world_max']:>5.0f}/{c['nefc_per_world_mean']:<8.1f} "
-            f"{c.get('solver_iterations_slowest_world_mean', float('nan')):>6.1f} "
+            f"{c['solver_iterations_slowest_world_mean']:>6.1f} "
             f"{'-' if syncs is None else f'{syncs:.1f}':>6}")
     return "\n".join(lines)
 

@@ -97,7 +97,8 @@ class SimCfg:
     solver_iterations: int = 0
     ls_iterations: int = 0
     # early-exit tolerances of the solver and its line search (0: Newton's 1e-6 and 0.01). On a GPU the
-    # solver loop runs until the slowest world converges, so the tolerance sets the iteration count
+    # solver loop runs until the slowest world converges; 1e-5 and 1e-4 did not lower the rough task's
+    # iteration count (docs/performance.md)
     solver_tolerance: float = 0.0
     ls_tolerance: float = 0.0
     cone: str = "pyramidal"  # friction cone; Newton's default

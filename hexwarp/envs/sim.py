@@ -339,8 +339,7 @@ class HexapodSim:
     def contact_counts(self) -> tuple[torch.Tensor, torch.Tensor]:
         """(contacts, constraint rows) per world after the last physics step, float (N,), on the device with
         no host sync: the numbers nconmax and njmax (per-world budgets) are sized by. MuJoCo-Warp only."""
-        if self.mujoco_c:
-            raise ValueError("contact_counts() reads MuJoCo-Warp's buffers; sim.backend is 'mujoco_c'")
+        self._require_mujoco_warp("contact_counts")
         if getattr(self, "_count_views", None) is None:
             data = self.solver.mjw_data
             worldid = wp.to_torch(data.contact.worldid)
@@ -355,9 +354,12 @@ class HexapodSim:
     def solver_iterations(self) -> torch.Tensor:
         """Solver iterations of each world's last physics step, float (N,), on the device with no host sync.
         A GPU launch iterates until its slowest world has converged, so the max is what the step pays."""
-        if self.mujoco_c:
-            raise ValueError("solver_iterations() reads MuJoCo-Warp's buffers; sim.backend is 'mujoco_c'")
+        self._require_mujoco_warp("solver_iterations")
         return wp.to_torch(self.solver.mjw_data.solver_niter).float()
+
+    def _require_mujoco_warp(self, method: str) -> None:
+        if self.mujoco_c:
+            raise ValueError(f"{method}() reads MuJoCo-Warp's buffers; sim.backend is 'mujoco_c'")
 
     def solver_time(self) -> np.ndarray:
         """Each world's simulated time as the solver counts it, s (host copy: a diagnostic, it syncs)."""
