@@ -8,8 +8,10 @@ After every policy step it reads the last physics step's foot-ground contacts (n
 distance) and every base's speed. The foot is the robot description's, a sphere or a capsule's end cap
 (hexwarp.envs.foot_contacts); `other_foot_link_contacts` counts a foot link touching the ground elsewhere.
 `--ground flat_hfield` keeps the task's heightfield map but makes every block flat, `plane` replaces it
-with a ground plane, `task` keeps the task's own terrain. It prints one JSON object (and writes it with
-`--out`); the thresholds are those of robots/README.md.
+with a ground plane, `task` keeps the task's own terrain. A thrown robot shows twice: as a base faster than
+THROWN_SPEED, and as energy its joints did not supply (hexwarp.envs.energy: the largest gain per kg in one
+policy step, and the robot-steps above THROWN_ENERGY_J_PER_KG), which only a contact throw produces. It prints
+one JSON object (and writes it with `--out`); the thresholds are those of robots/README.md.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hexwarp.envs.energy import THROWN_ENERGY_J_PER_KG, EnergyAudit
 from hexwarp.rollout import Observer, Step, rollout
 
 TILTED_NZ = 0.7  # a normal more than ~45 degrees off the vertical
@@ -53,6 +56,8 @@ class ContactRecorder(Observer):
         self.distance: list[np.ndarray] = []
         self.speeds: list[np.ndarray] = []
         self.other_foot_link_contacts = 0
+        self.audit = EnergyAudit(env)
+        self.energy_gains: list[np.ndarray] = []
 
     def observe(self, step: Step) -> None:
         contacts = self.env.sim.foot_ground_contacts()
@@ -60,14 +65,18 @@ class ContactRecorder(Observer):
         self.distance.append(contacts["distance"])
         self.other_foot_link_contacts += contacts["other_foot_link_contacts"]
         self.speeds.append(torch.linalg.vector_norm(self.env.read_state()["lin_vel"], dim=1).cpu().numpy())
+        self.energy_gains.append(self.audit.update(step.dones).cpu().numpy())
 
     def summary(self) -> dict:
-        """Penetration depths, normal directions and thrown bases (the thresholds TILTED_NZ, THROWN_SPEED)."""
+        """Penetration depths, normal directions and thrown bases (the thresholds TILTED_NZ, THROWN_SPEED,
+        THROWN_ENERGY_J_PER_KG)."""
         if not self.speeds:
             raise RuntimeError("the contact recorder saw no step")
         nz, d, speed = np.concatenate(self.normal_z), np.concatenate(self.distance), np.stack(self.speeds)
         pen = d < 0
         thrown = speed > THROWN_SPEED
+        gain = np.stack(self.energy_gains)
+        energy_thrown = gain > THROWN_ENERGY_J_PER_KG
         depth_mm = -d[pen] * 1e3 if pen.any() else np.zeros(1)
         return {
             "world_steps": int(speed.size), "foot_contacts": int(d.size), "penetrating": int(pen.sum()),
@@ -79,6 +88,9 @@ class ContactRecorder(Observer):
             "downward_share": float((nz[pen] < 0).mean()) if pen.any() else 0.0,
             "thrown_world_steps": int(thrown.sum()), "thrown_worlds": int(thrown.any(axis=0).sum()),
             "max_base_speed": float(speed.max()),
+            "energy_gain_max_j_per_kg": float(gain.max()),
+            "energy_thrown_world_steps": int(energy_thrown.sum()),
+            "energy_thrown_worlds": int(energy_thrown.any(axis=0).sum()),
         }
 
 

@@ -18,7 +18,8 @@ What is compared, per robot over the rollout: velocity tracking error (body-fram
 the command, yaw rate vs the commanded yaw rate), falls (episodes ended by a base contact or a
 non-finite state), mean forward and planar base speed, distance walked (path length, resets not
 counted), duty factor (share of foot-steps in contact, force > rewards.contact_threshold), robot-steps
-with the base thrown (> 5 m/s) and the foot penetration of the ground (pooled p99 of the penetrating
+with the base thrown (> 5 m/s), robot-steps in which the robot gained energy its joints did not supply
+(more than hexwarp.envs.energy.THROWN_ENERGY_J_PER_KG: a contact throw, whatever the speed) and the foot penetration of the ground (pooled p99 of the penetrating
 foot contacts, no interval); below the table, how far apart each robot and its twin in the other
 engine end up (a fall resets a robot to its spawn point).
 """
@@ -41,6 +42,7 @@ import torch
 from hexwarp.cli import error_message
 from hexwarp.contact_report import THROWN_SPEED
 from hexwarp.envs.config import SIM_BACKENDS, parse_override_pairs
+from hexwarp.envs.energy import THROWN_ENERGY_J_PER_KG, EnergyAudit
 from hexwarp.envs.hexapod_env import FOOT_BODIES, HexapodEnv
 from hexwarp.rollout import Observer, Step
 from hexwarp.rollout import rollout as run_rollout
@@ -69,6 +71,8 @@ METRICS: tuple[Metric, ...] = (
     Metric("distance", "distance walked (m)", "{:.3f}"),
     Metric("duty_factor", "duty factor (foot contact share)", "{:.3f}"),
     Metric("thrown_steps", f"robot-steps thrown (> {THROWN_SPEED:g} m/s), all robots", "{:.0f}", total=True),
+    Metric("energy_thrown_steps", f"robot-steps gaining > {THROWN_ENERGY_J_PER_KG:g} J/kg not from the joints",
+           "{:.0f}", total=True),
     Metric("penetration_p99_mm", "foot penetration p99 (mm)", "{:.2f}", pooled=True),
 )
 
@@ -85,7 +89,8 @@ class Sim2SimMetrics(Observer):
         self.env, self.steps = env, 0
         self.zeros = torch.zeros(n, device=dev)
         (self.lin_err, self.yaw_err, self.fwd, self.speed, self.dist, self.falls, self.contact,
-         self.thrown) = (self.zeros.clone() for _ in range(8))
+         self.thrown, self.energy_thrown) = (self.zeros.clone() for _ in range(9))
+        self.audit = EnergyAudit(env)
         self.foot_idx = torch.tensor(FOOT_BODIES, device=dev)
         self.threshold = env.cfg.rewards.contact_threshold
         self.penetration: list[np.ndarray] = []
@@ -101,6 +106,7 @@ class Sim2SimMetrics(Observer):
         self.fwd += s["lin_vel"][:, 0]
         self.speed += torch.linalg.vector_norm(v_xy, dim=1)
         self.thrown += (torch.linalg.vector_norm(s["lin_vel"], dim=1) > THROWN_SPEED).float()
+        self.energy_thrown += (self.audit.update(dones) > THROWN_ENERGY_J_PER_KG).float()
         self.contact += (s["contact_norm"][:, self.foot_idx] > self.threshold).float().mean(dim=1)
         xy = s["base_pos"][:, :2]
         # a reset is no walk
@@ -117,7 +123,8 @@ class Sim2SimMetrics(Observer):
         depth_mm = np.concatenate(self.penetration) * 1e3
         per_robot = {"lin_vel_error": self.lin_err / steps, "yaw_rate_error": self.yaw_err / steps,
                      "falls": self.falls, "forward_speed": self.fwd / steps, "base_speed": self.speed / steps,
-                     "distance": self.dist, "duty_factor": self.contact / steps, "thrown_steps": self.thrown}
+                     "distance": self.dist, "duty_factor": self.contact / steps, "thrown_steps": self.thrown,
+                     "energy_thrown_steps": self.energy_thrown}
         out: dict[str, np.ndarray | float] = {k: v.double().cpu().numpy() for k, v in per_robot.items()}
         out["penetration_p99_mm"] = float(np.percentile(depth_mm, 99)) if depth_mm.size else 0.0
         out["final_xy"] = self.last_xy.double().cpu().numpy()

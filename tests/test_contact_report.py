@@ -25,6 +25,7 @@ def test_standing_on_a_plane_sinks_little_and_nothing_is_thrown() -> None:
     assert 0.0 <= out["penetration_max_mm"] < 10.0  # the nominal stance on the plane: millimetres at most
     assert out["tilted_share"] == 0.0 and out["downward_share"] == 0.0  # a plane's normals point up
     assert out["thrown_worlds"] == 0 and out["max_base_speed"] < 1.0
+    assert out["energy_thrown_worlds"] == 0 and out["energy_gain_max_j_per_kg"] < 0.1  # settling gains nothing
     with pytest.raises(RuntimeError, match="saw no step"):
         recorder = ContactRecorder()
         rollout(env, None, 0, [recorder])

@@ -80,6 +80,7 @@ def test_plain_cpg_upright_and_same_speed_on_the_plane():
     results = {b: rollout(_env("hexapod_flat_cpg", b, 4), None, 200) for b in ("mujoco_warp", "mujoco_c")}
     for r in results.values():
         assert r["falls"].sum() == 0 and r["thrown_steps"].sum() == 0
+        assert r["energy_thrown_steps"].sum() == 0  # the energy audit reads either backend's bodies
         assert (r["forward_speed"] > 0.7).all()
     gap = np.abs(results["mujoco_c"]["forward_speed"] - results["mujoco_warp"]["forward_speed"])
     assert gap.max() < SPEED_TOLERANCE

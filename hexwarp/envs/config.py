@@ -72,7 +72,8 @@ class ContactCfg:
 @checked("sim", dt=iv("(0, 0.01]"), substeps=iv("[1, 100]"), episode_length_s=iv("(0, 3600]"), rigid_gap=iv("[0, 1]"),
          njmax=iv("[1, 10000]"), nconmax=iv("[1, 10000]"), solver_iterations=iv("[0, 1000]"),
          ls_iterations=iv("[0, 1000]"), solver_tolerance=iv("[0, 1]"), ls_tolerance=iv("[0, 1]"),
-         cone=one_of(*FRICTION_CONES), friction=iv("[0, 10]"), backend=one_of(*SIM_BACKENDS))
+         cone=one_of(*FRICTION_CONES), friction=iv("[0, 10]"), gravity=(iv("[-100, 100]"),) * 3,
+         backend=one_of(*SIM_BACKENDS))
 class SimCfg:
     """Physics timing and contact budget (paper: 1 kHz physics, 200 Hz policy, 20 s episodes)."""
 
@@ -103,6 +104,9 @@ class SimCfg:
     ls_tolerance: float = 0.0
     cone: str = "pyramidal"  # friction cone; Newton's default
     friction: float = 1.0
+    # m/s^2, world frame. Tilting it turns flat ground into an endless slope for the physics (a test of
+    # friction and falls); the observation's projected gravity stays the terrain's -z, as on the map
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
     contact: ContactCfg = field(default_factory=ContactCfg)
     # physics engine: "mujoco_warp" (batched, CPU or CUDA, graph replay) or "mujoco_c" (MuJoCo's C library
     # on the CPU, all robots in one world, eager): the same model and controller kernels (python -m hexwarp.sim2sim)

@@ -314,6 +314,20 @@ class HexapodEnv(VecEnv):
             reader = self._signal_reader = SignalReader(self)
         return reader.read()
 
+    def mechanical_energy(self) -> torch.Tensor:
+        """Each robot's kinetic + potential energy, J (N,), after the last physics step; no host sync (a reused
+        buffer). With the joint work it tells a contact throw from a fall (hexwarp.envs.energy.EnergyAudit)."""
+        return self.sim.mechanical_energy()
+
+    def joint_work(self) -> torch.Tensor:
+        """The work each robot's joint torques did over the last policy step, J (N,), summed every physics step
+        (a view: the next step rewrites it)."""
+        return self.sim.views.joint_work
+
+    def robot_mass(self) -> torch.Tensor:
+        """Each robot's total mass, kg (N,), a randomised base mass included."""
+        return self.sim.robot_mass()
+
     def body_poses(self) -> torch.Tensor:
         """Every body's world pose after the last physics step, (N, bodies per world, 7): pos + quat xyzw.
         A zero-copy view of the sim's state (the next step rewrites it)."""

@@ -25,6 +25,7 @@ from hexwarp.envs.config import ContactCfg, EnvCfg
 from hexwarp.kernels import cpg_reset, cpg_step, foot_mapping, inverse_kinematics, pd_torque
 from hexwarp.kernels.cpg import CPGParams
 from hexwarp.kernels.contacts import accumulate_overflow
+from hexwarp.kernels.energy import accumulate_joint_work, mechanical_energy
 from hexwarp.kernels.ik import LegGeometry
 from hexwarp.robot import NUM_JOINTS, NUM_LEGS, RobotSpec, add_hexapod, check_stride, resolve_gait, spec_for
 from hexwarp.terrain import TerrainMap, add_terrain_to_builder, generate_terrain
@@ -55,6 +56,7 @@ class TorchViews:
     overflow: torch.Tensor  # (N,) int32 bitmask ORed over the substeps of the last policy step
     ik_clamped: torch.Tensor  # (N,) int32 targets the IK clamped, over legs and substeps of the last policy step
     gain_scale: torch.Tensor  # (N, 3) per-world kp scale, kd scale, motor strength of the PD law (1 unless randomised)
+    joint_work: torch.Tensor  # (N,) J the joint torques did over the last policy step (hexwarp.envs.energy)
 
 
 def share_cuda_stream(device: wp.Device) -> None:
@@ -119,6 +121,7 @@ def build_world_model(cfg: EnvCfg, spec: RobotSpec, terrain: TerrainMap | None, 
         world.shape_collision_group[num_worlds * shapes_per_robot:] = \
             [-1] * (len(world.shape_collision_group) - num_worlds * shapes_per_robot)
     model = world.finalize(device=device)
+    model.set_gravity(cfg.sim.gravity)  # the solvers read it when they are built
     apply_contact_cfg(model, cfg.sim.contact)
     return model
 
@@ -225,6 +228,7 @@ class HexapodSim:
         self.q_target = wp.zeros((n, NUM_JOINTS), dtype=f32, device=d)
         self.torque = wp.zeros((n, NUM_JOINTS), dtype=f32, device=d)
         self.overflow = wp.zeros(n, dtype=wp.int32, device=d)
+        self.joint_work = wp.zeros(n, dtype=f32, device=d)  # J done by the joint torques in the last policy step
         self.ik_clamped = wp.zeros(n, dtype=wp.int32, device=d)
         self.reset_mask_i32 = wp.zeros(n, dtype=wp.int32, device=d)
         self.phase0 = wp.zeros(n, dtype=f32, device=d)
@@ -242,7 +246,8 @@ class HexapodSim:
             cpg_x=wp.to_torch(self.cpg_x), cpg_y=wp.to_torch(self.cpg_y), k1=wp.to_torch(self.k1),
             d_step=wp.to_torch(self.d_step), phi=wp.to_torch(self.phi),
             omega_scale=wp.to_torch(self.omega_scale), overflow=wp.to_torch(self.overflow),
-            ik_clamped=wp.to_torch(self.ik_clamped), gain_scale=wp.to_torch(self.gain_scale))
+            ik_clamped=wp.to_torch(self.ik_clamped), gain_scale=wp.to_torch(self.gain_scale),
+            joint_work=wp.to_torch(self.joint_work))
         self.nominal_q = self._nominal_joint_angles()
 
     def _nominal_joint_angles(self) -> torch.Tensor:
@@ -256,6 +261,7 @@ class HexapodSim:
         dt = self.cfg.sim.dt
         self.overflow.zero_()
         self.ik_clamped.zero_()
+        self.joint_work.zero_()
         last = self.cfg.sim.substeps - 1
         for i in range(self.cfg.sim.substeps):
             observables = self.observables if i == last else self.overflow_observables
@@ -269,6 +275,7 @@ class HexapodSim:
             pd_torque(self.state.joint_q, self.state.joint_qd, self.q_target, self.kp, self.kd, self.effort,
                       self.gain_scale, self.control.joint_f, self.torque, COORDS_PER_WORLD, 7, DOFS_PER_WORLD, 6)
             self.solver.step(self.state, self.state, self.control, self.contacts, dt, observables=observables)
+            accumulate_joint_work(self.state.joint_qd, self.torque, DOFS_PER_WORLD, 6, dt, self.joint_work)
             if not self.mujoco_c:
                 accumulate_overflow(observables.overflow, self.overflow)
         self.sensor.update(self.state, self.contacts, observables=self.observables)
@@ -360,6 +367,24 @@ class HexapodSim:
     def _require_mujoco_warp(self, method: str) -> None:
         if self.mujoco_c:
             raise ValueError(f"{method}() reads MuJoCo-Warp's buffers; sim.backend is 'mujoco_c'")
+
+    def mechanical_energy(self) -> torch.Tensor:
+        """Each robot's kinetic + potential (+ rotor) energy after the last physics step, J (N,): one launch,
+        no host sync (a reused buffer: clone what must outlive the next call). hexwarp.envs.energy audits it."""
+        if getattr(self, "_energy_launch", None) is None:
+            m = self.model
+            self._energy = wp.zeros(self.num_envs, dtype=wp.float32, device=self.device)
+            self._energy_launch = mechanical_energy(self.state.body_q, self.state.body_qd, m.body_mass,
+                                                    m.body_inertia, m.body_com, m.body_world, m.gravity,
+                                                    self.state.joint_qd, m.joint_armature, BODIES_PER_WORLD,
+                                                    DOFS_PER_WORLD, self._energy, record_cmd=True)
+            self._energy_view = wp.to_torch(self._energy)
+        self._energy_launch.launch()
+        return self._energy_view
+
+    def robot_mass(self) -> torch.Tensor:
+        """Each robot's total mass, kg (N,), as the model holds it now (a randomised base mass included)."""
+        return wp.to_torch(self.model.body_mass).view(self.num_envs, BODIES_PER_WORLD).sum(dim=1)
 
     def solver_time(self) -> np.ndarray:
         """Each world's simulated time as the solver counts it, s (host copy: a diagnostic, it syncs)."""

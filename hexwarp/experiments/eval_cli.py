@@ -114,7 +114,7 @@ def run_success_eval(args: argparse.Namespace) -> None:
                         extra=args.note)
     png, table_path, summary_path = save_success_outputs(
         prefix, table, note, args.min_rate,
-        title="Success rate by terrain difficulty (no base-ground contact, walked, not thrown)")
+        title="Success rate by terrain difficulty (no base-ground contact, walked, not airborne or thrown)")
     for line in success_warnings(outcomes, args.min_progress):
         print(line)
     print(f"wrote {png}, {table_path}, {summary_path}, {records_path} and {episodes_path} "
@@ -178,7 +178,8 @@ def add_success_eval_command(subparsers: argparse._SubParsersAction) -> None:
         "success-eval", help="Fig. 7: success rate per terrain type and level (simulates; needs Warp)",
         description="Each robot walks one episode on a fixed terrain block, by default a block enlarged to hold "
                     "the whole episode; success = no base-ground contact, at least --min_progress of the commanded "
-                    "distance covered, and not thrown (a thrown episode is a failure, named in the episodes CSV). "
+                    "distance covered, the base never more than 0.6 m above the ground, and no energy the joints did not "
+                    "supply (a failure is named in the episodes CSV: fell, tumbled, stalled, or thrown by the contacts). "
                     "Writes PREFIX_records.csv (re-plot with `success`), PREFIX_episodes.csv, PREFIX.csv, PREFIX.png. "
                     "Repeating a NAME pools its entries (e.g. one per training seed). The i-th --methods entry "
                     "(from 0) runs with env seed --seed + i, so entries are independent samples and an entry's "

@@ -12,16 +12,17 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hexwarp.experiments.stats import THROWN_HEIGHT_M, write_csv
+from hexwarp.envs.energy import THROWN_ENERGY_J_PER_KG
+from hexwarp.experiments.stats import AIRBORNE_HEIGHT_M, ENERGY_COLUMN, write_csv
 
 if TYPE_CHECKING:
     from hexwarp.experiments.success_eval import EpisodeOutcome
 
 EPISODE_COLUMNS = ("method", "terrain_type", "level", "col", "success", "fall_time_s", "time_on_block",
-                   "distance_m", "max_height_m", "overflow_steps", "stalled", "thrown", "outcome")
+                   "distance_m", "max_height_m", ENERGY_COLUMN, "overflow_steps", "stalled", "thrown", "outcome")
 """`success` here is "no base contact"; `stalled` and `thrown` mark such an episode that covered less
-than the walking distance or whose base was thrown, both failures in the records CSV (see
-`stats.score_episode`); `outcome` is success, fell, stalled or thrown."""
+than the walking distance or that the contacts threw, both failures in the records CSV (see
+`stats.episode_outcome`); `outcome` is success, fell, tumbled, stalled or thrown."""
 GAIT_COLUMNS = ("method", "metric", "leg", "value")
 
 
@@ -29,7 +30,8 @@ def write_episodes_csv(path: str | Path, outcomes: Sequence[EpisodeOutcome]) -> 
     """Per-episode details (block column, fall time, time on the block, distance, how it ended)."""
     return write_csv(path, EPISODE_COLUMNS, ((o.method, o.terrain_type, o.level, o.col, int(o.success),
                                               repr(o.fall_time_s), repr(o.time_on_block), repr(o.distance_m),
-                                              repr(o.max_height_m), o.overflow_steps, int(o.stalled),
+                                              repr(o.max_height_m), repr(o.max_energy_gain_j_per_kg),
+                                              o.overflow_steps, int(o.stalled),
                                               int(o.thrown), o.outcome)
                                              for o in outcomes))
 
@@ -81,7 +83,8 @@ def success_note(outcomes: Sequence[EpisodeOutcome], *, robots_per_cell: int, se
              f"{confidence:.0%} Wilson intervals", f"device: {device}",
              f"success also needs >= {walk:.1f} m walked ({sum(o.outcome == 'stalled' for o in outcomes)} stalled)",
              f"on own block {np.mean([o.time_on_block for o in outcomes]) if outcomes else 0.0:.0%} of the time",
-             f"{sum(o.thrown for o in outcomes)} thrown (failures)",
+             f"{sum(o.outcome == 'tumbled' for o in outcomes)} tumbled and {sum(o.thrown for o in outcomes)} "
+             "thrown (failures)",
              f"{sum(1 for o in outcomes if o.overflow_steps)} with contact overflow"]
     if extra:
         parts.append(extra)
@@ -94,9 +97,14 @@ def success_warnings(outcomes: Sequence[EpisodeOutcome], min_progress: float) ->
     lines = [f"warning: {line}" for line in off_block_warnings(outcomes)]
     thrown = [o for o in outcomes if o.thrown]
     if thrown:
-        lines.append(f"warning: {len(thrown)} of {total} episodes were thrown (the base rose more than "
-                     f"{THROWN_HEIGHT_M} m above the ground within its footprint; outcome 'thrown' in the episodes "
-                     f"CSV): counted as failures, in cells {cells_of(thrown)}")
+        lines.append(f"warning: {len(thrown)} of {total} episodes were thrown (in one policy step the robot gained "
+                     f"more than {THROWN_ENERGY_J_PER_KG} J/kg its joints did not supply: the contacts' doing; "
+                     f"outcome 'thrown' in the episodes CSV): counted as failures, in cells {cells_of(thrown)}")
+    tumbled = [o for o in outcomes if o.outcome == "tumbled"]
+    if tumbled:
+        lines.append(f"note: {len(tumbled)} of {total} episodes tumbled (the base rose more than {AIRBORNE_HEIGHT_M} m "
+                     f"above the ground within its footprint on the robot's own energy: down a face, or a bounce; "
+                     f"outcome 'tumbled'): counted as failures, in cells {cells_of(tumbled)}")
     stalled = [o for o in outcomes if o.outcome == "stalled"]
     if stalled:
         walk = stalled[0].min_distance_m

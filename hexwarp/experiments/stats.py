@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import gzip
 import io
+import math
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -23,6 +24,8 @@ from statistics import NormalDist
 from typing import Any, TextIO
 
 import numpy as np
+
+from hexwarp.envs.energy import THROWN_ENERGY_J_PER_KG
 
 TERRAIN_TYPES: tuple[str, ...] = ("waves", "slopes", "random_uniform")
 METHODS: tuple[str, ...] = ("cpg", "cpg_rl", "foot_rl")
@@ -212,11 +215,15 @@ def read_success_records_csv(path: str | Path) -> list[SuccessRecord]:
         return [as_record(row) for row in reader]
 
 
-THROWN_HEIGHT_M = 0.6
-"""A base this high above the highest ground within its footprint was thrown, not walking (it stands
-~0.2 m high and spawns ~0.33 m high). A thrown episode is a failure of the simulation as much as of the
-policy, so it is counted as a failure and named (the episodes CSV's `thrown` and `outcome` columns),
-never left out: dropping it would raise the rate of exactly the cells where contacts misbehave."""
+AIRBORNE_HEIGHT_M = 0.6
+"""A base this high above the highest ground within its footprint had left its feet (it stands ~0.2 m high
+and spawns ~0.33 m high): the robot was thrown, or tumbled down a face or bounced on its own. Which of the
+two, the energy audit says (hexwarp.envs.energy). Either is a failure, named in the episodes CSV's
+`outcome` column, never left out: dropping it would raise the rate of exactly the cells where it happens."""
+OUTCOMES = ("success", "fell", "tumbled", "stalled", "thrown")
+"""How an episode ended, as the episodes CSV's `outcome` column names it (only `success` is one)."""
+ENERGY_COLUMN = "max_energy_gain_j_per_kg"
+"""The episodes CSV's column of the energy audit (absent in CSVs written before it)."""
 EPISODE_SCORE_COLUMNS = ("method", "terrain_type", "level", "success", "distance_m", "max_height_m")
 
 
@@ -231,21 +238,40 @@ def min_walk_distance(min_progress: float, slowest_speed: float, seconds: float)
     return float(min_progress * max(slowest_speed, 0.0) * seconds)
 
 
-def is_thrown(max_height_m: float) -> bool:
-    """The base rose more than THROWN_HEIGHT_M above the ground within its footprint."""
-    return max_height_m > THROWN_HEIGHT_M
+def is_thrown(max_height_m: float, max_energy_gain: float = math.nan) -> bool:
+    """The contacts threw the robot: in some policy step it gained more than THROWN_ENERGY_J_PER_KG that its
+    joints did not supply. Without an audit (nan: an episodes CSV written before it) the old rule stands:
+    the base rose above AIRBORNE_HEIGHT_M, which also calls a tumble down a steep face thrown."""
+    if math.isnan(max_energy_gain):
+        return max_height_m > AIRBORNE_HEIGHT_M
+    return max_energy_gain > THROWN_ENERGY_J_PER_KG
 
 
-def score_episode(no_fall: bool, distance_m: float, max_height_m: float, min_distance_m: float) -> bool:
-    """Success of one episode: no base contact, not thrown, and at least `min_distance_m` covered."""
-    return bool(no_fall) and not is_thrown(max_height_m) and distance_m >= min_distance_m
+def episode_outcome(no_fall: bool, distance_m: float, max_height_m: float, min_distance_m: float,
+                    max_energy_gain: float = math.nan) -> str:
+    """One of OUTCOMES. thrown (the contacts' doing) wins over tumbled (the base left its feet on the robot's
+    own energy: down a face, or a bounce), which wins over a fall that followed it; only success is one."""
+    if is_thrown(max_height_m, max_energy_gain):
+        return "thrown"
+    if max_height_m > AIRBORNE_HEIGHT_M:
+        return "tumbled"
+    if not no_fall:
+        return "fell"
+    return "success" if distance_m >= min_distance_m else "stalled"
+
+
+def score_episode(no_fall: bool, distance_m: float, max_height_m: float, min_distance_m: float,
+                  max_energy_gain: float = math.nan) -> bool:
+    """Success of one episode: no base contact, never airborne or thrown, and `min_distance_m` covered."""
+    return episode_outcome(no_fall, distance_m, max_height_m, min_distance_m, max_energy_gain) == "success"
 
 
 def read_episodes_as_records(path: str | Path, min_distance_m: float) -> tuple[list[SuccessRecord], int, int]:
     """Re-score a success-eval episodes CSV with a walking distance: (records, thrown, stalled).
 
-    Thrown and stalled episodes (no fall, less than `min_distance_m` covered) both count as failures;
-    the counts say how many of each. With `min_distance_m` 0 this gives back the records CSV."""
+    Thrown, tumbled and stalled episodes (no fall, less than `min_distance_m` covered) all count as
+    failures; the counts say how many were thrown and stalled. With `min_distance_m` 0 this gives back
+    the records CSV."""
     records, thrown, stalled = [], 0, 0
     with open_csv(path) as handle:
         reader = csv.DictReader(handle)
@@ -255,9 +281,9 @@ def read_episodes_as_records(path: str | Path, min_distance_m: float) -> tuple[l
         for row in reader:
             no_fall, distance = parse_success(row["success"]), float(row["distance_m"])
             height = float(row["max_height_m"])
-            success = score_episode(no_fall, distance, height, min_distance_m)
-            outcome = ("thrown" if is_thrown(height) else "fell" if not no_fall else
-                       "success" if success else "stalled")
+            gain = float(row.get(ENERGY_COLUMN) or math.nan)
+            outcome = episode_outcome(no_fall, distance, height, min_distance_m, gain)
+            success = outcome == "success"
             thrown += outcome == "thrown"
             stalled += outcome == "stalled"
             records.append(SuccessRecord(row["method"], row["terrain_type"], int(row["level"]), success, outcome))

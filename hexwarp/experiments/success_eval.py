@@ -3,8 +3,10 @@
 Every robot walks ONE episode of the training length under the training command ranges on a fixed
 (level, column) block, by default on a map whose blocks hold a whole episode (:mod:`maps`). It
 succeeds when the episode ends by time-out (the base never touched the ground and the state never
-diverged), it walked at least the walking distance, and it was not thrown (the base rose more than
-``stats.THROWN_HEIGHT_M`` above the ground: a failure, named as such). Auto-resets after the first
+diverged), it walked at least the walking distance, its base never rose more than
+``stats.AIRBORNE_HEIGHT_M`` above the ground, and the contacts never gave it energy its joints did not
+supply (hexwarp.envs.energy). A robot that rose that high on its own energy "tumbled", one the contacts
+gave energy was "thrown": both are failures, named as such. Auto-resets after the first
 termination are ignored. The outcomes go to the device-free tooling (``stats``, ``plots``) as plain
 records, so a figure can be re-drawn from the CSVs without the simulator.
 """
@@ -16,10 +18,11 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from hexwarp.envs.energy import EnergyAudit
 from hexwarp.experiments.maps import (EVAL_TERRAIN_TYPES, TERRAIN_LABELS, cell_assignments, eval_task,
                                       map_terrain_type, slowest_speed)
 from hexwarp.experiments.methods import Policy, PolicyFactory, build_policy
-from hexwarp.experiments.stats import SuccessRecord, is_thrown, min_walk_distance, score_episode
+from hexwarp.experiments.stats import SuccessRecord, episode_outcome, is_thrown, min_walk_distance
 from hexwarp.rollout import Observer, Step
 from hexwarp.rollout import rollout as run_rollout
 
@@ -33,8 +36,6 @@ FOOTPRINT_RADIUS_M = 0.4
 is taken above the highest ground within it: in a steep pit the feet stand on the walls, and the base
 is legitimately far above the point right under it (0.6-0.8 m at 37-45 deg, measured)."""
 DEFAULT_MIN_PROGRESS = 0.5
-OUTCOMES = ("success", "fell", "stalled", "thrown")
-"""How an episode ended, as the episodes CSV's `outcome` column names it (only `success` is one)."""
 
 
 @dataclass(frozen=True)
@@ -52,29 +53,29 @@ class EpisodeOutcome:
     max_height_m: float  # highest base height above the highest ground within FOOTPRINT_RADIUS_M
     overflow_steps: int = 0  # policy steps in which this world's contacts overflowed sim.nconmax/njmax
     min_distance_m: float = 0.0  # what a robot must cover to count as walking (see stats.min_walk_distance)
+    # the largest energy gain in one policy step that the joints did not supply, J/kg (hexwarp.envs.energy);
+    # nan where it was not recorded
+    max_energy_gain_j_per_kg: float = math.nan
 
     @property
     def thrown(self) -> bool:
-        """The base rose far above the ground: a contact artefact, and a failure."""
-        return is_thrown(self.max_height_m)
+        """The contacts gave the robot energy: a simulation artefact, and a failure."""
+        return is_thrown(self.max_height_m, self.max_energy_gain_j_per_kg)
 
     @property
     def stalled(self) -> bool:
         """No base contact, but the robot stood or was stuck: not walking the terrain, so not a success."""
-        return self.success and not self.thrown and self.distance_m < self.min_distance_m
+        return self.outcome == "stalled"
 
     @property
     def outcome(self) -> str:
-        """One of OUTCOMES; thrown wins over a fall that followed it."""
-        if self.thrown:
-            return "thrown"
-        if not self.success:
-            return "fell"
-        return "stalled" if self.stalled else "success"
+        """One of stats.OUTCOMES (stats.episode_outcome)."""
+        return episode_outcome(self.success, self.distance_m, self.max_height_m, self.min_distance_m,
+                               self.max_energy_gain_j_per_kg)
 
     def record(self) -> SuccessRecord:
-        success = score_episode(self.success, self.distance_m, self.max_height_m, self.min_distance_m)
-        return SuccessRecord(self.method, self.terrain_type, self.level, success, self.outcome)
+        outcome = self.outcome
+        return SuccessRecord(self.method, self.terrain_type, self.level, outcome == "success", outcome)
 
 
 def footprint_clearance(base_xyz: torch.Tensor, ground_height: Callable[[torch.Tensor], torch.Tensor],
@@ -93,7 +94,7 @@ def footprint_clearance(base_xyz: torch.Tensor, ground_height: Callable[[torch.T
 class SingleEpisode(Observer):
     """Follows every env through exactly one episode from the reset before the rollout; later
     auto-resets are ignored. :meth:`result` gives per-env tensors: success (no base contact),
-    fall_step, on_block, distance, max_height, overflow_steps."""
+    fall_step, on_block, distance, max_height, overflow_steps, max_energy_gain (J/kg in one step)."""
 
     def start(self, env: HexapodEnv) -> None:
         import torch
@@ -111,6 +112,8 @@ class SingleEpisode(Observer):
         self.recorded = torch.zeros(n, device=dev)
         self.max_height = torch.full((n,), -math.inf, device=dev)
         self.overflow_steps = torch.zeros(n, dtype=torch.long, device=dev)
+        self.audit = EnergyAudit(env)
+        self.max_energy_gain = torch.full((n,), -math.inf, device=dev)
 
     def observe(self, step: Step) -> None:
         import torch
@@ -126,6 +129,8 @@ class SingleEpisode(Observer):
         height = footprint_clearance(base, self.env.sampler.sample)
         self.max_height = torch.where(counted, torch.maximum(self.max_height, height), self.max_height)
         self.recorded += counted.float()
+        gain = self.audit.update(dones)
+        self.max_energy_gain = torch.where(counted, torch.maximum(self.max_energy_gain, gain), self.max_energy_gain)
         # the step that ended an episode counts too
         self.overflow_steps += (live & (state["contact_overflow"] != 0)).long()
         newly_failed = live & step.fell
@@ -141,7 +146,8 @@ class SingleEpisode(Observer):
         return {"success": ~self.failed, "fall_step": self.fall_step,
                 "on_block": self.on_block / self.recorded.clamp(min=1.0),
                 "distance": torch.linalg.vector_norm(self.last_xy - self.spawn, dim=1),
-                "max_height": self.max_height, "overflow_steps": self.overflow_steps}
+                "max_height": self.max_height, "overflow_steps": self.overflow_steps,
+                "max_energy_gain": self.max_energy_gain}
 
 
 def run_single_episode(env: HexapodEnv, policy: Policy | None) -> dict[str, torch.Tensor]:
@@ -213,7 +219,8 @@ def evaluate_success_episodes(
                 outcomes.append(EpisodeOutcome(method, TERRAIN_LABELS[cell.terrain_type], cell.level, cell.col,
                                                success, fall_time, float(result["on_block"][i]),
                                                float(result["distance"][i]), float(result["max_height"][i]),
-                                               int(result["overflow_steps"][i]), min_distance))
+                                               int(result["overflow_steps"][i]), min_distance,
+                                               float(result["max_energy_gain"][i])))
     return outcomes
 
 

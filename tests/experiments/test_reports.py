@@ -21,9 +21,10 @@ from hexwarp.experiments.success_eval import EpisodeOutcome
 
 
 def outcome(terrain: str = "waves", level: int = 0, *, no_contact: bool = True, distance: float = 10.0,
-            height: float = 0.3, share: float = 1.0, overflow: int = 0, method: str = "cpg") -> EpisodeOutcome:
+            height: float = 0.3, share: float = 1.0, overflow: int = 0, method: str = "cpg",
+            gain: float = math.nan) -> EpisodeOutcome:
     return EpisodeOutcome(method, terrain, level, 0, no_contact, math.nan if no_contact else 2.0, share, distance,
-                          height, overflow, min_distance_m=8.0)
+                          height, overflow, min_distance_m=8.0, max_energy_gain_j_per_kg=gain)
 
 
 def test_off_block_warnings_name_the_cells_that_mix_in_neighbours() -> None:
@@ -62,7 +63,7 @@ def test_thrown_episodes_are_counted_and_named_by_cell() -> None:
     assert success_warnings([outcome()], 0.5) == []
     note = success_note(outcomes, robots_per_cell=4, seconds=None, confidence=0.95, device="CPU",
                         training_blocks=False, extra="seed 1")
-    assert "2 thrown (failures)" in note and "1 stalled" in note and "whole-episode blocks" in note
+    assert "0 tumbled and 2 thrown (failures)" in note and "1 stalled" in note and "whole-episode blocks" in note
     assert "1 with contact overflow" in note and note.endswith("; seed 1") and "task default (20 s)" in note
     assert "training map's blocks" in success_note(outcomes, robots_per_cell=4, seconds=2.0, confidence=0.95,
                                                    device="CPU", training_blocks=True)
@@ -77,3 +78,24 @@ def test_gait_csv_has_one_row_per_leg_or_one_per_body_metric(tmp_path: Path) -> 
     assert [r["leg"] for r in duty] == ["RF", "RM", "RB", "LB", "LM", "LF"]
     assert float(duty[-1]["value"]) == 0.75
     assert [(r["leg"], float(r["value"])) for r in rows if r["metric"] != "duty_factor"] == [("", 0.02), ("", 3.0)]
+
+
+def test_the_energy_audit_tells_a_tumble_from_a_throw_in_the_csv_and_the_warnings(tmp_path: Path) -> None:
+    """A base 1.2 m up on the robot's own energy tumbled; one the contacts gave 4 J/kg was thrown, even low."""
+    outcomes = [outcome(gain=0.05), outcome("slopes", 9, height=1.2, distance=25.0, gain=0.1),
+                outcome("slopes", 9, no_contact=False, height=0.4, gain=4.0)]
+    assert [o.outcome for o in outcomes] == ["success", "tumbled", "thrown"]
+    path = write_episodes_csv(tmp_path / "e_episodes.csv", outcomes)
+    with path.open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert [float(r["max_energy_gain_j_per_kg"]) for r in rows] == [0.05, 0.1, 4.0]
+    assert [r["thrown"] for r in rows] == ["0", "0", "1"]
+    records, thrown, stalled = read_episodes_as_records(path, 8.0)
+    assert records == [o.record() for o in outcomes] and (thrown, stalled) == (1, 0)
+    assert [r.outcome for r in records] == ["success", "tumbled", "thrown"]
+    lines = success_warnings(outcomes, min_progress=0.5)
+    assert any("1 of 3 episodes were thrown" in line and "J/kg" in line for line in lines)
+    assert any("1 of 3 episodes tumbled" in line and "('cpg', 'slopes', 9)" in line for line in lines)
+    note = success_note(outcomes, robots_per_cell=1, seconds=None, confidence=0.95, device="CPU",
+                        training_blocks=False)
+    assert "1 tumbled and 1 thrown (failures)" in note

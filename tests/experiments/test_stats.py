@@ -12,14 +12,17 @@ import pytest
 
 from hexwarp.experiments.__main__ import main
 from hexwarp.experiments.plots import plot_success
+from hexwarp.envs.energy import THROWN_ENERGY_J_PER_KG
 from hexwarp.experiments.stats import (
+    OUTCOMES,
     SuccessRecord,
+    episode_outcome,
     level_summary,
     min_walk_distance,
     open_csv,
     read_episodes_as_records,
-    score_episode,
     read_success_records_csv,
+    score_episode,
     success_table,
     wilson_interval,
     write_success_csv,
@@ -249,6 +252,20 @@ def test_a_walking_success_needs_the_distance_and_a_thrown_one_fails() -> None:
     assert score_episode(True, 0.4, 0.3, 8.0) is False  # stood or stuck: not walking
     assert score_episode(False, 17.0, 0.3, 8.0) is False
     assert score_episode(True, 400.0, 1.7, 8.0) is False  # thrown: a failure, not left out
+    assert score_episode(True, 17.0, 0.3, 8.0, 0.1) is True  # audited: the joints explain its energy
+    assert score_episode(True, 17.0, 0.3, 8.0, 3.0) is False  # the contacts gave it 3 J/kg: thrown
+
+
+def test_outcomes_with_and_without_the_energy_audit() -> None:
+    """Unaudited (nan: an old CSV), a base 1.7 m up is thrown; audited, it tumbled unless the energy says thrown."""
+    assert episode_outcome(True, 25.0, 1.7, 8.0) == "thrown"
+    assert episode_outcome(True, 25.0, 1.7, 8.0, 0.2) == "tumbled"
+    assert episode_outcome(False, 25.0, 1.7, 8.0, 0.2) == "tumbled"  # the fall after it is part of the tumble
+    assert episode_outcome(False, 3.0, 0.4, 8.0, 2.0) == "thrown"  # low, but the contacts' energy
+    assert episode_outcome(False, 3.0, 0.4, 8.0, 0.2) == "fell"
+    assert episode_outcome(True, 3.0, 0.4, 8.0, 0.2) == "stalled"
+    assert episode_outcome(True, 9.0, 0.4, 8.0, THROWN_ENERGY_J_PER_KG) == "success"  # the threshold itself passes
+    assert set(OUTCOMES) == {"success", "fell", "tumbled", "stalled", "thrown"}
 
 
 def write_episodes(path: Path) -> Path:

@@ -38,6 +38,15 @@ def test_a_thrown_base_is_a_failure_and_says_so() -> None:
     assert not thrown.stalled  # a throw is named as a throw, not as a stall
 
 
+def test_audited_episodes_tell_a_tumble_from_a_throw() -> None:
+    """With the energy audit a base far up is a tumble (the robot's own energy) unless the contacts gave energy."""
+    tumbled = EpisodeOutcome("cpg", "slopes", 9, 3, True, math.nan, 0.4, 28.0, 1.2, max_energy_gain_j_per_kg=0.15)
+    thrown_low = EpisodeOutcome("cpg", "slopes", 9, 3, False, 1.0, 1.0, 2.0, 0.4, max_energy_gain_j_per_kg=5.0)
+    assert tumbled.outcome == "tumbled" and not tumbled.thrown and not tumbled.record().success
+    assert not tumbled.stalled and tumbled.record().outcome == "tumbled"
+    assert thrown_low.thrown and thrown_low.outcome == "thrown" and not thrown_low.record().success
+
+
 def test_a_robot_that_does_not_walk_is_stalled_not_a_success() -> None:
     walked = EpisodeOutcome("cpg", "slopes", 9, 2, True, math.nan, 1.0, 17.0, 0.3, min_distance_m=8.0)
     stuck = EpisodeOutcome("cpg", "slopes", 9, 2, True, math.nan, 1.0, 0.9, 0.3, min_distance_m=8.0)
@@ -96,6 +105,7 @@ def test_success_eval_cells_and_counts() -> None:
     for o in cpg:
         assert 0.0 <= o.time_on_block <= 1.0 and o.distance_m >= 0.0
         assert 0.1 < o.max_height_m < 0.6 and not o.thrown  # standing ~0.2 m, spawned ~0.33 m above the ground
+        assert o.max_energy_gain_j_per_kg < 0.5  # audited every episode, and walking gains no energy
         assert o.overflow_steps == 0  # the default contact budget holds six feet on every block
         assert math.isnan(o.fall_time_s) == o.success
     # level 0 is flat for waves and slopes: the plain CPG walks half a second without touching down
