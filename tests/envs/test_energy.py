@@ -44,7 +44,7 @@ def test_standing_still_gains_nothing_and_the_mass_is_the_robots() -> None:
 
 @pytest.mark.parametrize("backend", ["mujoco_warp", "mujoco_c"])
 def test_feet_sunk_into_the_ground_are_pushed_out_with_energy_the_joints_did_not_give(backend: str) -> None:
-    """A spawn 10 cm too low: the contacts push the feet out and the robot gains ~8 J/kg in a few steps,
+    """A spawn 10 cm too low: the contacts push the feet out and the robot gains ~12.6 J/kg in a few steps,
     while its base never gets near the 5 m/s that a speed threshold would call a throw. Either engine."""
     gains, speeds = walk(40, **{"robot.spawn_clearance": -0.1, "sim.backend": backend})
     assert gains.max() > 3 * THROWN_ENERGY_J_PER_KG
