@@ -19,9 +19,9 @@ the command, yaw rate vs the commanded yaw rate), falls (episodes ended by a bas
 non-finite state), mean forward and planar base speed, distance walked (path length, resets not
 counted), duty factor (share of foot-steps in contact, force > rewards.contact_threshold), robot-steps
 with the base thrown (> 5 m/s), robot-steps in which the robot gained energy its joints did not supply
-(more than hexwarp.envs.energy.THROWN_ENERGY_J_PER_KG: a contact throw, whatever the speed) and the foot penetration of the ground (pooled p99 of the penetrating
-foot contacts, no interval); below the table, how far apart each robot and its twin in the other
-engine end up (a fall resets a robot to its spawn point).
+(more than hexwarp.envs.energy.THROWN_ENERGY_J_PER_KG: a contact throw, whatever the speed) and the foot
+penetration of the ground (pooled p99 of the penetrating foot contacts, no interval); below the table,
+how far apart each robot and its twin in the other engine end up (a fall resets a robot to its spawn point).
 """
 
 from __future__ import annotations

@@ -16,6 +16,7 @@ import numpy as np
 from hexwarp.experiments.maps import EVAL_TERRAIN_TYPES, TERRAIN_LABELS
 from hexwarp.experiments.methods import (EvalCliError, MethodSpec, PolicyFactory, checkpoint_policy,
                                          parse_method_spec, resolve_checkpoint)
+from hexwarp.experiments.stats import AIRBORNE_HEIGHT_M
 from hexwarp.experiments.success_eval import DEFAULT_MIN_PROGRESS
 
 
@@ -178,8 +179,9 @@ def add_success_eval_command(subparsers: argparse._SubParsersAction) -> None:
         "success-eval", help="Fig. 7: success rate per terrain type and level (simulates; needs Warp)",
         description="Each robot walks one episode on a fixed terrain block, by default a block enlarged to hold "
                     "the whole episode; success = no base-ground contact, at least --min_progress of the commanded "
-                    "distance covered, the base never more than 0.6 m above the ground, and no energy the joints did not "
-                    "supply (a failure is named in the episodes CSV: fell, tumbled, stalled, or thrown by the contacts). "
+                    f"distance covered, the base never more than {AIRBORNE_HEIGHT_M} m above the ground, and no energy "
+                    "the joints did not supply (a failure is named in the episodes CSV: fell, tumbled, stalled, or "
+                    "thrown by the contacts). "
                     "Writes PREFIX_records.csv (re-plot with `success`), PREFIX_episodes.csv, PREFIX.csv, PREFIX.png. "
                     "Repeating a NAME pools its entries (e.g. one per training seed). The i-th --methods entry "
                     "(from 0) runs with env seed --seed + i, so entries are independent samples and an entry's "
