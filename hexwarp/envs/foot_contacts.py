@@ -19,6 +19,7 @@ if TYPE_CHECKING:
 
 FOOT_END_RADII = 1.5  # a gap's midpoint lies r + dist/2 from a touching sphere's centre: 1.5 r leaves room
 MJ_GROUND_TYPES = (0, 1)  # mjtGeom plane, hfield
+MJ_HFIELD = 1
 
 
 def quat_rotate_wxyz(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -26,6 +27,14 @@ def quat_rotate_wxyz(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     w, u = q[..., :1], q[..., 1:]
     t = 2.0 * np.cross(u, v)
     return v + w * t + np.cross(u, t)
+
+
+def gap_band_hfield_contacts(pair: np.ndarray, dist: np.ndarray, geom_type: np.ndarray) -> np.ndarray:
+    """Which of MuJoCo-Warp's contacts carry a reversed normal: its heightfield collision (the field is
+    always the pair's first geom) writes the normal from the geom's witness point to the field's, which points
+    from the first geom to the second only for penetrating prisms. Contacts within the gap (dist > 0) get no
+    force, so only tools that read the normals see it (tests/envs/test_contacts.py)."""
+    return (geom_type[pair[:, 0]] == MJ_HFIELD) & (dist > 0)
 
 
 def select_foot_contacts(pair: np.ndarray, pos: np.ndarray, normal: np.ndarray, dist: np.ndarray,
@@ -84,6 +93,7 @@ def foot_ground_contacts(sim: HexapodSim) -> dict[str, np.ndarray | int]:
         pos, normal = data.contact.pos.numpy()[:count], data.contact.frame.numpy()[:count, 0]
         world = data.contact.worldid.numpy()[:count]
         geom_type, geom_body = model.geom_type.numpy(), to_newton[model.geom_bodyid.numpy()]
+        normal = np.where(gap_band_hfield_contacts(pair, dist, geom_type)[:, None], -normal, normal)
         foot_mj = np.array([int(np.flatnonzero(to_newton == b)[0]) for b in feet])
         xpos, xquat = data.xpos.numpy()[:, foot_mj], data.xquat.numpy()[:, foot_mj]
     centre = xpos.astype(np.float64) + quat_rotate_wxyz(xquat.astype(np.float64), np.asarray(sim.spec.foot_point))

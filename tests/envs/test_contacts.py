@@ -3,14 +3,17 @@
 The failure these guard against: with MuJoCo's default contact time constant (solref 20 ms) a pressed
 2 cm foot sinks as deep as its radius; MuJoCo collides a heightfield prism by prism, so a foot that
 deep meets the prisms' sides (tilted or downward normals) and at 300 N sinks through the terrain
-entirely, while a plane holds it. robots/README.md ("Contacts") has the measurements.
+entirely, while a plane holds it. robots/README.md ("Contacts") has the measurements. What is left of the
+prism collision: on a steep face a lying capsule still gets contacts off the face's normal (the last test).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import mujoco
+import mujoco_warp
 import numpy as np
 import pytest
 import torch
@@ -25,6 +28,8 @@ from hexwarp.tasks import get_task
 FOOT_RADIUS = 0.02
 FOOT_MASS = 0.22  # kg, the tibia link that carries the foot
 DT = 1e-3
+FACE_DEG = 37.5  # the x2.5 slopes map's steepest face
+FEMUR_RADIUS, FEMUR_HALF_LENGTH = 0.025, 0.075  # robots/hexapod.urdf
 SOFT = ContactCfg(solref=(0.02, 1.0), hfield_base=1e-4)  # MuJoCo's and Newton's defaults: the model before
 
 
@@ -166,3 +171,113 @@ def test_foot_only_collision_keeps_a_capsule_foot():
         "robot.urdf": "robots/small_hexapod.json", "sim.contact.foot_link_shapes": v}).sim.solver.mjw_model.ngeom
         for v in ("all", "foot")}
     assert geoms["all"] == geoms["foot"]
+
+
+def _capsule_over_face(ground: str, cell: float = 0.05, foot: bool = False) -> newton.solvers.SolverMuJoCo:
+    """A free femur capsule (or a foot sphere) above a 37.5 deg face rising along +x: a 4 m heightfield
+    (0.05 m cells, the stress maps') or a tilted box whose top face is the same plane."""
+    slope = math.tan(math.radians(FACE_DEG))
+    b = newton.ModelBuilder()
+    newton.solvers.SolverMuJoCo.register_custom_attributes(b)
+    b.rigid_gap = 0.01
+    if ground == "hfield":
+        n = int(round(4.0 / cell)) + 1
+        x = np.linspace(-2.0, 2.0, n)
+        heights = np.tile(1.5 + slope * x, (n, 1)).astype(np.float32)
+        b.add_shape_heightfield(heightfield=newton.Heightfield(data=heights, nrow=n, ncol=n, hx=2.0, hy=2.0))
+    else:
+        tilt = wp.quat_from_axis_angle(wp.vec3(0.0, 1.0, 0.0), -math.radians(FACE_DEG))
+        normal = np.array([-math.sin(math.radians(FACE_DEG)), 0.0, math.cos(math.radians(FACE_DEG))])
+        centre = np.array([0.0, 0.0, 1.5]) - 0.5 * normal
+        b.add_shape_box(-1, xform=wp.transform(wp.vec3(*centre), tilt), hx=3.0, hy=3.0, hz=0.5)
+    body = b.add_body(xform=wp.transform((0.0, 0.0, 3.0), wp.quat_identity()))
+    if foot:
+        b.add_shape_sphere(body, radius=FOOT_RADIUS)
+    else:
+        b.add_shape_capsule(body, radius=FEMUR_RADIUS, half_height=FEMUR_HALF_LENGTH)
+    model = b.finalize(device="cpu")
+    apply_contact_cfg(model, EnvCfg().sim.contact)
+    return newton.solvers.SolverMuJoCo(model, use_mujoco_contacts=True, njmax=64, nconmax=16)
+
+
+def _pressed_poses(depth: float, count: int, seed: int = 0) -> np.ndarray:
+    """MuJoCo free-joint qpos (x, y, z, qw, qx, qy, qz) of the capsule lying on the face, `depth` m into it."""
+    a = math.radians(FACE_DEG)
+    normal, uphill = np.array([-math.sin(a), 0.0, math.cos(a)]), np.array([math.cos(a), 0.0, math.sin(a)])
+    rng = np.random.default_rng(seed)
+    poses = []
+    for _ in range(count):
+        heading = rng.uniform(0.0, math.pi)
+        axis = math.cos(heading) * uphill + math.sin(heading) * np.array([0.0, 1.0, 0.0])
+        x, y = rng.uniform(-0.5, 0.5, 2)
+        centre = np.array([x, y, 1.5 + math.tan(a) * x]) + (FEMUR_RADIUS - depth) * normal
+        half = np.cross([0.0, 0.0, 1.0], axis)  # the quaternion turning the capsule's z axis onto `axis`
+        quat = np.array([1.0 + axis[2], *half])
+        poses.append(np.concatenate([centre, quat / np.linalg.norm(quat)]))
+    return np.array(poses)
+
+
+def _active_normal_cosines(ground: str, backend: str, depth: float = 0.005, count: int = 40) -> np.ndarray:
+    """cos(angle) between each enforced contact's normal (ground -> capsule) and the face's normal."""
+    a = math.radians(FACE_DEG)
+    face = np.array([-math.sin(a), 0.0, math.cos(a)])
+    solver = _capsule_over_face(ground)
+    cosines = []
+    body_of_geom = np.asarray(solver.mj_model.geom_bodyid)  # body 0: the world (the ground)
+    if backend == "mujoco_c":
+        data = mujoco.MjData(solver.mj_model)
+    for qpos in _pressed_poses(depth, count):
+        if backend == "mujoco_c":
+            data.qpos[:] = qpos
+            mujoco.mj_forward(solver.mj_model, data)
+            dist = np.asarray(data.contact.dist)[: data.ncon]
+            normal = np.asarray(data.contact.frame)[: data.ncon, :3]
+            first = np.asarray(data.contact.geom)[: data.ncon, 0]
+        else:
+            solver.mjw_data.qpos.assign(qpos[None].astype(np.float32))
+            mujoco_warp.forward(solver.mjw_model, solver.mjw_data)
+            k = int(solver.mjw_data.nacon.numpy()[0])
+            dist, normal = solver.mjw_data.contact.dist.numpy()[:k], solver.mjw_data.contact.frame.numpy()[:k, 0]
+            first = solver.mjw_data.contact.geom.numpy()[:k, 0]
+        # a contact's normal points from its first geom to its second: turn it to point from the ground
+        sign = np.where(body_of_geom[first] == 0, 1.0, -1.0)
+        cosines.append((sign[:, None] * normal)[dist < 0] @ face)
+    return np.concatenate(cosines)
+
+
+@pytest.mark.parametrize("ground", ["hfield", "box"])
+def test_a_foot_within_the_gap_reads_the_faces_normal(ground):
+    """MuJoCo-Warp lists a foot 5 mm above a face (within the 1 cm gap, no force). Its heightfield collision
+    writes that contact's normal reversed (the box's points out of the face); foot_ground_contacts turns it."""
+    from hexwarp.envs.foot_contacts import gap_band_hfield_contacts
+
+    a = math.radians(FACE_DEG)
+    face = np.array([-math.sin(a), 0.0, math.cos(a)])
+    solver = _capsule_over_face(ground, foot=True)
+    centre = np.array([0.013, 0.027, 1.5 + math.tan(a) * 0.013]) + (FOOT_RADIUS + 0.005) * face
+    solver.mjw_data.qpos.assign(np.concatenate([centre, [1.0, 0.0, 0.0, 0.0]])[None].astype(np.float32))
+    mujoco_warp.forward(solver.mjw_model, solver.mjw_data)
+    count = int(solver.mjw_data.nacon.numpy()[0])
+    assert count >= 1
+    dist, normal = solver.mjw_data.contact.dist.numpy()[:count], solver.mjw_data.contact.frame.numpy()[:count, 0]
+    assert dist.min() > 0.004 and dist.max() < 0.01, dist
+    pair = solver.mjw_data.contact.geom.numpy()[:count]
+    from_ground = np.where(solver.mj_model.geom_bodyid[pair[:, 0]] == 0, 1.0, -1.0)[:, None] * normal
+    flipped = gap_band_hfield_contacts(pair, dist, solver.mjw_model.geom_type.numpy())
+    assert flipped.all() == (ground == "hfield") and flipped.any() == (ground == "hfield")
+    np.testing.assert_allclose(from_ground @ face, -1.0 if ground == "hfield" else 1.0, atol=1e-3)
+    np.testing.assert_allclose(np.where(flipped[:, None], -from_ground, from_ground) @ face, 1.0, atol=1e-3)
+
+@pytest.mark.parametrize("backend", ["mujoco_warp", "mujoco_c"])
+def test_a_capsule_on_a_steep_heightfield_face_gets_normals_off_the_face(backend):
+    """Why the 37.5 deg faces still throw a few robots (robots/README.md, "Limit"): MuJoCo collides a
+    heightfield prism by prism, and where a prism is left most easily through its top edge or a side wall the
+    contact takes that direction. A femur capsule lying 5 mm deep in the face gets contacts 37.5 deg off the
+    face's normal (straight up: measured 34 of 108 enforced contacts in MuJoCo-Warp, 82 of 467 in MuJoCo C);
+    the same capsule in a tilted box gets the face's normal only. If an engine update fixes this, re-measure
+    the x2.5 slopes throws."""
+    box = _active_normal_cosines("box", backend)
+    hfield = _active_normal_cosines("hfield", backend)
+    assert len(box) and box.min() > 0.999, box
+    off = hfield < math.cos(math.radians(26.0))
+    assert off.mean() > 0.12, (off.sum(), len(hfield))
