@@ -268,6 +268,7 @@ def test_a_foot_within_the_gap_reads_the_faces_normal(ground):
     np.testing.assert_allclose(from_ground @ face, -1.0 if ground == "hfield" else 1.0, atol=1e-3)
     np.testing.assert_allclose(np.where(flipped[:, None], -from_ground, from_ground) @ face, 1.0, atol=1e-3)
 
+
 @pytest.mark.parametrize("backend", ["mujoco_warp", "mujoco_c"])
 def test_a_capsule_on_a_steep_heightfield_face_gets_normals_off_the_face(backend):
     """Why the 37.5 deg faces still throw a few robots (robots/README.md, "Limit"): MuJoCo collides a
