@@ -260,12 +260,6 @@ def episode_outcome(no_fall: bool, distance_m: float, max_height_m: float, min_d
     return "success" if distance_m >= min_distance_m else "stalled"
 
 
-def score_episode(no_fall: bool, distance_m: float, max_height_m: float, min_distance_m: float,
-                  max_energy_gain: float = math.nan) -> bool:
-    """Success of one episode: no base contact, never airborne or thrown, and `min_distance_m` covered."""
-    return episode_outcome(no_fall, distance_m, max_height_m, min_distance_m, max_energy_gain) == "success"
-
-
 def read_episodes_as_records(path: str | Path, min_distance_m: float) -> tuple[list[SuccessRecord], int, int]:
     """Re-score a success-eval episodes CSV with a walking distance: (records, thrown, stalled).
 

@@ -22,7 +22,6 @@ from hexwarp.experiments.stats import (
     open_csv,
     read_episodes_as_records,
     read_success_records_csv,
-    score_episode,
     success_table,
     wilson_interval,
     write_success_csv,
@@ -248,12 +247,12 @@ def test_a_walking_success_needs_the_distance_and_a_thrown_one_fails() -> None:
     assert min_walk_distance(0.0, 0.8, 20.0) == 0.0 and min_walk_distance(0.5, 0.0, 20.0) == 0.0
     with pytest.raises(ValueError, match="min_progress"):
         min_walk_distance(1.5, 0.8, 20.0)
-    assert score_episode(True, 17.0, 0.3, 8.0) is True
-    assert score_episode(True, 0.4, 0.3, 8.0) is False  # stood or stuck: not walking
-    assert score_episode(False, 17.0, 0.3, 8.0) is False
-    assert score_episode(True, 400.0, 1.7, 8.0) is False  # thrown: a failure, not left out
-    assert score_episode(True, 17.0, 0.3, 8.0, 0.1) is True  # audited: the joints explain its energy
-    assert score_episode(True, 17.0, 0.3, 8.0, 3.0) is False  # the contacts gave it 3 J/kg: thrown
+    assert episode_outcome(True, 17.0, 0.3, 8.0) == "success"
+    assert episode_outcome(True, 0.4, 0.3, 8.0) != "success"  # stood or stuck: not walking
+    assert episode_outcome(False, 17.0, 0.3, 8.0) != "success"
+    assert episode_outcome(True, 400.0, 1.7, 8.0) != "success"  # thrown: a failure, not left out
+    assert episode_outcome(True, 17.0, 0.3, 8.0, 0.1) == "success"  # audited: the joints explain its energy
+    assert episode_outcome(True, 17.0, 0.3, 8.0, 3.0) != "success"  # the contacts gave it 3 J/kg: thrown
 
 
 def test_outcomes_with_and_without_the_energy_audit() -> None:
