@@ -18,8 +18,8 @@ if TYPE_CHECKING:
     from hexwarp.envs.sim import HexapodSim
 
 FOOT_END_RADII = 1.5  # a gap's midpoint lies r + dist/2 from a touching sphere's centre: 1.5 r leaves room
-MJ_GROUND_TYPES = (0, 1)  # mjtGeom plane, hfield
-MJ_HFIELD = 1
+MJ_PLANE, MJ_HFIELD = 0, 1  # mjtGeom
+MJ_GROUND_TYPES = (MJ_PLANE, MJ_HFIELD)
 
 
 def quat_rotate_wxyz(q: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -29,6 +29,9 @@ FOOT_RADIUS = 0.02
 FOOT_MASS = 0.22  # kg, the tibia link that carries the foot
 DT = 1e-3
 FACE_DEG = 37.5  # the x2.5 slopes map's steepest face
+FACE_NORMAL = np.array([-math.sin(math.radians(FACE_DEG)), 0.0, math.cos(math.radians(FACE_DEG))])  # out of it
+FACE_UPHILL = np.array([math.cos(math.radians(FACE_DEG)), 0.0, math.sin(math.radians(FACE_DEG))])
+FACE_HEIGHT_AT_0 = 1.5  # m, the face's height at x = 0
 FEMUR_RADIUS, FEMUR_HALF_LENGTH = 0.025, 0.075  # robots/hexapod.urdf
 SOFT = ContactCfg(solref=(0.02, 1.0), hfield_base=1e-4)  # MuJoCo's and Newton's defaults: the model before
 
@@ -173,22 +176,27 @@ def test_foot_only_collision_keeps_a_capsule_foot():
     assert geoms["all"] == geoms["foot"]
 
 
+def _face_height(x: float | np.ndarray) -> float | np.ndarray:
+    return FACE_HEIGHT_AT_0 + math.tan(math.radians(FACE_DEG)) * x
+
+
+def _face_point(x: float, y: float) -> np.ndarray:
+    return np.array([x, y, _face_height(x)])
+
+
 def _capsule_over_face(ground: str, cell: float = 0.05, foot: bool = False) -> newton.solvers.SolverMuJoCo:
     """A free femur capsule (or a foot sphere) above a 37.5 deg face rising along +x: a 4 m heightfield
     (0.05 m cells, the stress maps') or a tilted box whose top face is the same plane."""
-    slope = math.tan(math.radians(FACE_DEG))
     b = newton.ModelBuilder()
     newton.solvers.SolverMuJoCo.register_custom_attributes(b)
     b.rigid_gap = 0.01
     if ground == "hfield":
         n = int(round(4.0 / cell)) + 1
-        x = np.linspace(-2.0, 2.0, n)
-        heights = np.tile(1.5 + slope * x, (n, 1)).astype(np.float32)
+        heights = np.tile(_face_height(np.linspace(-2.0, 2.0, n)), (n, 1)).astype(np.float32)
         b.add_shape_heightfield(heightfield=newton.Heightfield(data=heights, nrow=n, ncol=n, hx=2.0, hy=2.0))
     else:
         tilt = wp.quat_from_axis_angle(wp.vec3(0.0, 1.0, 0.0), -math.radians(FACE_DEG))
-        normal = np.array([-math.sin(math.radians(FACE_DEG)), 0.0, math.cos(math.radians(FACE_DEG))])
-        centre = np.array([0.0, 0.0, 1.5]) - 0.5 * normal
+        centre = _face_point(0.0, 0.0) - 0.5 * FACE_NORMAL
         b.add_shape_box(-1, xform=wp.transform(wp.vec3(*centre), tilt), hx=3.0, hy=3.0, hz=0.5)
     body = b.add_body(xform=wp.transform((0.0, 0.0, 3.0), wp.quat_identity()))
     if foot:
@@ -200,17 +208,21 @@ def _capsule_over_face(ground: str, cell: float = 0.05, foot: bool = False) -> n
     return newton.solvers.SolverMuJoCo(model, use_mujoco_contacts=True, njmax=64, nconmax=16)
 
 
+def _from_ground(solver: newton.solvers.SolverMuJoCo, first_geom: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Contact normals turned to point from the ground: MuJoCo's point from a contact's first geom to its second,
+    and the ground is either (its body is 0, the world)."""
+    return np.where(np.asarray(solver.mj_model.geom_bodyid)[first_geom] == 0, 1.0, -1.0)[:, None] * normal
+
+
 def _pressed_poses(depth: float, count: int, seed: int = 0) -> np.ndarray:
     """MuJoCo free-joint qpos (x, y, z, qw, qx, qy, qz) of the capsule lying on the face, `depth` m into it."""
-    a = math.radians(FACE_DEG)
-    normal, uphill = np.array([-math.sin(a), 0.0, math.cos(a)]), np.array([math.cos(a), 0.0, math.sin(a)])
     rng = np.random.default_rng(seed)
     poses = []
     for _ in range(count):
         heading = rng.uniform(0.0, math.pi)
-        axis = math.cos(heading) * uphill + math.sin(heading) * np.array([0.0, 1.0, 0.0])
+        axis = math.cos(heading) * FACE_UPHILL + math.sin(heading) * np.array([0.0, 1.0, 0.0])
         x, y = rng.uniform(-0.5, 0.5, 2)
-        centre = np.array([x, y, 1.5 + math.tan(a) * x]) + (FEMUR_RADIUS - depth) * normal
+        centre = _face_point(x, y) + (FEMUR_RADIUS - depth) * FACE_NORMAL
         half = np.cross([0.0, 0.0, 1.0], axis)  # the quaternion turning the capsule's z axis onto `axis`
         quat = np.array([1.0 + axis[2], *half])
         poses.append(np.concatenate([centre, quat / np.linalg.norm(quat)]))
@@ -219,11 +231,8 @@ def _pressed_poses(depth: float, count: int, seed: int = 0) -> np.ndarray:
 
 def _active_normal_cosines(ground: str, backend: str, depth: float = 0.005, count: int = 40) -> np.ndarray:
     """cos(angle) between each enforced contact's normal (ground -> capsule) and the face's normal."""
-    a = math.radians(FACE_DEG)
-    face = np.array([-math.sin(a), 0.0, math.cos(a)])
     solver = _capsule_over_face(ground)
     cosines = []
-    body_of_geom = np.asarray(solver.mj_model.geom_bodyid)  # body 0: the world (the ground)
     if backend == "mujoco_c":
         data = mujoco.MjData(solver.mj_model)
     for qpos in _pressed_poses(depth, count):
@@ -239,9 +248,7 @@ def _active_normal_cosines(ground: str, backend: str, depth: float = 0.005, coun
             k = int(solver.mjw_data.nacon.numpy()[0])
             dist, normal = solver.mjw_data.contact.dist.numpy()[:k], solver.mjw_data.contact.frame.numpy()[:k, 0]
             first = solver.mjw_data.contact.geom.numpy()[:k, 0]
-        # a contact's normal points from its first geom to its second: turn it to point from the ground
-        sign = np.where(body_of_geom[first] == 0, 1.0, -1.0)
-        cosines.append((sign[:, None] * normal)[dist < 0] @ face)
+        cosines.append(_from_ground(solver, first, normal)[dist < 0] @ FACE_NORMAL)
     return np.concatenate(cosines)
 
 
@@ -251,10 +258,8 @@ def test_a_foot_within_the_gap_reads_the_faces_normal(ground):
     writes that contact's normal reversed (the box's points out of the face); foot_ground_contacts turns it."""
     from hexwarp.envs.foot_contacts import gap_band_hfield_contacts
 
-    a = math.radians(FACE_DEG)
-    face = np.array([-math.sin(a), 0.0, math.cos(a)])
     solver = _capsule_over_face(ground, foot=True)
-    centre = np.array([0.013, 0.027, 1.5 + math.tan(a) * 0.013]) + (FOOT_RADIUS + 0.005) * face
+    centre = _face_point(0.013, 0.027) + (FOOT_RADIUS + 0.005) * FACE_NORMAL
     solver.mjw_data.qpos.assign(np.concatenate([centre, [1.0, 0.0, 0.0, 0.0]])[None].astype(np.float32))
     mujoco_warp.forward(solver.mjw_model, solver.mjw_data)
     count = int(solver.mjw_data.nacon.numpy()[0])
@@ -262,11 +267,11 @@ def test_a_foot_within_the_gap_reads_the_faces_normal(ground):
     dist, normal = solver.mjw_data.contact.dist.numpy()[:count], solver.mjw_data.contact.frame.numpy()[:count, 0]
     assert dist.min() > 0.004 and dist.max() < 0.01, dist
     pair = solver.mjw_data.contact.geom.numpy()[:count]
-    from_ground = np.where(solver.mj_model.geom_bodyid[pair[:, 0]] == 0, 1.0, -1.0)[:, None] * normal
+    from_ground = _from_ground(solver, pair[:, 0], normal)
     flipped = gap_band_hfield_contacts(pair, dist, solver.mjw_model.geom_type.numpy())
     assert flipped.all() == (ground == "hfield") and flipped.any() == (ground == "hfield")
-    np.testing.assert_allclose(from_ground @ face, -1.0 if ground == "hfield" else 1.0, atol=1e-3)
-    np.testing.assert_allclose(np.where(flipped[:, None], -from_ground, from_ground) @ face, 1.0, atol=1e-3)
+    np.testing.assert_allclose(from_ground @ FACE_NORMAL, -1.0 if ground == "hfield" else 1.0, atol=1e-3)
+    np.testing.assert_allclose(np.where(flipped[:, None], -from_ground, from_ground) @ FACE_NORMAL, 1.0, atol=1e-3)
 
 
 @pytest.mark.parametrize("backend", ["mujoco_warp", "mujoco_c"])
