@@ -8,7 +8,8 @@
 Two envs are built from one task config that differs only in `sim.backend`: the same Newton model,
 the same Warp controller kernels (CPG -> foot mapping -> IK -> PD at the physics rate) and the same
 policy; only the engine that integrates the contacts and the dynamics changes (MuJoCo-Warp, batched,
-float32; MuJoCo's C library, one world holding all robots, float64). Both use the same seed, so robot i
+float32; MuJoCo's C library, one world holding all robots, float64). MuJoCo C collides a heightfield as
+prisms only, so both engines get `sim.contact.heightfield_contacts=prism` unless an --env says otherwise. Both use the same seed, so robot i
 gets the same command, heading, spawn point (its own curriculum origin on a terrain map) and CPG phase
 in both: the robots are paired, and the difference column is the mean of the per-robot differences
 (MuJoCo C - MuJoCo-Warp) with its 95 % interval (1.96 standard errors), so a gap wider than the
@@ -198,6 +199,8 @@ def compare(task_name: str, checkpoint: str | None = None, num_envs: int = 16, s
         raise ValueError(f"task {task_name} is the plain CPG with fixed parameters: it takes no --checkpoint")
     if checkpoint and not Path(checkpoint).is_file():
         raise FileNotFoundError(f"--checkpoint {checkpoint}: no such file")
+    # MuJoCo C has prism heightfield contacts only: both engines get them, unless the command says otherwise
+    overrides.setdefault("sim.contact.heightfield_contacts", "prism")
     results, seconds = {}, {}
     for backend in SIM_BACKENDS:
         task = resolve_task(task_name, num_envs=num_envs, seed=seed,

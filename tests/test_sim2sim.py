@@ -28,7 +28,9 @@ ROUGH_POLICY = str(Path(__file__).resolve().parents[1] / "policies/hexapod_rough
 
 
 def _env(task: str, backend: str, num_envs: int, **overrides) -> HexapodEnv:
-    cfg = resolve_task(task, num_envs=num_envs, env_overrides={**overrides, "sim.backend": backend}).env
+    """Both engines with MuJoCo's prism heightfield contacts, the only ones MuJoCo C has (as sim2sim runs them)."""
+    overrides = {"sim.contact.heightfield_contacts": "prism", **overrides, "sim.backend": backend}
+    cfg = resolve_task(task, num_envs=num_envs, env_overrides=overrides).env
     return HexapodEnv(cfg, device="cpu")
 
 

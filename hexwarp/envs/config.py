@@ -35,6 +35,7 @@ def _check(cond: bool, msg: str) -> None:
 
 
 FOOT_LINK_SHAPES = ("all", "foot")
+HEIGHTFIELD_CONTACTS = ("surface", "prism")
 FRICTION_CONES = ("pyramidal", "elliptic")
 UNIT = iv("[0, 1]")
 OPEN_UNIT = iv("(0, 1)")
@@ -45,7 +46,7 @@ PHASE = iv(f"[{-2 * math.pi}, {2 * math.pi}]")  # rad
 @dataclass(frozen=True)
 @checked("sim.contact", solref=(iv("(0, 1]"), iv("(0, 10]")),
          solimp=(OPEN_UNIT, OPEN_UNIT, iv("(0, 1]"), OPEN_UNIT, iv("[1, 10]")), hfield_base=iv("(0, 10]"),
-         foot_link_shapes=one_of(*FOOT_LINK_SHAPES))
+         foot_link_shapes=one_of(*FOOT_LINK_SHAPES), heightfield_contacts=one_of(*HEIGHTFIELD_CONTACTS))
 class ContactCfg:
     """MuJoCo contact parameters given to every robot and terrain shape (robots/README.md says why).
 
@@ -66,6 +67,10 @@ class ContactCfg:
     # above a sphere foot is tested against the heightfield every step but touched it in none of 480 evaluation
     # episodes (robots/README.md, Contacts): a speed option to A/B with the bench, off by default
     foot_link_shapes: str = "all"
+    # the geometry of a heightfield contact: MuJoCo's "prism" contacts take a prism's easiest way out (off a
+    # steep face's normal: thrown robots); "surface" re-measures each one's normal and depth from the surface
+    # triangle under the robot geom (hexwarp.kernels.terrain_contacts). MuJoCo C (sim.backend) has prisms only
+    heightfield_contacts: str = "surface"
 
 
 @dataclass(frozen=True)
@@ -348,6 +353,10 @@ class EnvCfg:
 
     def __post_init__(self) -> None:
         _check(not (self.curriculum and self.terrain is None), "curriculum needs a terrain (terrain is None)")
+        _check(not (self.terrain is not None and self.sim.backend == "mujoco_c"
+                    and self.sim.contact.heightfield_contacts == "surface"),
+               "sim.contact.heightfield_contacts = 'surface' needs sim.backend = 'mujoco_warp': MuJoCo C collides "
+               "a heightfield as prisms only (set sim.contact.heightfield_contacts=prism with sim.backend=mujoco_c)")
         r = self.randomization  # checked here so that the command line refuses it before an env is built
         for name in ("friction", "base_mass"):
             _check(not (getattr(r, name) and self.sim.backend == "mujoco_c"),

@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from hexwarp.kernels.terrain_contacts import CONTACT_CONSTRAINT
+
 if TYPE_CHECKING:
     from hexwarp.envs.sim import HexapodSim
 
@@ -30,7 +32,8 @@ def quat_rotate_wxyz(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def gap_band_hfield_contacts(pair: np.ndarray, dist: np.ndarray, geom_type: np.ndarray) -> np.ndarray:
-    """Which of MuJoCo-Warp's contacts carry a reversed normal: its heightfield collision (the field is
+    """Which of MuJoCo-Warp's prism contacts (sim.contact.heightfield_contacts = 'prism') carry a reversed
+    normal: its heightfield collision (the field is
     always the pair's first geom) writes the normal from the geom's witness point to the field's, which points
     from the first geom to the second only for penetrating prisms. Contacts within the gap (dist > 0) get no
     force, so only tools that read the normals see it (tests/envs/test_contacts.py)."""
@@ -93,7 +96,11 @@ def foot_ground_contacts(sim: HexapodSim) -> dict[str, np.ndarray | int]:
         pos, normal = data.contact.pos.numpy()[:count], data.contact.frame.numpy()[:count, 0]
         world = data.contact.worldid.numpy()[:count]
         geom_type, geom_body = model.geom_type.numpy(), to_newton[model.geom_bodyid.numpy()]
-        normal = np.where(gap_band_hfield_contacts(pair, dist, geom_type)[:, None], -normal, normal)
+        if sim.surface_contacts:  # the normals are the surface's; a sphere's spare contacts left the solve
+            solved = (data.contact.type.numpy()[:count] & CONTACT_CONSTRAINT) != 0
+            pair, dist, pos, normal, world = pair[solved], dist[solved], pos[solved], normal[solved], world[solved]
+        else:
+            normal = np.where(gap_band_hfield_contacts(pair, dist, geom_type)[:, None], -normal, normal)
         foot_mj = np.array([int(np.flatnonzero(to_newton == b)[0]) for b in feet])
         xpos, xquat = data.xpos.numpy()[:, foot_mj], data.xquat.numpy()[:, foot_mj]
     centre = xpos.astype(np.float64) + quat_rotate_wxyz(xquat.astype(np.float64), np.asarray(sim.spec.foot_point))

@@ -27,6 +27,7 @@ from hexwarp.kernels.cpg import CPGParams
 from hexwarp.kernels.contacts import accumulate_overflow
 from hexwarp.kernels.energy import accumulate_joint_work, mechanical_energy
 from hexwarp.kernels.ik import LegGeometry
+from hexwarp.kernels.terrain_contacts import surface_hfield_contacts
 from hexwarp.robot import NUM_JOINTS, NUM_LEGS, RobotSpec, add_hexapod, check_stride, resolve_gait, spec_for
 from hexwarp.terrain import TerrainMap, add_terrain_to_builder, generate_terrain
 
@@ -169,6 +170,9 @@ class HexapodSim:
         self.action_term: ActionTerm = make_action_term(cfg.action, wp.device_to_torch(self.device))
         # MuJoCo C cannot be recorded: its step is host code, so a replayed graph would skip the physics
         self.use_graph = cfg.sim.use_cuda_graph and not self.mujoco_c
+        # heightfield contacts re-measured from the surface, not MuJoCo's prisms (hexwarp.kernels.terrain_contacts)
+        self.surface_contacts = (cfg.terrain is not None and not self.mujoco_c
+                                 and cfg.sim.contact.heightfield_contacts == "surface")
         self.terrain: TerrainMap | None = generate_terrain(cfg.terrain) if cfg.terrain is not None else None
         if self.device.is_cuda:
             share_cuda_stream(self.device)
@@ -181,6 +185,8 @@ class HexapodSim:
             iterations=cfg.sim.solver_iterations or None, ls_iterations=cfg.sim.ls_iterations or None,
             tolerance=cfg.sim.solver_tolerance or None, ls_tolerance=cfg.sim.ls_tolerance or None,
             cone=cfg.sim.cone)
+        if self.surface_contacts:  # MuJoCo-Warp's slot between its narrow phase and the constraints
+            self.solver.mjw_model.callback.contactfilter = surface_hfield_contacts
         self.state = self.model.state()
         self.control = self.model.control()
         self.sensor = SensorContact(self.model, sensing_bodies="*", request_contact_attributes=False)

@@ -297,3 +297,18 @@ def test_overrides_of_one_section_are_checked_together_in_any_order() -> None:
         with_overrides(rough, {"terrain.block_size": (4.0, 4.0)})  # alone it still fails, with the reason
     with pytest.raises(KeyError, match="given a value as well as fields"):
         with_overrides(rough, {"sim": {}, "sim.dt": 0.002})
+
+
+def test_surface_heightfield_contacts_on_mujoco_c_are_a_config_error() -> None:
+    """MuJoCo C collides heightfields as prisms only: on terrain it needs the prism setting, said in one line;
+    on flat ground (a plane) the setting does not matter."""
+    rough = resolve_task("hexapod_rough", num_envs=2)
+    with pytest.raises(ValueError, match=r"^sim.contact.heightfield_contacts = 'surface' needs sim.backend = "
+                                         r"'mujoco_warp'.*heightfield_contacts=prism"):
+        with_overrides(rough.env, {"sim.backend": "mujoco_c"})
+    prism = with_overrides(rough.env, {"sim.backend": "mujoco_c", "sim.contact.heightfield_contacts": "prism"})
+    assert prism.sim.contact.heightfield_contacts == "prism"
+    flat = with_overrides(resolve_task("hexapod_flat", num_envs=2).env, {"sim.backend": "mujoco_c"})
+    assert flat.sim.contact.heightfield_contacts == "surface"
+    with pytest.raises(ValueError, match=r"^sim.contact.heightfield_contacts = 'prisms'"):
+        with_overrides(rough.env, {"sim.contact.heightfield_contacts": "prisms"})

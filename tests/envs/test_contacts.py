@@ -23,6 +23,7 @@ import newton
 from hexwarp.envs.config import ContactCfg, EnvCfg
 from hexwarp.envs.hexapod_env import HexapodEnv
 from hexwarp.envs.sim import apply_contact_cfg
+from hexwarp.kernels.terrain_contacts import CONTACT_CONSTRAINT, surface_hfield_contacts
 from hexwarp.tasks import get_task
 
 FOOT_RADIUS = 0.02
@@ -114,7 +115,10 @@ def _standing_env(ground: str, backend: str, contact: ContactCfg | None = None, 
     cfg = task.env
     if ground == "hfield":
         cfg = dataclasses.replace(cfg, terrain=dataclasses.replace(cfg.terrain, type_proportions=(("flat", 1.0),)))
-    sim = dataclasses.replace(cfg.sim, backend=backend, contact=contact or cfg.sim.contact)
+    contact = contact or cfg.sim.contact
+    if backend == "mujoco_c":  # MuJoCo C has MuJoCo's prism contacts only
+        contact = dataclasses.replace(contact, heightfield_contacts="prism")
+    sim = dataclasses.replace(cfg.sim, backend=backend, contact=contact)
     cfg = dataclasses.replace(cfg, num_envs=n, sim=sim, commands=dataclasses.replace(cfg.commands, random_heading=False))
     return HexapodEnv(cfg, device="cpu")
 
@@ -140,17 +144,21 @@ def test_robot_dropped_on_a_flat_heightfield_stands_as_on_the_plane(backend):
     plane = _stand(_standing_env("plane", backend))
     assert np.abs(hfield["height"] - plane["height"]).max() < 1e-3, (hfield["height"], plane["height"])
     assert np.percentile(hfield["depth"], 99) < 5e-3
-    # on 1 m prisms a few of ~2,300 foot contacts tilt where a foot sits on a cell edge (min 0.966 measured)
+    # MuJoCo C's 1 m prisms tilt a few of ~2,300 foot contacts where a foot sits on a cell edge (min 0.966
+    # measured); MuJoCo-Warp's surface contacts stand on the plane's normal
     assert hfield["normal_z"].min() > 0.95
     assert hfield["speed"].max() < 0.05 and plane["speed"].max() < 0.05  # at rest
 
 
 def test_newtons_thin_heightfield_base_gives_a_standing_foot_a_downward_normal():
     """Why sim.contact.hfield_base is 1 m: on Newton's default 1e-4 m base a flat field is 0.2 mm thick
-    prisms, and MuJoCo-Warp now and then turns a standing foot's contact straight down (-1.0 measured)."""
-    thin = _stand(_standing_env("hfield", "mujoco_warp", contact=dataclasses.replace(EnvCfg().sim.contact,
-                                                                                    hfield_base=1e-4)))
-    assert thin["normal_z"].min() < 0.0
+    prisms, and MuJoCo-Warp now and then turns a standing foot's contact straight down (-1.0 measured).
+    Contacts re-measured from the surface do not depend on the base: the same feet stand on normals straight up."""
+    thin = dataclasses.replace(EnvCfg().sim.contact, hfield_base=1e-4)
+    prisms = _stand(_standing_env("hfield", "mujoco_warp", contact=dataclasses.replace(thin, heightfield_contacts="prism")))
+    assert prisms["normal_z"].min() < 0.0
+    surface = _stand(_standing_env("hfield", "mujoco_warp", contact=thin))
+    assert surface["normal_z"].min() > 0.9999
 
 
 def test_foot_only_collision_drops_the_shank_capsules_and_stands_the_same():
@@ -184,9 +192,11 @@ def _face_point(x: float, y: float) -> np.ndarray:
     return np.array([x, y, _face_height(x)])
 
 
-def _capsule_over_face(ground: str, cell: float = 0.05, foot: bool = False) -> newton.solvers.SolverMuJoCo:
+def _capsule_over_face(ground: str, cell: float = 0.05, foot: bool = False,
+                       surface: bool = False) -> newton.solvers.SolverMuJoCo:
     """A free femur capsule (or a foot sphere) above a 37.5 deg face rising along +x: a 4 m heightfield
-    (0.05 m cells, the stress maps') or a tilted box whose top face is the same plane."""
+    (0.05 m cells, the stress maps') or a tilted box whose top face is the same plane. surface: the
+    heightfield's contacts re-measured from its surface (hexwarp's default), else MuJoCo's prisms."""
     b = newton.ModelBuilder()
     newton.solvers.SolverMuJoCo.register_custom_attributes(b)
     b.rigid_gap = 0.01
@@ -205,7 +215,10 @@ def _capsule_over_face(ground: str, cell: float = 0.05, foot: bool = False) -> n
         b.add_shape_capsule(body, radius=FEMUR_RADIUS, half_height=FEMUR_HALF_LENGTH)
     model = b.finalize(device="cpu")
     apply_contact_cfg(model, EnvCfg().sim.contact)
-    return newton.solvers.SolverMuJoCo(model, use_mujoco_contacts=True, njmax=64, nconmax=16)
+    solver = newton.solvers.SolverMuJoCo(model, use_mujoco_contacts=True, njmax=64, nconmax=16)
+    if surface:
+        solver.mjw_model.callback.contactfilter = surface_hfield_contacts
+    return solver
 
 
 def _from_ground(solver: newton.solvers.SolverMuJoCo, first_geom: np.ndarray, normal: np.ndarray) -> np.ndarray:
@@ -287,3 +300,75 @@ def test_a_capsule_on_a_steep_heightfield_face_gets_normals_off_the_face(backend
     assert len(box) and box.min() > 0.999, box
     off = hfield < math.cos(math.radians(26.0))
     assert off.mean() > 0.12, (off.sum(), len(hfield))
+
+
+def _warp_contacts(solver: newton.solvers.SolverMuJoCo, qpos: np.ndarray) -> dict[str, np.ndarray]:
+    """MuJoCo-Warp's contacts of the free body at `qpos` that enter the solve: distance, point, normal from
+    the ground."""
+    solver.mjw_data.qpos.assign(qpos[None].astype(np.float32))
+    mujoco_warp.forward(solver.mjw_model, solver.mjw_data)
+    c, k = solver.mjw_data.contact, int(solver.mjw_data.nacon.numpy()[0])
+    solved = (c.type.numpy()[:k] & CONTACT_CONSTRAINT) != 0
+    normal = _from_ground(solver, c.geom.numpy()[:k, 0], c.frame.numpy()[:k, 0])
+    return {"dist": c.dist.numpy()[:k][solved], "pos": c.pos.numpy()[:k][solved], "normal": normal[solved]}
+
+
+@pytest.mark.parametrize("cell", [0.025, 0.05, 0.1])
+@pytest.mark.parametrize("depth", [0.002, 0.01])
+def test_surface_contacts_give_a_capsule_on_a_steep_face_the_faces_normal_and_depth(cell, depth):
+    """The cure for the test above: re-measured from the surface, every contact of the capsule lying `depth`
+    into the 37.5 deg face carries the face's normal and that depth, as the tilted box does."""
+    solver = _capsule_over_face("hfield", cell=cell, surface=True)
+    counts = []
+    for qpos in _pressed_poses(depth, 20):
+        contacts = _warp_contacts(solver, qpos)
+        counts.append(len(contacts["dist"]))
+        np.testing.assert_allclose(contacts["normal"] @ FACE_NORMAL, 1.0, atol=1e-4)
+        np.testing.assert_allclose(contacts["dist"], -depth, atol=3e-4)
+        # each point lies midway between the capsule's surface and the face
+        height_above_face = (contacts["pos"] - _face_point(0.0, 0.0)) @ FACE_NORMAL
+        np.testing.assert_allclose(height_above_face, -0.5 * depth, atol=3e-4)
+    assert min(counts) >= 1
+
+
+def test_surface_contacts_give_a_pressed_foot_one_contact_as_a_plane_does():
+    """MuJoCo gives a sphere up to four contacts against neighbouring prisms; re-measured from the surface
+    they are one contact, the others leave the solve."""
+    solver = _capsule_over_face("hfield", foot=True, surface=True)
+    prisms = _capsule_over_face("hfield", foot=True)
+    rng = np.random.default_rng(1)
+    several = 0
+    for x, y in rng.uniform(-0.5, 0.5, (20, 2)):
+        qpos = np.concatenate([_face_point(x, y) + (FOOT_RADIUS - 0.004) * FACE_NORMAL, [1.0, 0.0, 0.0, 0.0]])
+        contacts = _warp_contacts(solver, qpos)
+        assert len(contacts["dist"]) == 1
+        np.testing.assert_allclose(contacts["dist"], -0.004, atol=2e-4)
+        np.testing.assert_allclose(contacts["normal"] @ FACE_NORMAL, 1.0, atol=1e-4)
+        several += len(_warp_contacts(prisms, qpos)["dist"]) > 1
+    assert several > 0  # MuJoCo's own prisms gave the same foot more than one
+
+
+def test_the_surface_splits_each_cell_as_mujocos_prisms_do():
+    """A saddle cell (corners 0, 1 / 1, 0 m high) whose two possible diagonals differ by 1 m under its centre:
+    a sphere there gets the distance MuJoCo C measures, so the surface is the one MuJoCo collides with."""
+    b = newton.ModelBuilder()
+    newton.solvers.SolverMuJoCo.register_custom_attributes(b)
+    b.rigid_gap = 0.01
+    saddle = np.array([[0.0, 1.0], [1.0, 0.0]], np.float32)
+    b.add_shape_heightfield(heightfield=newton.Heightfield(data=saddle, nrow=2, ncol=2, hx=0.5, hy=0.5))
+    body = b.add_body(xform=wp.transform((0.0, 0.0, 2.0), wp.quat_identity()))
+    b.add_shape_sphere(body, radius=0.1)
+    model = b.finalize(device="cpu")
+    apply_contact_cfg(model, EnvCfg().sim.contact)
+    solver = newton.solvers.SolverMuJoCo(model, use_mujoco_contacts=True, njmax=64, nconmax=16)
+    solver.mjw_model.callback.contactfilter = surface_hfield_contacts
+    data = mujoco.MjData(solver.mj_model)
+    z_field = float(solver.mj_model.geom_pos[0, 2])  # where Newton put the field's zero
+    for z in (0.165, 0.17, 0.172):
+        qpos = np.array([0.0, 0.0, z_field + z, 1.0, 0.0, 0.0, 0.0])
+        data.qpos[:] = qpos
+        mujoco.mj_forward(solver.mj_model, data)
+        assert data.ncon >= 1
+        ours = _warp_contacts(solver, qpos)["dist"]
+        assert len(ours) == 1
+        np.testing.assert_allclose(ours, np.asarray(data.contact.dist)[: data.ncon].min(), atol=2e-5)
