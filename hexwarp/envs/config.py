@@ -68,8 +68,8 @@ class ContactCfg:
     # episodes (robots/README.md, Contacts): a speed option to A/B with the bench, off by default
     foot_link_shapes: str = "all"
     # the geometry of a heightfield contact: MuJoCo's "prism" contacts take a prism's easiest way out (off a
-    # steep face's normal: thrown robots); "surface" re-measures each one's normal and depth from the surface
-    # triangle under the robot geom (hexwarp.kernels.terrain_contacts). MuJoCo C (sim.backend) has prisms only
+    # steep face's normal: thrown robots); "surface" re-measures a sphere's or capsule's normal and depth from
+    # the surface point nearest its axis (hexwarp.kernels.terrain_contacts). MuJoCo C (sim.backend) has prisms only
     heightfield_contacts: str = "surface"
 
 

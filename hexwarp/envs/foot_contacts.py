@@ -14,13 +14,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from hexwarp.kernels.terrain_contacts import CONTACT_CONSTRAINT
+from hexwarp.kernels.terrain_contacts import CONTACT_CONSTRAINT, MJ_HFIELD, MJ_PLANE
 
 if TYPE_CHECKING:
     from hexwarp.envs.sim import HexapodSim
 
 FOOT_END_RADII = 1.5  # a gap's midpoint lies r + dist/2 from a touching sphere's centre: 1.5 r leaves room
-MJ_PLANE, MJ_HFIELD = 0, 1  # mjtGeom
 MJ_GROUND_TYPES = (MJ_PLANE, MJ_HFIELD)
 
 

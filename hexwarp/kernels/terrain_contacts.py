@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import warp as wp
 
-MJ_HFIELD, MJ_SPHERE, MJ_CAPSULE = 1, 2, 3  # mjtGeom
+MJ_PLANE, MJ_HFIELD, MJ_SPHERE, MJ_CAPSULE = 0, 1, 2, 3  # mjtGeom
 CONTACT_CONSTRAINT = 1  # MuJoCo-Warp's ContactType.CONSTRAINT bit: the contact enters the solve
 MAX_SEARCH_CELLS = 4  # the nearest-point search looks at most this many cells either side of the axis point
 
@@ -107,16 +107,13 @@ def nearest_surface_point(data: wp.array(dtype=float), adr: int, nrow: int, ncol
         for c in range(wp.max(c0 - kc, 0), wp.min(c0 + kc, ncol - 2) + 1):
             v00 = hfield_vertex(data, adr, ncol, size, dx, dy, c, r)
             v11 = hfield_vertex(data, adr, ncol, size, dx, dy, c + 1, r + 1)
-            q = closest_point_on_triangle(p, v00, hfield_vertex(data, adr, ncol, size, dx, dy, c + 1, r), v11)
-            d2 = wp.length_sq(p - q)
-            if d2 < best_d2:
-                best_d2 = d2
-                best = q
-            q = closest_point_on_triangle(p, v00, hfield_vertex(data, adr, ncol, size, dx, dy, c, r + 1), v11)
-            d2 = wp.length_sq(p - q)
-            if d2 < best_d2:
-                best_d2 = d2
-                best = q
+            for t in range(2):  # the cell's triangles: corner (c + 1, r), then (c, r + 1)
+                corner = hfield_vertex(data, adr, ncol, size, dx, dy, c + 1 - t, r + t)
+                q = closest_point_on_triangle(p, v00, corner, v11)
+                d2 = wp.length_sq(p - q)
+                if d2 < best_d2:
+                    best_d2 = d2
+                    best = q
     return best
 
 
@@ -199,6 +196,7 @@ def surface_hfield_contacts_kernel(
     contact_dist[i] = dist
     contact_pos[i] = origin + rot * (q + 0.5 * dist * n)  # midway between the two surfaces
     contact_frame[i] = frame_from_normal(toward_second * (rot * n))
+
 
 def surface_hfield_contacts(model, data) -> None:
     """Rewrite MuJoCo-Warp's heightfield contacts in ``data`` (an mjw Data after collision) from the surface.

@@ -7,10 +7,10 @@ from types import SimpleNamespace
 import numpy as np
 import warp as wp
 
-from hexwarp.kernels.terrain_contacts import (CONTACT_CONSTRAINT, MAX_SEARCH_CELLS, MJ_CAPSULE, MJ_HFIELD, MJ_SPHERE,
-                                              surface_hfield_contacts)
+from hexwarp.kernels.terrain_contacts import (CONTACT_CONSTRAINT, MAX_SEARCH_CELLS, MJ_CAPSULE, MJ_HFIELD, MJ_PLANE,
+                                              MJ_SPHERE, surface_hfield_contacts)
 
-MJ_PLANE, MJ_ELLIPSOID, MJ_BOX = 0, 4, 6
+MJ_ELLIPSOID, MJ_BOX = 4, 6
 NROW, NCOL, SIZE = 9, 12, np.array([0.6, 0.4, 0.3, 1.0])  # a 1.2 m x 0.8 m field, up to 0.3 m high
 GEOM_TYPES = np.array([MJ_HFIELD, MJ_SPHERE, MJ_CAPSULE, MJ_BOX, MJ_PLANE, MJ_ELLIPSOID])
 GEOM_SIZES = np.array([SIZE[:3], [0.02, 0, 0], [0.025, 0.075, 0], [0.1, 0.06, 0.03], [1, 1, 1], [0.05, 0.04, 0.03]])
