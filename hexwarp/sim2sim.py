@@ -11,8 +11,8 @@ policy; only the engine that integrates the contacts and the dynamics changes (M
 float32; MuJoCo's C library, one world holding all robots, float64). MuJoCo C collides a heightfield as
 prisms only, so both engines get `sim.contact.heightfield_contacts=prism` unless an --env says otherwise.
 Both use the same seed, so robot i gets the same command, heading, spawn point (its own curriculum
-origin on a terrain map) and CPG phase in both: the robots are paired, and the difference column is the mean of the per-robot differences
-(MuJoCo C - MuJoCo-Warp) with its 95 % interval (1.96 standard errors), so a gap wider than the
+origin on a terrain map) and CPG phase in both: the robots are paired, and the difference column is the
+mean of the per-robot differences (MuJoCo C - MuJoCo-Warp) with its 95 % interval (1.96 standard errors), so a gap wider than the
 interval is the engines', not sampling. The plain CPG tasks (`*_cpg`) need no checkpoint.
 
 What is compared, per robot over the rollout: velocity tracking error (body-frame planar velocity vs
