@@ -5,15 +5,15 @@
         --checkpoint policies/hexapod_rough/2026-12-16_05-39-57_seed1/model_1499.pt \\
         --env sim.dt=0.0005 --env sim.substeps=10
 
-Two envs are built from one task config that differs only in `sim.backend`: the same Newton model,
-the same Warp controller kernels (CPG -> foot mapping -> IK -> PD at the physics rate) and the same
-policy; only the engine that integrates the contacts and the dynamics changes (MuJoCo-Warp, batched,
-float32; MuJoCo's C library, one world holding all robots, float64). MuJoCo C collides a heightfield as
-prisms only, so both engines get `sim.contact.heightfield_contacts=prism` unless an --env says otherwise.
-Both use the same seed, so robot i gets the same command, heading, spawn point (its own curriculum
-origin on a terrain map) and CPG phase in both: the robots are paired, and the difference column is the
-mean of the per-robot differences (MuJoCo C - MuJoCo-Warp) with its 95 % interval (1.96 standard errors), so a gap wider than the
-interval is the engines', not sampling. The plain CPG tasks (`*_cpg`) need no checkpoint.
+Two envs are built from one task config that differs only in `sim.backend`: the same Newton model, the same
+Warp controller kernels (CPG -> foot mapping -> IK -> PD at the physics rate) and the same policy; only the
+engine that integrates the contacts and the dynamics changes (MuJoCo-Warp, batched, float32; MuJoCo's C
+library, one world holding all robots, float64). MuJoCo C collides a heightfield as prisms only, so both
+engines get `sim.contact.heightfield_contacts=prism` unless an --env says otherwise. Both use the same seed,
+so robot i gets the same command, heading, spawn point (its own curriculum origin on a terrain map) and CPG
+phase in both: the robots are paired, and the difference column is the mean of the per-robot differences
+(MuJoCo C - MuJoCo-Warp) with its 95 % interval (1.96 standard errors), so a gap wider than the interval is
+the engines', not sampling. The plain CPG tasks (`*_cpg`) need no checkpoint.
 
 What is compared, per robot over the rollout: velocity tracking error (body-frame planar velocity vs
 the command, yaw rate vs the commanded yaw rate), falls (episodes ended by a base contact or a
