@@ -21,6 +21,11 @@ replayed for every mini-batch; only the mini-batch's index slice is copied in be
 The graph draws the same random numbers as the eager step (the action sample rsl_rl's forward
 makes), so the RNG stream, and with it the next rollout, is the one stock PPO would give.
 
+The rollout's policy inference (:meth:`FastPPO.act`: actor and critic forward, the action sample,
+its log-probability) is a second CUDA graph, replayed once per env step with the observations copied
+in: rsl_rl's act launches some 60 small kernels per step from Python, which a 4096-env rollout waits
+for. It draws the sample as rsl_rl does, so actions and RNG stream stay stock PPO's.
+
 What it does not cover (RND, symmetry, recurrent models, multi-GPU, a non-Adam optimiser) runs
 rsl_rl's own update unchanged. A failed capture falls back to the eager sync-free step, with a warning.
 """
@@ -47,8 +52,10 @@ class FastPPO(PPO):
 
     GRAPH_WARMUP_STEPS = 3  # torch's documented warm-up before capture
 
-    def __init__(self, *args: Any, cuda_graph: bool = True, capturable: bool | None = None, **kwargs: Any) -> None:
-        """`cuda_graph`: replay a captured mini-batch step on CUDA. `capturable` (default: on CUDA):
+    def __init__(self, *args: Any, cuda_graph: bool = True, cuda_graph_act: bool = True,
+                 capturable: bool | None = None, **kwargs: Any) -> None:
+        """`cuda_graph`: replay a captured mini-batch step on CUDA. `cuda_graph_act`: replay the
+        rollout's policy inference as a captured graph on CUDA. `capturable` (default: on CUDA):
         Adam reads the learning rate from a device tensor; off, it gets a host float as in rsl_rl."""
         super().__init__(*args, **kwargs)
         self._device = torch.device(self.device)
@@ -70,12 +77,82 @@ class FastPPO(PPO):
         # a graph needs the capturable optimiser; autocast's cast cache does not belong in one
         self.cuda_graph = (bool(cuda_graph) and self._on_cuda and self._lr_opt is not None
                            and not self.use_mixed_precision)
+        self.cuda_graph_act = (bool(cuda_graph_act) and self._on_cuda and self.fast and _plain_gaussian_mlp(self.actor)
+                               and type(self.critic) is MLPModel and not self.use_mixed_precision)
+        self._act_graph: torch.cuda.CUDAGraph | None = None
+        self._act_in: dict[str, torch.Tensor] | None = None
+        self._act_out: tuple[torch.Tensor, ...] | None = None
 
     def compile(self, mode: str | None = None) -> None:
         """rsl_rl's torch.compile of the models; compiled models run the eager sync-free step."""
         super().compile(mode)
         if mode is not None:
-            self.cuda_graph = False
+            self.cuda_graph = self.cuda_graph_act = False
+
+    # ------------------------------------------------------------------ rollout
+    def act(self, obs: TensorDict) -> torch.Tensor:
+        """rsl_rl's act; on CUDA one graph replay (captured on the first call) instead of its launches."""
+        if not self.cuda_graph_act or not self.actor.training:
+            return super().act(obs)
+        shapes = {k: (tuple(v.shape), v.dtype) for k, v in obs.items()}
+        if self._act_in is None or {k: (tuple(v.shape), v.dtype) for k, v in self._act_in.items()} != shapes:
+            self._act_in = {k: torch.empty_like(v) for k, v in obs.items()}
+            self._act_graph = None
+        for key, value in obs.items():
+            self._act_in[key].copy_(value)
+        with torch.cuda.device(self._device):
+            if self._act_graph is None:
+                self._capture_act()
+            if self._act_graph is not None:
+                self._act_graph.replay()
+        if self._act_graph is None:  # the capture failed: rsl_rl's act from now on
+            return super().act(obs)
+        actions, values, log_prob, mean, std = self._act_out
+        t = self.transition
+        t.hidden_states = (self.actor.get_hidden_state(), self.critic.get_hidden_state())
+        # a fresh tensor, as rsl_rl returns one: the env may keep it across steps (last actions)
+        t.actions = actions.clone()
+        t.values, t.actions_log_prob, t.distribution_params = values, log_prob, (mean, std)
+        t.observations = obs
+        return t.actions
+
+    def policy_outputs(self, obs: TensorDict) -> tuple[torch.Tensor, ...]:
+        """What rsl_rl's act computes, in its order: (actions, values, log-prob, mean, std). The
+        sample is ``normal_`` scaled by the std and shifted by the mean, the draws and arithmetic of
+        ``torch.normal(mean, std)`` without its host-side ``std >= 0`` check."""
+        actor = self.actor
+        mean = actor.mlp(actor.get_latent(obs))
+        actor.distribution.update(mean)
+        std = actor.distribution.std
+        actions = torch.empty_like(mean).normal_().mul_(std).add_(mean)
+        values = self.critic(obs)
+        log_prob = actor.get_output_log_prob(actions)
+        return actions, values, log_prob, actor.distribution.mean, std
+
+    def _capture_act(self) -> None:
+        """Capture :meth:`policy_outputs` on the fixed input buffers; the warm-up's draws are undone."""
+        obs = TensorDict(dict(self._act_in), batch_size=[next(iter(self._act_in.values())).shape[0]])
+        rng = torch.cuda.get_rng_state(self._device)
+        try:
+            side = torch.cuda.Stream(device=self._device)
+            side.wait_stream(torch.cuda.current_stream(self._device))
+            with torch.cuda.stream(side):
+                for _ in range(self.GRAPH_WARMUP_STEPS):
+                    self.policy_outputs(obs)
+            torch.cuda.current_stream(self._device).wait_stream(side)
+            torch.cuda.set_rng_state(rng, self._device)
+            graph = torch.cuda.CUDAGraph()
+            with torch.cuda.graph(graph):
+                self._act_out = self.policy_outputs(obs)
+            self._act_graph = graph
+        except Exception as error:
+            self._act_graph = self._act_out = None
+            self.cuda_graph_act = False
+            torch.cuda.synchronize(self._device)
+            _rearm_cuda_generator(self._device)
+            torch.cuda.set_rng_state(rng, self._device)
+            warnings.warn(f"FastPPO: CUDA-graph capture of the rollout's policy inference failed ({error}); "
+                          f"running rsl_rl's act instead", RuntimeWarning, stacklevel=3)
 
     # ------------------------------------------------------------------ learning rate
     @property
@@ -220,10 +297,10 @@ class FastPPO(PPO):
         (which is normal_(0, 1), then * std + mean) without that op's host-side ``std >= 0`` check,
         which no CUDA graph can hold."""
         actor = self.actor
-        distribution = getattr(actor, "distribution", None)
-        if type(actor) is not MLPModel or type(distribution) is not GaussianDistribution:
+        if not _plain_gaussian_mlp(actor):
             actor(obs, stochastic_output=True)
             return
+        distribution = actor.distribution
         distribution.update(actor.mlp(actor.get_latent(obs)))
         with torch.no_grad():  # the sample's shape is the mean's (the std broadcasts to it)
             torch.empty_like(distribution.mean).normal_()
@@ -305,10 +382,15 @@ class FastPPO(PPO):
     def load(self, loaded_dict: dict, load_cfg: dict | None, strict: bool) -> bool:
         """rsl_rl's load, then the optimiser set up again (its state tensors are new: recapture)."""
         result = super().load(loaded_dict, load_cfg, strict)  # its learning_rate assignment sets ours
-        self._graph = None
+        self._graph = self._act_graph = None
         if self._lr_opt is not None:
             self._configure_optimizer()
         return result
+
+
+def _plain_gaussian_mlp(model: nn.Module) -> bool:
+    """An MLPModel with a Gaussian output: what :meth:`FastPPO.policy_outputs` reproduces exactly."""
+    return type(model) is MLPModel and type(getattr(model, "distribution", None)) is GaussianDistribution
 
 
 def _rearm_cuda_generator(device: torch.device) -> None:

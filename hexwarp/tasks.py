@@ -68,6 +68,8 @@ class TrainCfg:
     check_for_nan: bool = False
     # PPO update without host syncs, CUDA-graphed on CUDA (hexwarp.ppo.FastPPO); false: rsl_rl's own
     fast_update: bool = True
+    # with fast_update on CUDA: the rollout's policy inference as one CUDA-graph replay per step
+    cuda_graph_act: bool = True
 
     def __post_init__(self) -> None:
         if not self.hidden_dims:  # rsl_rl's MLP needs one hidden layer (an IndexError after the env is built)
@@ -95,7 +97,8 @@ class TrainCfg:
                           "num_mini_batches": self.num_mini_batches, "clip_param": self.clip_param,
                           "gamma": self.gamma, "lam": self.lam, "value_loss_coef": self.value_loss_coef,
                           "entropy_coef": self.entropy_coef, "max_grad_norm": self.max_grad_norm,
-                          "use_clipped_value_loss": True, "optimizer": "adam"},
+                          "use_clipped_value_loss": True, "optimizer": "adam",
+                          **({"cuda_graph_act": self.cuda_graph_act} if self.fast_update else {})},
             "actor": {**model, "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": self.init_std,
                                                     "std_type": "scalar"}},
             "critic": dict(model),

@@ -66,6 +66,7 @@ def test_cuda_graph_update_matches_rsl_rl(kwargs):
     with _no_warning():
         fast_log, fast_next = _train(fast, 3)
     assert fast._graph is not None, "the update did not run as a CUDA graph"
+    assert fast._act_graph is not None, "the rollout's policy inference did not run as a CUDA graph"
     for s, f in zip(stock_log, fast_log):
         assert f["lr"] == pytest.approx(s["lr"], rel=1e-6)
         for key in ("value", "surrogate", "entropy"):
@@ -75,6 +76,33 @@ def test_cuda_graph_update_matches_rsl_rl(kwargs):
     for (name, ps), pf in zip(stock.critic.state_dict().items(), fast.critic.state_dict().values()):
         torch.testing.assert_close(pf, ps, rtol=1e-4, atol=1e-5, msg=lambda m: f"critic {name}: {m}")
     torch.testing.assert_close(fast_next, stock_next, rtol=1e-4, atol=1e-4)  # the same RNG stream
+
+
+def test_graphed_act_is_rsl_rl_act():
+    """The rollout's act as a graph replay: rsl_rl's actions, values, log-probabilities and
+    distribution parameters for new observations every step, a fresh actions tensor each call (an env
+    may keep the last one), and the same RNG stream."""
+    stock, fast = _make(PPO), _make(FastPPO)
+    assert fast.cuda_graph_act
+    outs = {}
+    for name, alg in (("stock", stock), ("fast", fast)):
+        torch.manual_seed(11)
+        gen = torch.Generator(device=DEVICE).manual_seed(3)
+        rows = []
+        with torch.inference_mode():
+            for _ in range(4):
+                actions = alg.act(_obs(gen))
+                t = alg.transition
+                rows.append([actions, t.values.clone(), t.actions_log_prob.clone(),
+                             *(p.clone() for p in t.distribution_params)])
+                alg.transition.clear()
+        outs[name] = (rows, torch.cuda.get_rng_state(DEVICE))
+    assert fast._act_graph is not None
+    assert len({row[0].data_ptr() for row in outs["fast"][0]}) == 4  # a new actions tensor per step
+    for s_row, f_row in zip(outs["stock"][0], outs["fast"][0]):
+        for s_t, f_t in zip(s_row, f_row):
+            torch.testing.assert_close(f_t, s_t, rtol=1e-6, atol=1e-6)
+    assert torch.equal(outs["fast"][1], outs["stock"][1])
 
 
 def test_a_failed_capture_falls_back_to_the_eager_update_and_the_rng_still_works(monkeypatch):

@@ -302,6 +302,27 @@ def test_runner_uses_fast_update_by_default_and_trains_the_same(tmp_path):
     assert [g["lr"] for g in resumed.alg.optimizer.param_groups] == [3.3e-4]
 
 
+def test_policy_outputs_are_rsl_rl_act():
+    """What the rollout's CUDA graph records (FastPPO.policy_outputs) is rsl_rl's act bit for bit on a
+    CPU: the same sample from the same draws, values, log-probabilities and distribution parameters,
+    and the RNG left where act leaves it."""
+    stock, fast = _make(PPO), _make(FastPPO)
+    obs = _obs(torch.Generator().manual_seed(5))
+    with torch.inference_mode():
+        torch.manual_seed(3)
+        actions = stock.act(obs)
+        t = stock.transition
+        expected = (actions, t.values, t.actions_log_prob, *t.distribution_params)
+        rng = torch.get_rng_state()
+        torch.manual_seed(3)
+        got = fast.policy_outputs(obs)
+    assert len(got) == len(expected)
+    for name, g, e in zip(("actions", "values", "log_prob", "mean", "std"), got, expected):
+        assert g.shape == e.shape and torch.equal(g, e), name
+    assert torch.equal(torch.get_rng_state(), rng)
+    assert not fast.cuda_graph_act  # on a CPU act is rsl_rl's own
+
+
 def test_fast_update_option_is_validated():
     with pytest.raises(Exception, match="fast_update"):
         resolve_task("hexapod_flat", agent_overrides={"fast_update": 1})

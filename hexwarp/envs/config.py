@@ -78,7 +78,7 @@ class ContactCfg:
          njmax=iv("[1, 10000]"), nconmax=iv("[1, 10000]"), solver_iterations=iv("[0, 1000]"),
          ls_iterations=iv("[0, 1000]"), solver_tolerance=iv("[0, 1]"), ls_tolerance=iv("[0, 1]"),
          cone=one_of(*FRICTION_CONES), friction=iv("[0, 10]"), gravity=(iv("[-100, 100]"),) * 3,
-         backend=one_of(*SIM_BACKENDS))
+         backend=one_of(*SIM_BACKENDS), joint_limit_solref=(iv("(0, 1]"), iv("(0, 10]")))
 class SimCfg:
     """Physics timing and contact budget (paper: 1 kHz physics, 200 Hz policy, 20 s episodes)."""
 
@@ -113,6 +113,11 @@ class SimCfg:
     # friction and falls); the observation's projected gravity stays the terrain's -z, as on the map
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
     contact: ContactCfg = field(default_factory=ContactCfg)
+    # (time constant s, damping ratio) of every joint limit, as a raw MuJoCo solreflimit. Newton's default
+    # converts its limit gains (ke 1e4, kd 10) into 0.05-0.2 s springs with damping ratio 0.05: a leg
+    # pressed into a 37.5 deg face pushed a coxa 0.29 rad past its limit, and the spring gave the robot back
+    # up to 6 J/kg in a policy step (the x2.5 slope throws, robots/README.md "Joint limits"); null: Newton's
+    joint_limit_solref: tuple[float, float] | None = (0.005, 1.0)
     # physics engine: "mujoco_warp" (batched, CPU or CUDA, graph replay) or "mujoco_c" (MuJoCo's C library
     # on the CPU, all robots in one world, eager): the same model and controller kernels (python -m hexwarp.sim2sim)
     backend: str = "mujoco_warp"
@@ -121,6 +126,10 @@ class SimCfg:
         _check(self.contact.solref[0] >= 2 * self.dt,
                f"sim.contact.solref[0] = {self.contact.solref[0]} s must be >= 2 x sim.dt = {2 * self.dt} s "
                "(MuJoCo would silently stiffen it to that)")
+        if self.joint_limit_solref is not None:
+            _check(self.joint_limit_solref[0] >= 2 * self.dt,
+                   f"sim.joint_limit_solref[0] = {self.joint_limit_solref[0]} s must be >= 2 x sim.dt = "
+                   f"{2 * self.dt} s (MuJoCo would silently stiffen it to that)")
         _check(self.episode_length_s > self.policy_dt,
                f"sim.episode_length_s = {self.episode_length_s}: must exceed one policy step "
                f"(sim.dt x sim.substeps = {self.policy_dt} s)")

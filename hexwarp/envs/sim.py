@@ -124,6 +124,8 @@ def build_world_model(cfg: EnvCfg, spec: RobotSpec, terrain: TerrainMap | None, 
     model = world.finalize(device=device)
     model.set_gravity(cfg.sim.gravity)  # the solvers read it when they are built
     apply_contact_cfg(model, cfg.sim.contact)
+    if cfg.sim.joint_limit_solref is not None:
+        apply_joint_limit_solref(model, cfg.sim.joint_limit_solref)
     return model
 
 
@@ -145,6 +147,13 @@ def apply_contact_cfg(model: newton.Model, contact: ContactCfg) -> None:
     model.mujoco.solref_mode.assign(np.full(n, SOLREF_MODE_RAW, np.int32))
     model.mujoco.geom_solimp.assign(np.tile(np.asarray(contact.solimp, np.float32), (n, 1)))
     model.mujoco.hfield_base.assign(np.full(n, contact.hfield_base, np.float32))
+
+
+def apply_joint_limit_solref(model: newton.Model, solref: tuple[float, float]) -> None:
+    """Give every joint dof the same raw MuJoCo solreflimit (Newton would derive one from its limit gains)."""
+    n = model.joint_dof_count
+    model.mujoco.solreflimit.assign(np.tile(np.asarray(solref, np.float32), (n, 1)))
+    model.mujoco.solreflimit_mode.assign(np.full(n, SOLREF_MODE_RAW, np.int32))
 
 
 class HexapodSim:

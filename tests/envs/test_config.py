@@ -78,7 +78,7 @@ def _override_key(root: Any, key: str) -> str:
 def _wrong_types(tp: Any, default: Any) -> list[Any]:
     """Values of the wrong type for annotation `tp` (JSON and Python mistakes alike)."""
     if _optional_of(tp) is not None:
-        return [v for v in _wrong_types(_optional_of(tp), None) if v is not None]
+        return [v for v in _wrong_types(_optional_of(tp), default) if v is not None]
     if tp is bool:
         return [1, 0.0, "true", None]
     if tp is int:
@@ -93,6 +93,8 @@ def _wrong_types(tp: Any, default: Any) -> list[Any]:
         args = typing.get_args(tp)
         variadic = len(args) == 2 and args[1] is Ellipsis
         out: list[Any] = [1, "ab", None]
+        if default is None:  # an optional tuple left unset: no arity or element cases to derive
+            return out
         if not variadic:
             out += [tuple(default[:-1]), tuple(default) + (default[0],)]  # one too few, one too many
         out += [(bad,) + tuple(default[1:]) for bad in _wrong_types(args[0], default[0])[:2]]
@@ -102,6 +104,8 @@ def _wrong_types(tp: Any, default: Any) -> list[Any]:
 
 def _out_of_range(tp: Any, spec: Any, default: Any) -> list[Any]:
     """Values of the right type just outside `spec` (an Interval, Choices or per-position tuple)."""
+    if _optional_of(tp) is not None and default is not None:  # an optional value that is set by default
+        return _out_of_range(_optional_of(tp), spec, default)
     if tp is int or tp is float:
         assert isinstance(spec, Interval), f"no range for a number ({tp!r})"
         out: list[Any] = []
