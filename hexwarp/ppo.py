@@ -23,8 +23,8 @@ makes), so the RNG stream, and with it the next rollout, is the one stock PPO wo
 
 The rollout's policy inference (:meth:`FastPPO.act`: actor and critic forward, the action sample,
 its log-probability) is a second CUDA graph, replayed once per env step with the observations copied
-in: rsl_rl's act launches some 60 small kernels per step from Python, which a 4096-env rollout waits
-for. It draws the sample as rsl_rl does, so actions and RNG stream stay stock PPO's.
+in: rsl_rl's act dispatches ~40 small operators per step from Python (33 that launch work), which a
+4096-env rollout waits for. It draws the sample as rsl_rl does, so actions and RNG stream stay stock PPO's.
 
 What it does not cover (RND, symmetry, recurrent models, multi-GPU, a non-Adam optimiser) runs
 rsl_rl's own update unchanged. A failed capture falls back to the eager sync-free step, with a warning.

@@ -17,7 +17,8 @@
   with one clear line.
 - Distributed training also works on CPU (gloo), which rsl_rl alone restricts to CUDA + NCCL.
 - The PPO update is :class:`hexwarp.ppo.FastPPO` (TrainCfg.fast_update, on by default): rsl_rl's
-  maths without host syncs, CUDA-graphed on CUDA; checkpoints keep rsl_rl's format.
+  maths without host syncs, CUDA-graphed on CUDA, as is the rollout's policy inference
+  (TrainCfg.cuda_graph_act); checkpoints keep rsl_rl's format.
 - :func:`slim_checkpoint` keeps a checkpoint's actor only (~0.8 of ~10 MB): small enough to keep
   in git, enough for play.py and the evaluations, refused (with a clear error) by ``--resume``.
 """
