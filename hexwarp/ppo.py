@@ -96,7 +96,8 @@ class FastPPO(PPO):
             return super().act(obs)
         shapes = {k: (tuple(v.shape), v.dtype) for k, v in obs.items()}
         if self._act_in is None or {k: (tuple(v.shape), v.dtype) for k, v in self._act_in.items()} != shapes:
-            self._act_in = {k: torch.empty_like(v) for k, v in obs.items()}
+            with torch.inference_mode(False):  # plain tensors: written inside and outside inference mode alike
+                self._act_in = {k: torch.empty_like(v) for k, v in obs.items()}
             self._act_graph = None
         for key, value in obs.items():
             self._act_in[key].copy_(value)
@@ -136,13 +137,13 @@ class FastPPO(PPO):
         try:
             side = torch.cuda.Stream(device=self._device)
             side.wait_stream(torch.cuda.current_stream(self._device))
-            with torch.cuda.stream(side):
+            with torch.cuda.stream(side), torch.no_grad():
                 for _ in range(self.GRAPH_WARMUP_STEPS):
                     self.policy_outputs(obs)
             torch.cuda.current_stream(self._device).wait_stream(side)
             torch.cuda.set_rng_state(rng, self._device)
             graph = torch.cuda.CUDAGraph()
-            with torch.cuda.graph(graph):
+            with torch.cuda.graph(graph), torch.no_grad():
                 self._act_out = self.policy_outputs(obs)
             self._act_graph = graph
         except Exception as error:
