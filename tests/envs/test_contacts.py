@@ -3,8 +3,9 @@
 The failure these guard against: with MuJoCo's default contact time constant (solref 20 ms) a pressed
 2 cm foot sinks as deep as its radius; MuJoCo collides a heightfield prism by prism, so a foot that
 deep meets the prisms' sides (tilted or downward normals) and at 300 N sinks through the terrain
-entirely, while a plane holds it. robots/README.md ("Contacts") has the measurements. What is left of the
-prism collision: on a steep face a lying capsule still gets contacts off the face's normal (the last test).
+entirely, while a plane holds it. robots/README.md ("Contacts") has the measurements. What is left of MuJoCo's
+prism collision (`heightfield_contacts="prism"`): on a steep face a lying capsule gets contacts off the face's
+normal, which hexwarp's default surface contacts replace with the face's (the last tests).
 """
 
 from __future__ import annotations
@@ -289,12 +290,12 @@ def test_a_foot_within_the_gap_reads_the_faces_normal(ground):
 
 @pytest.mark.parametrize("backend", ["mujoco_warp", "mujoco_c"])
 def test_a_capsule_on_a_steep_heightfield_face_gets_normals_off_the_face(backend):
-    """Why the 37.5 deg faces still throw a few robots (robots/README.md, "Limit"): MuJoCo collides a
+    """Why MuJoCo's prism contacts threw robots off the 37.5 deg faces (robots/README.md, "Limit"): it collides a
     heightfield prism by prism, and where a prism is left most easily through its top edge or a side wall the
     contact takes that direction. A femur capsule lying 5 mm deep in the face gets contacts 37.5 deg off the
     face's normal (straight up: measured 34 of 108 enforced contacts in MuJoCo-Warp, 82 of 467 in MuJoCo C);
-    the same capsule in a tilted box gets the face's normal only. If an engine update fixes this, re-measure
-    the x2.5 slopes throws."""
+    the same capsule in a tilted box gets the face's normal only. If an engine update fixes this, the "prism"
+    option gets the face's normal too."""
     box = _active_normal_cosines("box", backend)
     hfield = _active_normal_cosines("hfield", backend)
     assert len(box) and box.min() > 0.999, box
