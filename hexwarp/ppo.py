@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import contextlib
 import warnings
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -134,24 +135,17 @@ class FastPPO(PPO):
         """Capture :meth:`policy_outputs` on the fixed input buffers; the warm-up's draws are undone."""
         obs = TensorDict(dict(self._act_in), batch_size=[next(iter(self._act_in.values())).shape[0]])
         rng = torch.cuda.get_rng_state(self._device)
+
+        def outputs() -> tuple[torch.Tensor, ...]:
+            with torch.no_grad():
+                return self.policy_outputs(obs)
+
         try:
-            side = torch.cuda.Stream(device=self._device)
-            side.wait_stream(torch.cuda.current_stream(self._device))
-            with torch.cuda.stream(side), torch.no_grad():
-                for _ in range(self.GRAPH_WARMUP_STEPS):
-                    self.policy_outputs(obs)
-            torch.cuda.current_stream(self._device).wait_stream(side)
-            torch.cuda.set_rng_state(rng, self._device)
-            graph = torch.cuda.CUDAGraph()
-            with torch.cuda.graph(graph), torch.no_grad():
-                self._act_out = self.policy_outputs(obs)
-            self._act_graph = graph
+            self._act_graph, self._act_out = self._capture_graph(
+                outputs, lambda: torch.cuda.set_rng_state(rng, self._device))
         except Exception as error:
             self._act_graph = self._act_out = None
             self.cuda_graph_act = False
-            torch.cuda.synchronize(self._device)
-            _rearm_cuda_generator(self._device)
-            torch.cuda.set_rng_state(rng, self._device)
             warnings.warn(f"FastPPO: CUDA-graph capture of the rollout's policy inference failed ({error}); "
                           f"running rsl_rl's act instead", RuntimeWarning, stacklevel=3)
 
@@ -341,30 +335,42 @@ class FastPPO(PPO):
         if saved["cuda_rng"] is not None:
             torch.cuda.set_rng_state(saved["cuda_rng"], self._device)
 
-    def _capture(self, first: torch.Tensor) -> None:
-        """Capture one mini-batch step in a CUDA graph (warm-up on a side stream first, undone)."""
-        self._idx.copy_(first)
-        saved = self.snapshot()
+    def _capture_graph(self, step: Callable[[], Any], undo: Callable[[], None]) -> tuple[torch.cuda.CUDAGraph, Any]:
+        """torch's recipe: `step` warmed up on a side stream, `undo` of what the warm-up did, then one call
+        captured; returns the graph and that call's result. A failure (a host sync or an op no graph holds)
+        is raised after the generator is re-armed and `undo` has run, so the caller can stay eager."""
         try:
             side = torch.cuda.Stream(device=self._device)
             side.wait_stream(torch.cuda.current_stream(self._device))
             with torch.cuda.stream(side):
                 for _ in range(self.GRAPH_WARMUP_STEPS):
-                    self._step(self._idx)
+                    step()
             torch.cuda.current_stream(self._device).wait_stream(side)
-            self.restore(saved)
+            undo()
             graph = torch.cuda.CUDAGraph()
-            self.optimizer.zero_grad(set_to_none=True)  # backward allocates the grads in the graph's pool
             with torch.cuda.graph(graph):
-                self._step(self._idx)
-            self._graph = graph
+                result = step()
+            return graph, result
+        except Exception:
+            torch.cuda.synchronize(self._device)
+            _rearm_cuda_generator(self._device)
+            undo()
+            raise
+
+    def _capture(self, first: torch.Tensor) -> None:
+        """Capture one mini-batch step in a CUDA graph (warm-up on a side stream first, undone)."""
+        self._idx.copy_(first)
+        saved = self.snapshot()
+
+        def undo() -> None:
+            self.restore(saved)
+            self.optimizer.zero_grad(set_to_none=True)  # backward allocates the grads in the graph's pool
+
+        try:
+            self._graph, _ = self._capture_graph(lambda: self._step(self._idx), undo)
         except Exception as error:  # a sync or an unsupported op in the step: keep the eager sync-free path
             self._graph = None
             self.cuda_graph = False
-            torch.cuda.synchronize(self._device)
-            _rearm_cuda_generator(self._device)
-            self.restore(saved)
-            self.optimizer.zero_grad(set_to_none=True)
             warnings.warn(f"FastPPO: CUDA-graph capture of the PPO mini-batch step failed ({error}); "
                           f"running the eager sync-free update instead", RuntimeWarning, stacklevel=2)
 

@@ -123,13 +123,11 @@ class SimCfg:
     backend: str = "mujoco_warp"
 
     def __post_init__(self) -> None:
-        _check(self.contact.solref[0] >= 2 * self.dt,
-               f"sim.contact.solref[0] = {self.contact.solref[0]} s must be >= 2 x sim.dt = {2 * self.dt} s "
-               "(MuJoCo would silently stiffen it to that)")
-        if self.joint_limit_solref is not None:
-            _check(self.joint_limit_solref[0] >= 2 * self.dt,
-                   f"sim.joint_limit_solref[0] = {self.joint_limit_solref[0]} s must be >= 2 x sim.dt = "
-                   f"{2 * self.dt} s (MuJoCo would silently stiffen it to that)")
+        solrefs = (("sim.contact.solref", self.contact.solref), ("sim.joint_limit_solref", self.joint_limit_solref))
+        for key, solref in solrefs:
+            if solref is not None:
+                _check(solref[0] >= 2 * self.dt, f"{key}[0] = {solref[0]} s must be >= 2 x sim.dt = {2 * self.dt} s "
+                       "(MuJoCo would silently stiffen it to that)")
         _check(self.episode_length_s > self.policy_dt,
                f"sim.episode_length_s = {self.episode_length_s}: must exceed one policy step "
                f"(sim.dt x sim.substeps = {self.policy_dt} s)")

@@ -32,10 +32,10 @@ def quat_rotate_wxyz(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 def gap_band_hfield_contacts(pair: np.ndarray, dist: np.ndarray, geom_type: np.ndarray) -> np.ndarray:
     """Which of MuJoCo-Warp's prism contacts (sim.contact.heightfield_contacts = 'prism') carry a reversed
-    normal: its heightfield collision (the field is
-    always the pair's first geom) writes the normal from the geom's witness point to the field's, which points
-    from the first geom to the second only for penetrating prisms. Contacts within the gap (dist > 0) get no
-    force, so only tools that read the normals see it (tests/envs/test_contacts.py)."""
+    normal: its heightfield collision (the field is always the pair's first geom) writes the normal from the
+    geom's witness point to the field's, which points from the first geom to the second only for penetrating
+    prisms. Contacts within the gap (dist > 0) get no force, so only tools that read the normals see it
+    (tests/envs/test_contacts.py)."""
     return (geom_type[pair[:, 0]] == MJ_HFIELD) & (dist > 0)
 
 
