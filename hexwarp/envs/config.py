@@ -35,7 +35,7 @@ def _check(cond: bool, msg: str) -> None:
 
 
 FOOT_LINK_SHAPES = ("all", "foot")
-HEIGHTFIELD_CONTACTS = ("surface", "prism")
+HEIGHTFIELD_CONTACTS = ("direct", "surface", "prism")
 FRICTION_CONES = ("pyramidal", "elliptic")
 UNIT = iv("[0, 1]")
 OPEN_UNIT = iv("(0, 1)")
@@ -69,8 +69,10 @@ class ContactCfg:
     foot_link_shapes: str = "all"
     # the geometry of a heightfield contact: MuJoCo's "prism" contacts take a prism's easiest way out (off a
     # steep face's normal: thrown robots); "surface" re-measures a sphere's or capsule's normal and depth from
-    # the surface point nearest its axis (hexwarp.kernels.terrain_contacts). MuJoCo C (sim.backend) has prisms only
-    heightfield_contacts: str = "surface"
+    # the surface point nearest its axis (hexwarp.kernels.terrain_contacts); "direct" measures them the same way
+    # and also finds those geoms' contacts itself, so MuJoCo's GJK/EPA over the prisms runs for the box alone
+    # (physics ceiling x1.5, docs/performance.md). MuJoCo C (sim.backend) has prisms only
+    heightfield_contacts: str = "direct"
 
 
 @dataclass(frozen=True)
@@ -361,9 +363,10 @@ class EnvCfg:
     def __post_init__(self) -> None:
         _check(not (self.curriculum and self.terrain is None), "curriculum needs a terrain (terrain is None)")
         _check(not (self.terrain is not None and self.sim.backend == "mujoco_c"
-                    and self.sim.contact.heightfield_contacts == "surface"),
-               "sim.contact.heightfield_contacts = 'surface' needs sim.backend = 'mujoco_warp': MuJoCo C collides "
-               "a heightfield as prisms only (set sim.contact.heightfield_contacts=prism with sim.backend=mujoco_c)")
+                    and self.sim.contact.heightfield_contacts != "prism"),
+               f"sim.contact.heightfield_contacts = {self.sim.contact.heightfield_contacts!r} needs sim.backend = "
+               "'mujoco_warp': MuJoCo C collides a heightfield as prisms only (set "
+               "sim.contact.heightfield_contacts=prism with sim.backend=mujoco_c)")
         r = self.randomization  # checked here so that the command line refuses it before an env is built
         for name in ("friction", "base_mass"):
             _check(not (getattr(r, name) and self.sim.backend == "mujoco_c"),

@@ -27,7 +27,7 @@ from hexwarp.kernels.cpg import CPGParams
 from hexwarp.kernels.contacts import accumulate_overflow
 from hexwarp.kernels.energy import accumulate_joint_work, mechanical_energy
 from hexwarp.kernels.ik import LegGeometry
-from hexwarp.kernels.terrain_contacts import surface_hfield_contacts
+from hexwarp.kernels.terrain_contacts import MJ_CAPSULE, MJ_HFIELD, MJ_SPHERE, DirectHfieldContacts, surface_hfield_contacts
 from hexwarp.robot import NUM_JOINTS, NUM_LEGS, RobotSpec, add_hexapod, check_stride, resolve_gait, spec_for
 from hexwarp.terrain import TerrainMap, add_terrain_to_builder, generate_terrain
 
@@ -105,6 +105,8 @@ def build_world_model(cfg: EnvCfg, spec: RobotSpec, terrain: TerrainMap | None, 
                 armature=cfg.robot.armature)
     if cfg.sim.contact.foot_link_shapes == "foot":
         drop_shank_collisions(robot)
+    if heightfield_contact_mode(cfg) == "direct":
+        leave_round_shapes_to_hexwarp(robot)
     world = newton.ModelBuilder()
     newton.solvers.SolverMuJoCo.register_custom_attributes(world)
     world.rigid_gap = cfg.sim.rigid_gap
@@ -139,6 +141,23 @@ def drop_shank_collisions(robot: newton.ModelBuilder) -> None:
             robot.shape_flags[shape] &= ~int(newton.ShapeFlags.COLLIDE_SHAPES)
 
 
+def heightfield_contact_mode(cfg: EnvCfg) -> str:
+    """How the robot meets the terrain: sim.contact.heightfield_contacts where there is a heightfield and
+    MuJoCo-Warp collides it, else "prism" (MuJoCo's own: a plane, or the MuJoCo C backend)."""
+    if cfg.terrain is None or cfg.sim.backend == "mujoco_c":
+        return "prism"
+    return cfg.sim.contact.heightfield_contacts
+
+
+def leave_round_shapes_to_hexwarp(robot: newton.ModelBuilder) -> None:
+    """Collision group 0 for the robot's spheres and capsules (one robot's builder): MuJoCo's masks then
+    collide them with nothing, and hexwarp.kernels.terrain_contacts.DirectHfieldContacts finds their
+    terrain contacts. Separate worlds and no self-collision: the terrain is all they touch."""
+    for shape, kind in enumerate(robot.shape_type):
+        if kind in (newton.GeoType.SPHERE, newton.GeoType.CAPSULE):
+            robot.shape_collision_group[shape] = 0
+
+
 def apply_contact_cfg(model: newton.Model, contact: ContactCfg) -> None:
     """Give every shape the same raw MuJoCo solref/solimp (so contacts mix to exactly these) and the
     heightfield its base thickness; read when SolverMuJoCo converts the model."""
@@ -154,6 +173,18 @@ def apply_joint_limit_solref(model: newton.Model, solref: tuple[float, float]) -
     n = model.joint_dof_count
     model.mujoco.solreflimit.assign(np.tile(np.asarray(solref, np.float32), (n, 1)))
     model.mujoco.solreflimit_mode.assign(np.full(n, SOLREF_MODE_RAW, np.int32))
+
+
+def direct_contacts_for(mj_model, device) -> DirectHfieldContacts:
+    """The direct heightfield contacts of a converted model: its one heightfield against the robot's spheres and
+    capsules (the round geoms MuJoCo's masks leave out)."""
+    kinds = np.asarray(mj_model.geom_type)
+    fields = np.flatnonzero(kinds == MJ_HFIELD)
+    round_geoms = np.flatnonzero(np.isin(kinds, (MJ_SPHERE, MJ_CAPSULE)) & (np.asarray(mj_model.geom_bodyid) != 0))
+    if len(fields) != 1:
+        raise ValueError(f"sim.contact.heightfield_contacts = 'direct' needs one heightfield, the model has "
+                         f"{len(fields)}: use 'surface'")
+    return DirectHfieldContacts(round_geoms, int(fields[0]), device)
 
 
 class HexapodSim:
@@ -179,9 +210,9 @@ class HexapodSim:
         self.action_term: ActionTerm = make_action_term(cfg.action, wp.device_to_torch(self.device))
         # MuJoCo C cannot be recorded: its step is host code, so a replayed graph would skip the physics
         self.use_graph = cfg.sim.use_cuda_graph and not self.mujoco_c
-        # heightfield contacts re-measured from the surface, not MuJoCo's prisms (hexwarp.kernels.terrain_contacts)
-        self.surface_contacts = (cfg.terrain is not None and not self.mujoco_c
-                                 and cfg.sim.contact.heightfield_contacts == "surface")
+        # heightfield contacts measured from the surface, not MuJoCo's prisms (hexwarp.kernels.terrain_contacts)
+        self.heightfield_contacts = heightfield_contact_mode(cfg)
+        self.surface_contacts = self.heightfield_contacts in ("surface", "direct")
         self.terrain: TerrainMap | None = generate_terrain(cfg.terrain) if cfg.terrain is not None else None
         if self.device.is_cuda:
             share_cuda_stream(self.device)
@@ -194,8 +225,11 @@ class HexapodSim:
             iterations=cfg.sim.solver_iterations or None, ls_iterations=cfg.sim.ls_iterations or None,
             tolerance=cfg.sim.solver_tolerance or None, ls_tolerance=cfg.sim.ls_tolerance or None,
             cone=cfg.sim.cone)
-        if self.surface_contacts:  # MuJoCo-Warp's slot between its narrow phase and the constraints
+        # MuJoCo-Warp's slot between its narrow phase and the constraints
+        if self.heightfield_contacts == "surface":
             self.solver.mjw_model.callback.contactfilter = surface_hfield_contacts
+        elif self.heightfield_contacts == "direct":
+            self.solver.mjw_model.callback.contactfilter = direct_contacts_for(self.solver.mj_model, self.device)
         self.state = self.model.state()
         self.control = self.model.control()
         self.sensor = SensorContact(self.model, sensing_bodies="*", request_contact_attributes=False)

@@ -410,9 +410,30 @@ def load_measurements(paths: Sequence[str | Path]) -> list[Measurement]:
 
 def _same_physics(measured: dict, sim_cfg: dict) -> bool:
     """Every sim setting that both the bench row and this config record is equal (as JSON: tuples are
-    lists there); a row without its sim config matches nothing."""
+    lists there); a row without its sim config matches nothing. A setting ``physics_settings`` leaves out
+    of a group (marked None) is left out of the row's group too."""
     ours = json.loads(json.dumps(sim_cfg))
-    return bool(measured) and all(ours[k] == v for k, v in measured.items() if k in ours)
+
+    def without_unset(row_value, our_value):
+        if isinstance(row_value, dict) and isinstance(our_value, dict):
+            return {k: v for k, v in row_value.items() if our_value.get(k, ...) is not None}, \
+                {k: v for k, v in our_value.items() if v is not None}
+        return row_value, our_value
+
+    return bool(measured) and all(a == b for a, b in (without_unset(v, ours[k]) for k, v in measured.items()
+                                                      if k in ours))
+
+
+def physics_settings(env_cfg) -> dict:
+    """The sim settings that can change a task's speed, for matching bench rows: on a plane the heightfield
+    contact mode means nothing (MuJoCo collides the plane itself), so a flat task's rows match whatever mode
+    they recorded."""
+    from hexwarp.envs.config import to_dict
+
+    sim = to_dict(env_cfg.sim)
+    if env_cfg.terrain is None:
+        sim["contact"]["heightfield_contacts"] = None
+    return sim
 
 
 def find_rate(measurements: Sequence[Measurement], task: str, num_envs: int, sim_cfg: dict,
@@ -506,7 +527,6 @@ def iterations_left(log_root: str, run: TrainingRun) -> int:
 
 def plan_rows(protocol: Protocol, measurements: Sequence[Measurement], card: str) -> list[PlanRow]:
     """Each training's envs, iterations left (from its run folders) and measured rate on ``card``."""
-    from hexwarp.envs.config import to_dict
     from hexwarp.tasks import resolve_task
 
     overrides = check_env_overrides(protocol.scale.env) if protocol.scale.env else {}
@@ -518,7 +538,7 @@ def plan_rows(protocol: Protocol, measurements: Sequence[Measurement], card: str
     rows = []
     for run in protocol.training:
         task = resolve_task(run.task, num_envs=num_envs, env_overrides=overrides)
-        sim = to_dict(task.env.sim)
+        sim = physics_settings(task.env)
         n = task.env.num_envs
         size, size_source = training_bytes(measurements, run.task, n, sim)
         rows.append(PlanRow(run, n, task.train.num_steps_per_env, iterations_left(protocol.log_root, run),

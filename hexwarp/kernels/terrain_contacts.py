@@ -19,15 +19,31 @@ gives it against neighbouring prisms, as on a plane: the others are taken out of
 geoms (sphere, capsule) are rewritten: their curvature is the terrain's, where a box's flat faces meet a
 ridge by its edges, which only MuJoCo's own prism test finds (a box measured against the surface under
 its corners loses a ridge pressing into its face, and sinks). Other geoms keep MuJoCo's contacts.
+
+``DirectHfieldContacts`` goes one step further for the same round geoms: it finds their contacts itself, so
+MuJoCo never collides them with the field (they are taken out of its collision masks) and its convex
+narrow phase (GJK/EPA against every prism under a geom, a third of a physics step's GPU time on the rough
+map) runs for the box alone. A sphere is its centre; a capsule is its axis sampled every half radius
+(a convex ridge under it is then met at most r/32 too shallow; on a planar face the depth is exact). Each
+sample is measured against the surface as above; a sphere gets one contact row, a capsule the two ends of its
+touching span (lying on a face it stands on both ends, as on a plane) and its deepest sample where that is
+deeper (a ridge under its middle): as its own row, or moved onto an end it lies within a radius of.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import warp as wp
+from mujoco_warp._src.collision_core import contact_margin_gap, contact_material_params, write_contact
+from mujoco_warp._src.math import make_frame
+from mujoco_warp._src.types import vec5
 
 MJ_PLANE, MJ_HFIELD, MJ_SPHERE, MJ_CAPSULE = 0, 1, 2, 3  # mjtGeom
 CONTACT_CONSTRAINT = 1  # MuJoCo-Warp's ContactType.CONSTRAINT bit: the contact enters the solve
 MAX_SEARCH_CELLS = 4  # the nearest-point search looks at most this many cells either side of the axis point
+AXIS_SAMPLE_SPACING = 0.5  # radii between a capsule's axis samples (direct contacts)
+MAX_AXIS_SAMPLES = 64
+DEPTH_TIE = 1.0e-3  # radii: depths closer than this are equal (a capsule lying on a plane touches evenly)
 
 
 @wp.func
@@ -209,3 +225,211 @@ def surface_hfield_contacts(model, data) -> None:
               inputs=[data.nacon, model.geom_type, model.geom_dataid, model.geom_size, model.hfield_size,
                       model.hfield_nrow, model.hfield_ncol, model.hfield_adr, model.hfield_data, data.geom_xpos,
                       data.geom_xmat, c.geom, c.worldid, c.geomcollisionid, c.dist, c.pos, c.frame, c.type])
+
+
+@wp.func
+def highest_vertex(data: wp.array(dtype=float), adr: int, nrow: int, ncol: int, size: wp.vec4,
+                   lo: wp.vec2, hi: wp.vec2) -> float:
+    """The highest elevation among the grid vertices of every cell that overlaps the box [lo, hi]."""
+    dx = 2.0 * size[0] / float(ncol - 1)
+    dy = 2.0 * size[1] / float(nrow - 1)
+    c0 = wp.clamp(int(wp.floor((lo[0] + size[0]) / dx)), 0, ncol - 1)
+    c1 = wp.clamp(int(wp.ceil((hi[0] + size[0]) / dx)), 0, ncol - 1)
+    r0 = wp.clamp(int(wp.floor((lo[1] + size[1]) / dy)), 0, nrow - 1)
+    r1 = wp.clamp(int(wp.ceil((hi[1] + size[1]) / dy)), 0, nrow - 1)
+    top = float(-1.0e30)
+    for r in range(r0, r1 + 1):
+        for c in range(c0, c1 + 1):
+            top = wp.max(top, data[adr + r * ncol + c] * size[2])
+    return top
+
+
+@wp.func
+def surface_offset(data: wp.array(dtype=float), adr: int, nrow: int, ncol: int, size: wp.vec4,
+                   p: wp.vec3, reach: float) -> wp.vec4:
+    """(unit normal from the surface towards p, signed distance of p from the surface; < 0 below it)."""
+    surface = hfield_surface(data, adr, nrow, ncol, size, p[0], p[1])
+    below = p[2] < surface[3]
+    q = nearest_surface_point(data, adr, nrow, ncol, size, p, reach)
+    offset = p - q
+    length = wp.length(offset)
+    n = wp.vec3(surface[0], surface[1], surface[2])  # p on the surface itself
+    if length > 1.0e-6:
+        n = wp.where(below, -offset / length, offset / length)
+    return wp.vec4(n[0], n[1], n[2], wp.where(below, -length, length))
+
+
+@wp.kernel
+def direct_hfield_contacts_kernel(
+    round_geoms: wp.array(dtype=int),
+    field: int,
+    geom_type: wp.array(dtype=int),
+    geom_condim: wp.array(dtype=int),
+    geom_priority: wp.array(dtype=int),
+    geom_solmix: wp.array2d(dtype=float),
+    geom_solref: wp.array2d(dtype=wp.vec2),
+    geom_solimp: wp.array2d(dtype=vec5),
+    geom_friction: wp.array2d(dtype=wp.vec3),
+    geom_margin: wp.array2d(dtype=float),
+    geom_gap: wp.array2d(dtype=float),
+    geom_adhesion: wp.array2d(dtype=float),
+    pair_dim: wp.array(dtype=int),
+    pair_solref: wp.array2d(dtype=wp.vec2),
+    pair_solreffriction: wp.array2d(dtype=wp.vec2),
+    pair_solimp: wp.array2d(dtype=vec5),
+    pair_margin: wp.array2d(dtype=float),
+    pair_gap: wp.array2d(dtype=float),
+    pair_adhesion: wp.array2d(dtype=float),
+    pair_friction: wp.array2d(dtype=vec5),
+    geom_dataid: wp.array2d(dtype=int),
+    geom_size: wp.array2d(dtype=wp.vec3),
+    hfield_size: wp.array(dtype=wp.vec4),
+    hfield_nrow: wp.array(dtype=int),
+    hfield_ncol: wp.array(dtype=int),
+    hfield_adr: wp.array(dtype=int),
+    hfield_data: wp.array(dtype=float),
+    geom_xpos: wp.array2d(dtype=wp.vec3),
+    geom_xmat: wp.array2d(dtype=wp.mat33),
+    naconmax: int,
+    contact_dist: wp.array(dtype=float),
+    contact_pos: wp.array(dtype=wp.vec3),
+    contact_frame: wp.array(dtype=wp.mat33),
+    contact_includemargin: wp.array(dtype=float),
+    contact_friction: wp.array(dtype=vec5),
+    contact_solref: wp.array(dtype=wp.vec2),
+    contact_solreffriction: wp.array(dtype=wp.vec2),
+    contact_solimp: wp.array(dtype=vec5),
+    contact_dim: wp.array(dtype=int),
+    contact_geom: wp.array(dtype=wp.vec2i),
+    contact_efc_address: wp.array2d(dtype=int),
+    contact_worldid: wp.array(dtype=int),
+    contact_type: wp.array(dtype=int),
+    contact_geomcollisionid: wp.array(dtype=int),
+    contact_adhesion: wp.array(dtype=float),
+    nacon: wp.array(dtype=int),
+):
+    w, k = wp.tid()
+    g = round_geoms[k]
+    geoms = wp.vec2i(field, g)  # MuJoCo's order: the field's type comes first, the normal points away from it
+    margin, gap = contact_margin_gap(geom_margin, geom_gap, pair_margin, pair_gap, geoms, -1, w)
+    within = margin + gap  # MuJoCo lists a pair's contact while the geoms are closer than this
+    hid = geom_dataid[w % geom_dataid.shape[0], field]
+    size = hfield_size[hid]
+    nrow = hfield_nrow[hid]
+    ncol = hfield_ncol[hid]
+    adr = hfield_adr[hid]
+    rot = geom_xmat[w, field]
+    origin = geom_xpos[w, field]
+    centre = wp.transpose(rot) * (geom_xpos[w, g] - origin)  # the robot geom in the field's frame
+    axes = wp.transpose(rot) * geom_xmat[w, g]
+    axis = wp.vec3(axes[0, 2], axes[1, 2], axes[2, 2])
+    dims = geom_size[w % geom_size.shape[0], g]
+    radius = dims[0]
+    half = wp.where(geom_type[g] == MJ_CAPSULE, dims[1], 0.0)
+    # nothing to do above the highest terrain under the geom (most geoms, most steps)
+    extent = wp.vec2(wp.abs(axis[0]) * half + radius + within, wp.abs(axis[1]) * half + radius + within)
+    top = highest_vertex(hfield_data, adr, nrow, ncol, size, wp.vec2(centre[0], centre[1]) - extent,
+                         wp.vec2(centre[0], centre[1]) + extent)
+    if centre[2] - wp.abs(axis[2]) * half - radius - within >= top:
+        return
+    samples = 1
+    if half > 0.0:
+        samples = wp.min(int(wp.ceil(2.0 * half / (AXIS_SAMPLE_SPACING * radius))) + 1, MAX_AXIS_SAMPLES)
+    deepest = wp.vec4(0.0, 0.0, 1.0, 1.0e30)
+    deepest_j = int(0)
+    first = wp.vec4(0.0)
+    first_j = int(-1)
+    last = wp.vec4(0.0)
+    last_j = int(-1)
+    step = float(0.0)
+    if samples > 1:
+        step = 2.0 * half / float(samples - 1)
+    for j in range(samples):
+        p = centre + (float(j) * step - half) * axis
+        if p[2] - radius - within >= top:
+            continue
+        offset = surface_offset(hfield_data, adr, nrow, ncol, size, p, 2.0 * radius)
+        if offset[3] - radius >= within:
+            continue
+        if first_j < 0:
+            first = offset
+            first_j = j
+        last = offset
+        last_j = j
+        if offset[3] < deepest[3]:
+            deepest = offset
+            deepest_j = j
+    if first_j < 0:
+        return
+    condim, friction, solref, solreffriction, solimp, adhesion = contact_material_params(
+        geom_condim, geom_priority, geom_solmix, geom_solref, geom_solimp, geom_friction, geom_adhesion, pair_dim,
+        pair_solref, pair_solreffriction, pair_solimp, pair_adhesion, pair_friction, geoms, -1, w)
+    # rows: the touching span's two ends (a capsule on a face stands on both), one of them moved to the deepest
+    # sample where that lies within a radius of it and is deeper, or the deepest as a third row between them
+    apart = samples  # samples a radius apart: a sphere, or a span shorter than that, is one row, the deepest
+    if step > 0.0:
+        apart = int(wp.ceil(radius / step - 1.0e-3))
+    tie = DEPTH_TIE * radius
+    a = first
+    a_j = first_j
+    b = last
+    b_j = last_j
+    rows = 2
+    if b_j - a_j < apart:
+        a = deepest
+        a_j = deepest_j
+        rows = 1
+    elif deepest_j - a_j < apart:
+        if deepest[3] < a[3] - tie:
+            a = deepest
+            a_j = deepest_j
+    elif b_j - deepest_j < apart:
+        if deepest[3] < b[3] - tie:
+            b = deepest
+            b_j = deepest_j
+    elif deepest[3] < wp.min(a[3], b[3]) - tie:
+        rows = 3
+    for row in range(rows):
+        offset = a
+        j = a_j
+        if row == 1:
+            offset = b
+            j = b_j
+        elif row == 2:
+            offset = deepest
+            j = deepest_j
+        n = wp.vec3(offset[0], offset[1], offset[2])
+        dist = offset[3] - radius
+        q = centre + (float(j) * step - half) * axis - offset[3] * n  # the surface point under the sample
+        write_contact(naconmax, row, dist, origin + rot * (q + 0.5 * dist * n), make_frame(rot * n), margin, gap,
+                      condim, friction, solref, solreffriction, solimp, adhesion, geoms, wp.vec2i(-1, -1), w,
+                      contact_dist, contact_pos, contact_frame, contact_includemargin, contact_friction,
+                      contact_solref, contact_solreffriction, contact_solimp, contact_dim, contact_geom,
+                      contact_efc_address, contact_worldid, contact_type, contact_geomcollisionid, contact_adhesion,
+                      nacon)
+
+
+class DirectHfieldContacts:
+    """MuJoCo-Warp's ``Model.callback.contactfilter`` that adds the round robot geoms' heightfield contacts.
+
+    round_geoms: the MuJoCo geom ids (of one world: every world has the same) that MuJoCo's collision masks
+    leave out and this finds the contacts of; field: the heightfield's geom id. Device-side only, so it
+    records into a CUDA graph.
+    """
+
+    def __init__(self, round_geoms: np.ndarray, field: int, device) -> None:
+        self.round_geoms = wp.array(np.asarray(round_geoms, np.int32), dtype=int, device=device)
+        self.field = int(field)
+
+    def __call__(self, model, data) -> None:
+        c, m = data.contact, model
+        wp.launch(direct_hfield_contacts_kernel, dim=(data.nworld, self.round_geoms.shape[0]),
+                  device=self.round_geoms.device,
+                  inputs=[self.round_geoms, self.field, m.geom_type, m.geom_condim, m.geom_priority, m.geom_solmix,
+                          m.geom_solref, m.geom_solimp, m.geom_friction, m.geom_margin, m.geom_gap, m.geom_adhesion,
+                          m.pair_dim, m.pair_solref, m.pair_solreffriction, m.pair_solimp, m.pair_margin, m.pair_gap,
+                          m.pair_adhesion, m.pair_friction, m.geom_dataid, m.geom_size, m.hfield_size,
+                          m.hfield_nrow, m.hfield_ncol, m.hfield_adr, m.hfield_data, data.geom_xpos, data.geom_xmat,
+                          data.naconmax, c.dist, c.pos, c.frame, c.includemargin, c.friction, c.solref,
+                          c.solreffriction, c.solimp, c.dim, c.geom, c.efc_address, c.worldid, c.type,
+                          c.geomcollisionid, c.adhesion, data.nacon])

@@ -303,16 +303,18 @@ def test_overrides_of_one_section_are_checked_together_in_any_order() -> None:
         with_overrides(rough, {"sim": {}, "sim.dt": 0.002})
 
 
-def test_surface_heightfield_contacts_on_mujoco_c_are_a_config_error() -> None:
+def test_surface_measured_heightfield_contacts_on_mujoco_c_are_a_config_error() -> None:
     """MuJoCo C collides heightfields as prisms only: on terrain it needs the prism setting, said in one line;
     on flat ground (a plane) the setting does not matter."""
     rough = resolve_task("hexapod_rough", num_envs=2)
-    with pytest.raises(ValueError, match=r"^sim.contact.heightfield_contacts = 'surface' needs sim.backend = "
+    with pytest.raises(ValueError, match=r"^sim.contact.heightfield_contacts = 'direct' needs sim.backend = "
                                          r"'mujoco_warp'.*heightfield_contacts=prism"):
         with_overrides(rough.env, {"sim.backend": "mujoco_c"})
+    with pytest.raises(ValueError, match=r"^sim.contact.heightfield_contacts = 'surface' needs sim.backend"):
+        with_overrides(rough.env, {"sim.backend": "mujoco_c", "sim.contact.heightfield_contacts": "surface"})
     prism = with_overrides(rough.env, {"sim.backend": "mujoco_c", "sim.contact.heightfield_contacts": "prism"})
     assert prism.sim.contact.heightfield_contacts == "prism"
     flat = with_overrides(resolve_task("hexapod_flat", num_envs=2).env, {"sim.backend": "mujoco_c"})
-    assert flat.sim.contact.heightfield_contacts == "surface"
+    assert flat.sim.contact.heightfield_contacts == "direct"
     with pytest.raises(ValueError, match=r"^sim.contact.heightfield_contacts = 'prisms'"):
         with_overrides(rough.env, {"sim.contact.heightfield_contacts": "prisms"})

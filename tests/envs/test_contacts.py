@@ -23,7 +23,7 @@ import warp as wp
 import newton
 from hexwarp.envs.config import ContactCfg, EnvCfg
 from hexwarp.envs.hexapod_env import HexapodEnv
-from hexwarp.envs.sim import apply_contact_cfg
+from hexwarp.envs.sim import apply_contact_cfg, direct_contacts_for
 from hexwarp.kernels.terrain_contacts import CONTACT_CONSTRAINT, surface_hfield_contacts
 from hexwarp.tasks import get_task
 
@@ -141,7 +141,7 @@ def _stand(env: HexapodEnv, steps: int = 100) -> dict:
 
 @pytest.mark.parametrize("backend", ["mujoco_warp", "mujoco_c"])
 def test_robot_dropped_on_a_flat_heightfield_stands_as_on_the_plane(backend):
-    hfield = _stand(_standing_env("hfield", backend))
+    hfield = _stand(_standing_env("hfield", backend))  # MuJoCo-Warp: the default direct contacts
     plane = _stand(_standing_env("plane", backend))
     assert np.abs(hfield["height"] - plane["height"]).max() < 1e-3, (hfield["height"], plane["height"])
     assert np.percentile(hfield["depth"], 99) < 5e-3
@@ -160,6 +160,30 @@ def test_newtons_thin_heightfield_base_gives_a_standing_foot_a_downward_normal()
     assert prisms["normal_z"].min() < 0.0
     surface = _stand(_standing_env("hfield", "mujoco_warp", contact=thin))
     assert surface["normal_z"].min() > 0.9999
+
+
+def test_direct_contacts_leave_mujoco_the_box_and_stand_as_the_re_measured_ones():
+    """Direct contacts take the robot's spheres and capsules out of MuJoCo's collision masks (so its narrow
+    phase has the base box against the field alone) and find their contacts from the surface as the
+    re-measured ones do: a robot standing on a flat field stands the same, on one contact per foot."""
+    direct = _standing_env("hfield", "mujoco_warp")
+    surface = _standing_env("hfield", "mujoco_warp", contact=dataclasses.replace(
+        direct.cfg.sim.contact, heightfield_contacts="surface"))
+    mj = direct.sim.solver.mj_model
+    kinds = np.asarray(mj.geom_type)
+    robot_round = np.isin(kinds, (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE))
+    masks = {name: np.asarray(env.sim.solver.mj_model.geom_contype) | np.asarray(env.sim.solver.mj_model.geom_conaffinity)
+             for name, env in (("direct", direct), ("surface", surface))}
+    assert robot_round.sum() == 18 and not masks["direct"][robot_round].any() and masks["surface"][robot_round].all()
+    pairs = [(int(a), int(b)) for a, b in direct.sim.solver.mjw_model.nxn_geom_pair_filtered.numpy()]
+    assert {tuple(sorted((int(kinds[a]), int(kinds[b])))) for a, b in pairs} == {
+        (int(mujoco.mjtGeom.mjGEOM_HFIELD), int(mujoco.mjtGeom.mjGEOM_BOX))}
+    ours, theirs = _stand(direct), _stand(surface)
+    np.testing.assert_allclose(ours["height"], theirs["height"], atol=2e-4)
+    assert ours["normal_z"].min() > 0.9999 and ours["speed"].max() < 0.05
+    contacts = direct.sim.foot_ground_contacts()
+    per_foot = np.bincount(contacts["world"] * 6 + contacts["leg"], minlength=direct.num_envs * 6)
+    assert per_foot.max() == 1
 
 
 def test_foot_only_collision_drops_the_shank_capsules_and_stands_the_same():
@@ -194,10 +218,11 @@ def _face_point(x: float, y: float) -> np.ndarray:
 
 
 def _capsule_over_face(ground: str, cell: float = 0.05, foot: bool = False,
-                       surface: bool = False) -> newton.solvers.SolverMuJoCo:
+                       mode: str = "prism") -> newton.solvers.SolverMuJoCo:
     """A free femur capsule (or a foot sphere) above a 37.5 deg face rising along +x: a 4 m heightfield
-    (0.05 m cells, the stress maps') or a tilted box whose top face is the same plane. surface: the
-    heightfield's contacts re-measured from its surface (hexwarp's default), else MuJoCo's prisms."""
+    (0.05 m cells, the stress maps') or a tilted box whose top face is the same plane. mode: the heightfield's
+    contacts as sim.contact.heightfield_contacts names them ("surface": MuJoCo's re-measured from the surface;
+    "direct", hexwarp's default: found from the surface too, the geom left out of MuJoCo's masks)."""
     b = newton.ModelBuilder()
     newton.solvers.SolverMuJoCo.register_custom_attributes(b)
     b.rigid_gap = 0.01
@@ -210,15 +235,18 @@ def _capsule_over_face(ground: str, cell: float = 0.05, foot: bool = False,
         centre = _face_point(0.0, 0.0) - 0.5 * FACE_NORMAL
         b.add_shape_box(-1, xform=wp.transform(wp.vec3(*centre), tilt), hx=3.0, hy=3.0, hz=0.5)
     body = b.add_body(xform=wp.transform((0.0, 0.0, 3.0), wp.quat_identity()))
+    shape = newton.ModelBuilder.ShapeConfig(collision_group=0 if mode == "direct" else 1)
     if foot:
-        b.add_shape_sphere(body, radius=FOOT_RADIUS)
+        b.add_shape_sphere(body, radius=FOOT_RADIUS, cfg=shape)
     else:
-        b.add_shape_capsule(body, radius=FEMUR_RADIUS, half_height=FEMUR_HALF_LENGTH)
+        b.add_shape_capsule(body, radius=FEMUR_RADIUS, half_height=FEMUR_HALF_LENGTH, cfg=shape)
     model = b.finalize(device="cpu")
     apply_contact_cfg(model, EnvCfg().sim.contact)
     solver = newton.solvers.SolverMuJoCo(model, use_mujoco_contacts=True, njmax=64, nconmax=16)
-    if surface:
+    if mode == "surface":
         solver.mjw_model.callback.contactfilter = surface_hfield_contacts
+    elif mode == "direct":
+        solver.mjw_model.callback.contactfilter = direct_contacts_for(solver.mj_model, "cpu")
     return solver
 
 
@@ -314,12 +342,13 @@ def _warp_contacts(solver: newton.solvers.SolverMuJoCo, qpos: np.ndarray) -> dic
     return {"dist": c.dist.numpy()[:k][solved], "pos": c.pos.numpy()[:k][solved], "normal": normal[solved]}
 
 
+@pytest.mark.parametrize("mode", ["surface", "direct"])
 @pytest.mark.parametrize("cell", [0.025, 0.05, 0.1])
 @pytest.mark.parametrize("depth", [0.002, 0.01])
-def test_surface_contacts_give_a_capsule_on_a_steep_face_the_faces_normal_and_depth(cell, depth):
-    """The cure for the test above: re-measured from the surface, every contact of the capsule lying `depth`
+def test_surface_contacts_give_a_capsule_on_a_steep_face_the_faces_normal_and_depth(cell, depth, mode):
+    """The cure for the test above: measured from the surface, every contact of the capsule lying `depth`
     into the 37.5 deg face carries the face's normal and that depth, as the tilted box does."""
-    solver = _capsule_over_face("hfield", cell=cell, surface=True)
+    solver = _capsule_over_face("hfield", cell=cell, mode=mode)
     counts = []
     for qpos in _pressed_poses(depth, 20):
         contacts = _warp_contacts(solver, qpos)
@@ -330,12 +359,15 @@ def test_surface_contacts_give_a_capsule_on_a_steep_face_the_faces_normal_and_de
         height_above_face = (contacts["pos"] - _face_point(0.0, 0.0)) @ FACE_NORMAL
         np.testing.assert_allclose(height_above_face, -0.5 * depth, atol=3e-4)
     assert min(counts) >= 1
+    if mode == "direct":  # a capsule lying on a face stands on both ends, as on a plane
+        assert set(counts) == {2}, counts
 
 
-def test_surface_contacts_give_a_pressed_foot_one_contact_as_a_plane_does():
-    """MuJoCo gives a sphere up to four contacts against neighbouring prisms; re-measured from the surface
-    they are one contact, the others leave the solve."""
-    solver = _capsule_over_face("hfield", foot=True, surface=True)
+@pytest.mark.parametrize("mode", ["surface", "direct"])
+def test_surface_contacts_give_a_pressed_foot_one_contact_as_a_plane_does(mode):
+    """MuJoCo gives a sphere up to four contacts against neighbouring prisms; measured from the surface
+    they are one contact (re-measured: the others leave the solve)."""
+    solver = _capsule_over_face("hfield", foot=True, mode=mode)
     prisms = _capsule_over_face("hfield", foot=True)
     rng = np.random.default_rng(1)
     several = 0

@@ -360,3 +360,26 @@ def test_a_wall_time_that_could_never_start_a_training_is_an_error(capsys: pytes
     assert stop.value.code == 2
     assert "--max_wall_time 90 leaves no training its --min_child_time 120 s" in capsys.readouterr().err
     assert protocol.parse_args(["--max_wall_time", "90", "--min_child_time", "30"]).max_wall_time == 90
+
+
+def test_a_flat_task_matches_rows_of_any_heightfield_contact_mode_and_a_rough_one_only_its_own() -> None:
+    """The heightfield contact mode changes a rough task's speed (docs/performance.md) but means nothing on a
+    plane: a flat task's bench row of another mode prices it, a rough task's does not."""
+    from hexwarp.tasks import resolve_task
+
+    rows = []
+    for name in ("hexapod_flat", "hexapod_rough"):
+        env = resolve_task(name, num_envs=4).env
+        for mode in ("surface", "direct"):
+            sim = json.loads(json.dumps(protocol.physics_settings(env)))
+            sim["contact"]["heightfield_contacts"] = mode
+            rows.append(protocol.Measurement(task=name, num_envs=4, card="Card", source=f"{name}_{mode}",
+                                             date="2026-01-01", sim_cfg=sim, train_rate=1.0 + (mode == "direct"),
+                                             device_bytes_per_env=None))
+    flat = protocol.physics_settings(resolve_task("hexapod_flat", num_envs=4).env)
+    rough = protocol.physics_settings(resolve_task("hexapod_rough", num_envs=4).env)
+    assert rough["contact"]["heightfield_contacts"] == "direct"
+    assert protocol.find_rate(rows, "hexapod_flat", 4, flat, "card").train_rate == 2.0  # either: the fastest
+    assert protocol.find_rate(rows[:1], "hexapod_flat", 4, flat, "card") is not None
+    assert protocol.find_rate(rows, "hexapod_rough", 4, rough, "card").source == "hexapod_rough_direct"
+    assert protocol.find_rate(rows[2:3], "hexapod_rough", 4, rough, "card") is None
