@@ -557,3 +557,27 @@ def test_a_capsule_gets_the_same_rows_whichever_way_its_axis_points(face: Scene)
     got = by_geom(kernel_contacts(face, qpos))
     rows = {w: sorted(round(c.dist, 4) for c in got[w, face.geoms["capsule"]]) for w in (0, 1)}
     assert rows[0] == rows[1] == [-0.002, 0.016], rows
+
+
+def test_a_capsule_across_a_ridge_gets_its_deepest_sample_as_a_third_row():
+    """A capsule lying across a gentle (5 deg) ridge, its middle 2 mm into the crest and its ends 4.6 mm above
+    the flanks (listed, within margin + gap): rows at both ends of the touching span and the crest sample
+    between them, whose normal is straight up; the reference agrees row for row."""
+    n, half_width = 21, 0.5
+    xs = np.linspace(-half_width, half_width, n)
+    heights = np.tile(0.1 - np.abs(xs) * math.tan(math.radians(5.0)), (n, 1))  # crest along y at x = 0
+    scene = build_scene("cpu", heights, half_width, half_width, 4)
+    poses: list[dict[str, Pose | None]] = []
+    for y in (-0.1, 0.0, 0.07, 0.12):
+        axis = np.array([1.0, 0.0, 0.0])
+        centre = place(scene.field, CAPSULE_RADIUS, CAPSULE_HALF, np.array([0.0, y]), axis, -0.002)
+        rows, ambiguous = reference_rows(scene.field, CAPSULE_RADIUS, CAPSULE_HALF, centre, axis,
+                                         scene.within["capsule"])
+        assert not ambiguous and len(rows) == 3, [r.dist for r in rows]
+        poses.append({"capsule": Pose(centre, axis, rows)})
+    contacts = kernel_contacts(scene, qpos_of(scene, poses))
+    assert_matches(scene, poses, contacts)
+    for w in range(len(poses)):
+        crest = [c for c in contacts if c.world == w and c.row == 2]
+        assert len(crest) == 1 and crest[0].dist == pytest.approx(-0.002, abs=DIST_ATOL)
+        np.testing.assert_allclose(crest[0].frame[0] @ scene.field.rot[:, 2], 1.0, atol=NORMAL_ATOL)
