@@ -27,7 +27,8 @@ from hexwarp.kernels.cpg import CPGParams
 from hexwarp.kernels.contacts import accumulate_overflow
 from hexwarp.kernels.energy import accumulate_joint_work, mechanical_energy
 from hexwarp.kernels.ik import LegGeometry
-from hexwarp.kernels.terrain_contacts import MJ_CAPSULE, MJ_HFIELD, MJ_SPHERE, DirectHfieldContacts, surface_hfield_contacts
+from hexwarp.kernels.terrain_contacts import (MJ_CAPSULE, MJ_HFIELD, MJ_SPHERE, DirectHfieldContacts,
+                                              surface_hfield_contacts)
 from hexwarp.robot import NUM_JOINTS, NUM_LEGS, RobotSpec, add_hexapod, check_stride, resolve_gait, spec_for
 from hexwarp.terrain import TerrainMap, add_terrain_to_builder, generate_terrain
 

@@ -172,9 +172,11 @@ def test_direct_contacts_leave_mujoco_the_box_and_stand_as_the_re_measured_ones(
     mj = direct.sim.solver.mj_model
     kinds = np.asarray(mj.geom_type)
     robot_round = np.isin(kinds, (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE))
-    masks = {name: np.asarray(env.sim.solver.mj_model.geom_contype) | np.asarray(env.sim.solver.mj_model.geom_conaffinity)
-             for name, env in (("direct", direct), ("surface", surface))}
-    assert robot_round.sum() == 18 and not masks["direct"][robot_round].any() and masks["surface"][robot_round].all()
+    def collides(env: HexapodEnv) -> np.ndarray:
+        model = env.sim.solver.mj_model
+        return np.asarray(model.geom_contype) | np.asarray(model.geom_conaffinity)
+
+    assert robot_round.sum() == 18 and not collides(direct)[robot_round].any() and collides(surface)[robot_round].all()
     pairs = [(int(a), int(b)) for a, b in direct.sim.solver.mjw_model.nxn_geom_pair_filtered.numpy()]
     assert {tuple(sorted((int(kinds[a]), int(kinds[b])))) for a, b in pairs} == {
         (int(mujoco.mjtGeom.mjGEOM_HFIELD), int(mujoco.mjtGeom.mjGEOM_BOX))}
