@@ -142,6 +142,22 @@ def frame_from_normal(n: wp.vec3) -> wp.mat33:
     return wp.mat33(n[0], n[1], n[2], t1[0], t1[1], t1[2], t2[0], t2[1], t2[2])
 
 
+@wp.func
+def surface_offset(data: wp.array(dtype=float), adr: int, nrow: int, ncol: int, size: wp.vec4,
+                   p: wp.vec3, reach: float):
+    """(unit normal from the surface towards p, signed distance of p from the surface; < 0 below it) and the
+    surface point nearest p, all in the field's frame."""
+    surface = hfield_surface(data, adr, nrow, ncol, size, p[0], p[1])
+    below = p[2] < surface[3]
+    q = nearest_surface_point(data, adr, nrow, ncol, size, p, reach)
+    offset = p - q
+    length = wp.length(offset)
+    n = wp.vec3(surface[0], surface[1], surface[2])  # p on the surface itself
+    if length > 1.0e-6:
+        n = wp.where(below, -offset / length, offset / length)
+    return wp.vec4(n[0], n[1], n[2], wp.where(below, -length, length)), q
+
+
 @wp.kernel
 def surface_hfield_contacts_kernel(
     nacon: wp.array(dtype=int),
@@ -200,15 +216,9 @@ def surface_hfield_contacts_kernel(
     else:
         axis = wp.vec3(axes[0, 2], axes[1, 2], axes[2, 2])
         axis_point = centre + wp.clamp(wp.dot(point - centre, axis), -half[1], half[1]) * axis
-    surface = hfield_surface(hfield_data, adr, nrow, ncol, size, axis_point[0], axis_point[1])
-    below = axis_point[2] < surface[3]
-    q = nearest_surface_point(hfield_data, adr, nrow, ncol, size, axis_point, 2.0 * radius)
-    gap = axis_point - q
-    length = wp.length(gap)
-    n = wp.vec3(surface[0], surface[1], surface[2])  # where the axis point lies on the surface itself
-    if length > 1.0e-6:
-        n = wp.where(below, -gap / length, gap / length)
-    dist = wp.where(below, -length, length) - radius
+    offset, q = surface_offset(hfield_data, adr, nrow, ncol, size, axis_point, 2.0 * radius)
+    n = wp.vec3(offset[0], offset[1], offset[2])
+    dist = offset[3] - radius
     contact_dist[i] = dist
     contact_pos[i] = origin + rot * (q + 0.5 * dist * n)  # midway between the two surfaces
     contact_frame[i] = frame_from_normal(toward_second * (rot * n))
@@ -242,21 +252,6 @@ def highest_vertex(data: wp.array(dtype=float), adr: int, nrow: int, ncol: int, 
         for c in range(c0, c1 + 1):
             top = wp.max(top, data[adr + r * ncol + c] * size[2])
     return top
-
-
-@wp.func
-def surface_offset(data: wp.array(dtype=float), adr: int, nrow: int, ncol: int, size: wp.vec4,
-                   p: wp.vec3, reach: float) -> wp.vec4:
-    """(unit normal from the surface towards p, signed distance of p from the surface; < 0 below it)."""
-    surface = hfield_surface(data, adr, nrow, ncol, size, p[0], p[1])
-    below = p[2] < surface[3]
-    q = nearest_surface_point(data, adr, nrow, ncol, size, p, reach)
-    offset = p - q
-    length = wp.length(offset)
-    n = wp.vec3(surface[0], surface[1], surface[2])  # p on the surface itself
-    if length > 1.0e-6:
-        n = wp.where(below, -offset / length, offset / length)
-    return wp.vec4(n[0], n[1], n[2], wp.where(below, -length, length))
 
 
 @wp.kernel
@@ -348,7 +343,7 @@ def direct_hfield_contacts_kernel(
         p = centre + (float(j) * step - half) * axis
         if p[2] - radius - within >= top:
             continue
-        offset = surface_offset(hfield_data, adr, nrow, ncol, size, p, 2.0 * radius)
+        offset, _surface_point = surface_offset(hfield_data, adr, nrow, ncol, size, p, 2.0 * radius)
         if offset[3] - radius >= within:
             continue
         if first_j < 0:
