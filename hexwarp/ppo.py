@@ -26,6 +26,11 @@ its log-probability) is a second CUDA graph, replayed once per env step with the
 in: rsl_rl's act dispatches ~40 small operators per step from Python (33 that launch work), which a
 4096-env rollout waits for. It draws the sample as rsl_rl does, so actions and RNG stream stay stock PPO's.
 
+``matmul_precision="tf32"`` runs the networks' float32 matrix products of both graphs (and of the eager
+paths) on TF32 tensor cores, as Isaac Lab's train.py and JAX's default GPU precision do: ~1e-3 relative
+rounding in the products instead of float32's ~1e-7. It is scoped to PPO's own calls (the env's torch
+code keeps the process's setting) and does nothing on a CPU. The default, "ieee", is float32 throughout.
+
 What it does not cover (RND, symmetry, recurrent models, multi-GPU, a non-Adam optimiser) runs
 rsl_rl's own update unchanged. A failed capture falls back to the eager sync-free step, with a warning.
 """
@@ -34,7 +39,7 @@ from __future__ import annotations
 
 import contextlib
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import torch
@@ -45,6 +50,23 @@ from rsl_rl.modules import EmpiricalNormalization, GaussianDistribution
 from tensordict import TensorDict
 
 LR_MIN, LR_MAX, LR_FACTOR = 1e-5, 1e-2, 1.5  # rsl_rl's adaptive schedule
+MATMUL_PRECISIONS = ("ieee", "tf32")  # torch.backends.cuda.matmul.fp32_precision's values
+
+
+@contextlib.contextmanager
+def cuda_matmul_precision(precision: str) -> Iterator[None]:
+    """CUDA float32 matrix products in ``precision`` ("ieee" or "tf32") inside the block, the process's
+    setting restored after it. Only the CUDA backend's flag is touched (torch's global
+    ``set_float32_matmul_precision`` would switch the CPU's oneDNN products too)."""
+    if precision not in MATMUL_PRECISIONS:
+        raise ValueError(f"matmul_precision = {precision!r}: must be one of {', '.join(MATMUL_PRECISIONS)}")
+    matmul = torch.backends.cuda.matmul
+    before = matmul.fp32_precision
+    matmul.fp32_precision = precision
+    try:
+        yield
+    finally:
+        matmul.fp32_precision = before
 
 
 class FastPPO(PPO):
@@ -54,13 +76,18 @@ class FastPPO(PPO):
     GRAPH_WARMUP_STEPS = 3  # torch's documented warm-up before capture
 
     def __init__(self, *args: Any, cuda_graph: bool = True, cuda_graph_act: bool = True,
-                 capturable: bool | None = None, **kwargs: Any) -> None:
+                 capturable: bool | None = None, matmul_precision: str = "ieee", **kwargs: Any) -> None:
         """`cuda_graph`: replay a captured mini-batch step on CUDA. `cuda_graph_act`: replay the
         rollout's policy inference as a captured graph on CUDA. `capturable` (default: on CUDA):
-        Adam reads the learning rate from a device tensor; off, it gets a host float as in rsl_rl."""
+        Adam reads the learning rate from a device tensor; off, it gets a host float as in rsl_rl.
+        `matmul_precision`: "ieee" (float32) or "tf32" for the networks' products on CUDA."""
+        if matmul_precision not in MATMUL_PRECISIONS:
+            raise ValueError(f"train.matmul_precision = {matmul_precision!r}: must be one of "
+                             f"{', '.join(MATMUL_PRECISIONS)}")
         super().__init__(*args, **kwargs)
         self._device = torch.device(self.device)
         self._on_cuda = self._device.type == "cuda"
+        self.matmul_precision = matmul_precision
         # what the fast update covers; anything else runs rsl_rl's update
         self.fast = (self.rnd is None and self.symmetry is None and not self.actor.is_recurrent
                      and not self.critic.is_recurrent and not self.is_multi_gpu
@@ -93,6 +120,10 @@ class FastPPO(PPO):
     # ------------------------------------------------------------------ rollout
     def act(self, obs: TensorDict) -> torch.Tensor:
         """rsl_rl's act; on CUDA one graph replay (captured on the first call) instead of its launches."""
+        with self._precision():
+            return self._act(obs)
+
+    def _act(self, obs: TensorDict) -> torch.Tensor:
         if not self.cuda_graph_act or not self.actor.training:
             return super().act(obs)
         shapes = {k: (tuple(v.shape), v.dtype) for k, v in obs.items()}
@@ -147,7 +178,11 @@ class FastPPO(PPO):
             self._act_graph = self._act_out = None
             self.cuda_graph_act = False
             warnings.warn(f"FastPPO: CUDA-graph capture of the rollout's policy inference failed ({error}); "
-                          f"running rsl_rl's act instead", RuntimeWarning, stacklevel=3)
+                          f"running rsl_rl's act instead", RuntimeWarning, stacklevel=4)
+
+    def _precision(self) -> contextlib.AbstractContextManager:
+        """The networks' CUDA matrix-product precision around PPO's own calls (a no-op on a CPU)."""
+        return cuda_matmul_precision(self.matmul_precision) if self._on_cuda else contextlib.nullcontext()
 
     # ------------------------------------------------------------------ learning rate
     @property
@@ -195,8 +230,14 @@ class FastPPO(PPO):
 
     # ------------------------------------------------------------------ update
     def update(self) -> dict[str, float]:
-        if not self.fast:
-            return super().update()
+        with self._precision():
+            return super().update() if not self.fast else self._fast_update()
+
+    def compute_returns(self, obs: TensorDict) -> None:
+        with self._precision():  # the critic's forward of the last observations
+            super().compute_returns(obs)
+
+    def _fast_update(self) -> dict[str, float]:
         st = self.storage
         mini_batch = st.num_envs * st.num_transitions_per_env // self.num_mini_batches
         # the same single draw as rsl_rl's mini_batch_generator (one permutation for all epochs)

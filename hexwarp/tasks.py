@@ -24,6 +24,7 @@ ACTIVATIONS = ("elu", "selu", "relu", "crelu", "lrelu", "tanh", "sigmoid", "soft
                "identity")
 SCHEDULES = ("adaptive", "fixed")
 LOGGERS = ("tensorboard", "wandb")  # wandb needs the [wandb] extra
+MATMUL_PRECISIONS = ("ieee", "tf32")  # hexwarp.ppo's (repeated so that configs load without rsl_rl)
 
 
 @dataclass(frozen=True)
@@ -32,7 +33,8 @@ LOGGERS = ("tensorboard", "wandb")  # wandb needs the [wandb] extra
          entropy_coef=iv("[0, 1]"), gamma=iv("[0, 1]"), lam=iv("[0, 1]"), desired_kl=iv("(0, 1]"),
          learning_rate=iv("(0, 1]"), schedule=one_of(*SCHEDULES), value_loss_coef=iv("[0, 1000]"),
          max_grad_norm=iv("(0, 1000]"), hidden_dims=iv("[1, 65536]"), activation=one_of(*ACTIVATIONS),
-         init_std=iv("(0, 100]"), save_interval=iv("[1, 1000000]"), logger=one_of(*LOGGERS))
+         init_std=iv("(0, 100]"), save_interval=iv("[1, 1000000]"), logger=one_of(*LOGGERS),
+         matmul_precision=one_of(*MATMUL_PRECISIONS))
 class TrainCfg:
     """PPO settings of the paper's Table II (rsl-rl-lib 5.5.1 schema is built by `rsl_rl_dict`).
 
@@ -70,11 +72,17 @@ class TrainCfg:
     fast_update: bool = True
     # with fast_update on CUDA: the rollout's policy inference as one CUDA-graph replay per step
     cuda_graph_act: bool = True
+    # the networks' float32 matrix products on CUDA: "ieee" (float32), or "tf32" (tensor cores, ~1e-3
+    # relative rounding, as Isaac Lab's train.py sets); needs fast_update; no effect on a CPU
+    matmul_precision: str = "ieee"
 
     def __post_init__(self) -> None:
         if not self.hidden_dims:  # rsl_rl's MLP needs one hidden layer (an IndexError after the env is built)
             raise ValueError(f"train.hidden_dims = {self.hidden_dims}: must list at least one layer width, "
                              "e.g. [512, 256, 128]")
+        if self.matmul_precision != "ieee" and not self.fast_update:
+            raise ValueError(f"train.matmul_precision = {self.matmul_precision!r} needs train.fast_update = true "
+                             "(rsl_rl's own update runs in float32): drop one of the two")
 
     def _logger_cfg(self) -> str | dict[str, str]:
         """rsl_rl's writer: the plain "tensorboard", or the dict form its W&B writer wants (the
@@ -98,7 +106,8 @@ class TrainCfg:
                           "gamma": self.gamma, "lam": self.lam, "value_loss_coef": self.value_loss_coef,
                           "entropy_coef": self.entropy_coef, "max_grad_norm": self.max_grad_norm,
                           "use_clipped_value_loss": True, "optimizer": "adam",
-                          **({"cuda_graph_act": self.cuda_graph_act} if self.fast_update else {})},
+                          **({"cuda_graph_act": self.cuda_graph_act, "matmul_precision": self.matmul_precision}
+                             if self.fast_update else {})},
             "actor": {**model, "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": self.init_std,
                                                     "std_type": "scalar"}},
             "critic": dict(model),

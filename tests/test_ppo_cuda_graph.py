@@ -127,6 +127,27 @@ def test_a_failed_capture_falls_back_to_the_eager_update_and_the_rng_still_works
     torch.testing.assert_close(fast_next, stock_next, rtol=1e-4, atol=1e-4)
 
 
+def test_tf32_update_is_the_float32_update_within_tf32_rounding():
+    """matmul_precision="tf32": both graphs run TF32 products (the weights differ from float32's, so the
+    setting reached the captured kernels), within TF32's ~1e-3 rounding of the float32 run, and the
+    process's own setting is back after every call. A fixed learning rate: an adaptive one may tip at a
+    KL threshold and take the runs apart by more than rounding."""
+    before = torch.backends.cuda.matmul.fp32_precision
+    ieee, tf32 = _make(FastPPO, schedule="fixed"), _make(FastPPO, schedule="fixed", matmul_precision="tf32")
+    ieee_log, _ = _train(ieee, 2)
+    with _no_warning():
+        tf32_log, _ = _train(tf32, 2)
+    assert tf32._graph is not None and tf32._act_graph is not None
+    assert torch.backends.cuda.matmul.fp32_precision == before
+    for s, f in zip(ieee_log, tf32_log):
+        for key in ("value", "surrogate", "entropy"):
+            assert f[key] == pytest.approx(s[key], rel=2e-2, abs=1e-4), (key, f[key], s[key])
+    pairs = list(zip(ieee.actor.state_dict().values(), tf32.actor.state_dict().values()))
+    assert any(not torch.equal(a, b) for a, b in pairs), "TF32 changed nothing: the setting did not reach the graph"
+    for a, b in pairs:
+        torch.testing.assert_close(b, a, rtol=2e-2, atol=2e-3)
+
+
 class _no_warning:
     """Fails if FastPPO falls back to the eager path (it warns when the capture fails)."""
 

@@ -355,3 +355,44 @@ def test_cuda_graph_update_matches_rsl_rl(kwargs):
         for key in tb:
             torch.testing.assert_close(ta[key].cpu(), tb[key].cpu(), rtol=tol, atol=tol,
                                        msg=lambda m: f"graphed vs {name} {key}: {m}")
+
+
+def test_matmul_precision_is_validated_and_named_alike():
+    from hexwarp import ppo, tasks
+
+    assert tasks.MATMUL_PRECISIONS == ppo.MATMUL_PRECISIONS
+    with pytest.raises(ValueError, match=r"matmul_precision.*'fp16'.*ieee.*tf32"):
+        resolve_task("hexapod_flat", agent_overrides={"matmul_precision": "fp16"})
+    with pytest.raises(ValueError, match=r"matmul_precision = 'tf32' needs train.fast_update"):
+        resolve_task("hexapod_flat", agent_overrides={"matmul_precision": "tf32", "fast_update": False})
+    with pytest.raises(ValueError, match="matmul_precision"):
+        _make(FastPPO, matmul_precision="bf16")
+    algorithm = resolve_task("hexapod_flat", agent_overrides={"matmul_precision": "tf32"}).train.rsl_rl_dict()
+    assert algorithm["algorithm"]["matmul_precision"] == "tf32"
+
+
+def test_cuda_matmul_precision_is_scoped_to_its_block():
+    """PPO's precision must not leak into the env's torch code: restored after the block, also after an error."""
+    from hexwarp.ppo import cuda_matmul_precision
+
+    matmul = torch.backends.cuda.matmul
+    before = matmul.fp32_precision
+    with cuda_matmul_precision("tf32"):
+        assert matmul.fp32_precision == "tf32"
+    assert matmul.fp32_precision == before
+    with pytest.raises(RuntimeError, match="inside"):
+        with cuda_matmul_precision("tf32"):
+            raise RuntimeError("inside")
+    assert matmul.fp32_precision == before
+    with pytest.raises(ValueError, match="'fp8'"):
+        with cuda_matmul_precision("fp8"):
+            pass
+
+
+def test_tf32_changes_nothing_on_a_cpu():
+    """TF32 is a CUDA setting: a CPU update with it is the float32 update, bit for bit."""
+    ieee, tf32 = _make(FastPPO), _make(FastPPO, matmul_precision="tf32")
+    ieee_log, tf32_log = _train(ieee, 2), _train(tf32, 2)
+    assert ieee_log == tf32_log
+    for key, value in _tensors(ieee).items():
+        assert torch.equal(_tensors(tf32)[key], value), key

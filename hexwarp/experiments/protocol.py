@@ -21,7 +21,10 @@ again), 1 when a training failed (named with its log; the others go on).
 Every command runs the tasks' own physics (1 kHz, the paper's). ``--env KEY=VALUE`` (repeatable)
 passes a plain config override to every training and simulating evaluation, e.g.
 ``--env sim.dt=0.0005 --env sim.substeps=10`` for 2 kHz physics under the same 200 Hz policy; a
-scale with overrides logs under a name of its own.
+scale with overrides logs under a name of its own. ``--agent KEY=VALUE`` (repeatable) sets a PPO
+setting (a TrainCfg field) of every training, e.g. ``--agent matmul_precision=tf32`` for TF32 matrix
+products on CUDA; settings other than the defaults log under a name of their own too, and the dry run
+prices them only with bench rows measured with the same settings (``python -m hexwarp.bench --agent``).
 
 Which runs each figure draws is our reading of the paper (Fig. 4 flat curves, Fig. 6 rough
 curves, Fig. 7 success on rough terrain, Fig. 8 the simplified reward2 against reward1); it is
@@ -89,6 +92,7 @@ class Scale:
     gait_robots: int = 64
     gait_seconds: float = 10.0
     env: tuple[str, ...] = ()  # --env KEY=VALUE pairs of every training and simulating evaluation
+    agent: tuple[str, ...] = ()  # --agent KEY=VALUE pairs (PPO settings) of every training
 
     def iterations(self, ground: str) -> int:
         return self.flat_iterations if ground == "flat" else self.rough_iterations
@@ -97,48 +101,104 @@ class Scale:
 PAPER_SCALE = Scale("paper", seeds=(1, 2, 3, 4), flat_iterations=1000, rough_iterations=1500)
 
 
-def check_env_overrides(pairs: Sequence[str]) -> dict:
-    """The parsed ``--env`` pairs, checked against every task the protocol runs (configs only, no
-    simulator), so a bad key or value fails before the first training starts."""
+def trained_tasks() -> list[str]:
+    """Every task the protocol trains, grouped by ground and reward set as :func:`training_runs` orders them."""
+    return [task_name(m, g, r) for g in GROUNDS for r in REWARD_SETS for m in TRAINED_METHODS]
+
+
+def _check_overrides(kind: str, pairs: Sequence[str], tasks: Sequence[str]) -> dict:
+    """``--env`` or ``--agent`` (``kind``) pairs parsed and resolved with each of ``tasks`` (configs only, no
+    simulator), so a bad key or value is a one-line ValueError before the first training starts."""
+    from hexwarp.cli import CliError, error_message, parse_agent_overrides
     from hexwarp.envs.config import parse_override_pairs
     from hexwarp.tasks import resolve_task
 
-    def message(error: Exception) -> str:  # a KeyError's str() is its repr
-        return str(error.args[0]) if isinstance(error, KeyError) and error.args else str(error)
-
+    if not pairs:
+        return {}
+    errors = (ValueError, KeyError, TypeError, CliError)
     try:
-        overrides = parse_override_pairs(list(pairs))
-    except (ValueError, KeyError, TypeError) as error:
-        raise ValueError(message(error)) from None
-    tasks = [task_name(m, g, r) for g in GROUNDS for r in REWARD_SETS for m in TRAINED_METHODS]
-    for task in (*tasks, *EVALUATED_TASKS):
+        overrides = (parse_agent_overrides if kind == "agent" else parse_override_pairs)(list(pairs))
+    except errors as error:
+        raise ValueError(error_message(error)) from None
+    for task in tasks:
         try:
-            resolve_task(task, env_overrides=overrides)
-        except (ValueError, KeyError, TypeError) as error:
-            raise ValueError(f"--env {' '.join(pairs)}: task {task}: {message(error)}") from None
+            resolve_task(task, **{f"{kind}_overrides": overrides})
+        except errors as error:  # resolve_task's KeyError names the pair already: said once, in front
+            text = re.sub(rf"^--{kind} [^:]*: ", "", error_message(error))
+            raise ValueError(f"--{kind} {' '.join(pairs)}: task {task}: {text}") from None
     return overrides
 
 
-def env_suffix(pairs: Sequence[str]) -> str:
-    """A scale-name suffix that tells runs with other config overrides apart ('' without any)."""
-    if not pairs:
-        return ""
-    canonical = json.dumps(check_env_overrides(pairs), sort_keys=True)
-    return "_env" + hashlib.sha1(canonical.encode()).hexdigest()[:8]
+def check_env_overrides(pairs: Sequence[str]) -> dict:
+    """The parsed ``--env`` pairs, checked against every task the protocol trains or evaluates."""
+    return _check_overrides("env", pairs, (*trained_tasks(), *EVALUATED_TASKS))
+
+
+_NETWORK = "the evaluations build every checkpoint's policy with the task's own network"
+FIXED_AGENT_KEYS = {"max_iterations": "the protocol sets it (use --iterations)",
+                    "experiment_name": "the protocol finds the runs under the task's name (use --log_root)",
+                    "hidden_dims": _NETWORK, "activation": _NETWORK}
+"""TrainCfg fields ``--agent`` may not set, and why: a training would stop or log where the protocol does not
+look (and so rerun forever), or the figures would fail to load its checkpoints or run them wrongly."""
+
+
+def check_agent_overrides(pairs: Sequence[str]) -> dict:
+    """The parsed ``--agent`` pairs (PPO settings, TrainCfg fields), checked against every task trained (the
+    evaluations take none: PPO settings do not change how a trained policy acts)."""
+    overrides = _check_overrides("agent", pairs, trained_tasks())
+    fixed = sorted(overrides.keys() & FIXED_AGENT_KEYS.keys())
+    if fixed:
+        raise ValueError(f"--agent {fixed[0]}={json.dumps(overrides[fixed[0]])}: {FIXED_AGENT_KEYS[fixed[0]]}")
+    return overrides
+
+
+def agent_settings(overrides: dict) -> dict:
+    """The PPO overrides that differ from TrainCfg's defaults (compared as JSON), so that an explicit default
+    (``fast_update=true``) is the plain setup, for rate matching and scale names alike. A key TrainCfg lacks
+    (a bench of another version) is kept: it matches no plan."""
+    from hexwarp.envs.config import to_dict
+    from hexwarp.tasks import TrainCfg
+
+    defaults = json.loads(json.dumps(to_dict(TrainCfg())))
+    given = json.loads(json.dumps(overrides))
+    return {key: value for key, value in given.items() if key not in defaults or defaults[key] != value}
+
+
+def _digest(values: dict) -> str:
+    return hashlib.sha1(json.dumps(values, sort_keys=True).encode()).hexdigest()[:8]
+
+
+def scale_suffix(env: Sequence[str] = (), agent: Sequence[str] = ()) -> str:
+    """A scale-name suffix that tells runs with other config (``_env<hash>``) or PPO settings (``_agent<hash>``)
+    apart: '' without either, and an ``--agent`` of default values only adds nothing (the same training).
+    Checks the pairs, so a bad one fails here, early."""
+    parts = (("env", check_env_overrides(env)), ("agent", agent_settings(check_agent_overrides(agent))))
+    return "".join(f"_{kind}{_digest(values)}" for kind, values in parts if values)
+
+
+def _flag_pairs(flag: str, pairs: Sequence[str]) -> list[str]:
+    """``[flag, pair]`` for every pair: how ``--env`` / ``--agent`` pairs are passed on to a command."""
+    return [arg for pair in pairs for arg in (flag, pair)]
+
+
+def override_notes(scale: Scale) -> list[str]:
+    """The scale's ``--env`` and ``--agent`` pairs in words, for headers and figure notes."""
+    return [f"{kind} {' '.join(pairs)}" for kind, pairs in (("env", scale.env), ("agent", scale.agent)) if pairs]
 
 
 def make_scale(seeds: int | None = None, iterations: int | None = None, *, num_envs: int | None = None,
-               robots_per_cell: int | None = None, env: Sequence[str] = ()) -> Scale:
+               robots_per_cell: int | None = None, env: Sequence[str] = (), agent: Sequence[str] = ()) -> Scale:
     """The paper's scale, or a reduced one: ``seeds`` seeds (1..seeds), ``iterations`` for both grounds.
 
-    ``env`` (``KEY=VALUE`` pairs) overrides the config of every training and evaluation; such a scale
-    gets a name of its own, so its logs and figures never mix with the plain one's.
+    ``env`` (``KEY=VALUE`` pairs) overrides the config of every training and evaluation, ``agent`` the PPO
+    settings of every training; such a scale gets a name of its own, so its logs and figures never mix
+    with the plain one's and its trainings never resume from the plain one's checkpoints.
     """
     scale = PAPER_SCALE
-    env = tuple(env)
-    suffix = env_suffix(env)  # fails early on a bad pair
+    env, agent = tuple(env), tuple(agent)
+    suffix = scale_suffix(env, agent)  # fails early on a bad pair
     if seeds is None and iterations is None and num_envs is None and robots_per_cell is None:
-        return scale if not env else replace(scale, name=scale.name + suffix, env=env)
+        return replace(scale, name=scale.name + suffix, env=env, agent=agent) if env or agent else scale
     if seeds is not None and seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds}")
     if iterations is not None and iterations < 1:
@@ -154,7 +214,7 @@ def make_scale(seeds: int | None = None, iterations: int | None = None, *, num_e
         name = scale.name  # only robots_per_cell differs: still the paper's training runs
     return Scale(name + suffix, seed_list, flat, rough, num_envs,
                  scale.robots_per_cell if robots_per_cell is None else robots_per_cell,
-                 scale.gait_robots, scale.gait_seconds, env)
+                 scale.gait_robots, scale.gait_seconds, env, agent)
 
 
 @dataclass(frozen=True)
@@ -167,6 +227,7 @@ class TrainingRun:
     seed: int
     iterations: int
     env: tuple[str, ...] = ()  # train.py --env KEY=VALUE pairs
+    agent: tuple[str, ...] = ()  # train.py --agent KEY=VALUE pairs
 
     @property
     def task(self) -> str:
@@ -177,15 +238,14 @@ class TrainingRun:
         return f"seed{self.seed}"
 
     def argv(self, python: str, log_root: str, num_envs: int | None, device: str | None) -> list[str]:
-        cmd = [python, "-m", "hexwarp.train", "--task", self.task, "--seed", str(self.seed), "--run_name", self.run_name,
-               "--max_iterations", str(self.iterations), "--log_root", log_root, "--headless"]
+        cmd = [python, "-m", "hexwarp.train", "--task", self.task, "--seed", str(self.seed),
+               "--run_name", self.run_name, "--max_iterations", str(self.iterations), "--log_root", log_root,
+               "--headless"]
         if num_envs is not None:
             cmd += ["--num_envs", str(num_envs)]
         if device is not None:
             cmd += ["--device", device]
-        for pair in self.env:
-            cmd += ["--env", pair]
-        return cmd
+        return cmd + _flag_pairs("--env", self.env) + _flag_pairs("--agent", self.agent)
 
 
 @dataclass(frozen=True)
@@ -218,7 +278,7 @@ class Protocol:
 def training_runs(scale: Scale, methods: Sequence[str] = TRAINED_METHODS, rewards: Sequence[str] = REWARD_SETS,
                   grounds: Sequence[str] = GROUNDS) -> list[TrainingRun]:
     """The cross product methods x reward sets x grounds x seeds, grouped by task."""
-    return [TrainingRun(method, reward, ground, seed, scale.iterations(ground), scale.env)
+    return [TrainingRun(method, reward, ground, seed, scale.iterations(ground), scale.env, scale.agent)
             for ground in grounds for reward in rewards for method in methods for seed in scale.seeds]
 
 
@@ -237,9 +297,8 @@ def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, l
     have = {(r.method, r.reward, r.ground) for r in runs}
     cli = [python, "-m", "hexwarp.experiments"]
     dev = ["--device", device] if device else []
-    note = f"scale {scale.name}: seeds {','.join(map(str, scale.seeds))}" + (
-        f"; env {' '.join(scale.env)}" if scale.env else "")
-    env = [arg for pair in scale.env for arg in ("--env", pair)]
+    note = "; ".join([f"scale {scale.name}: seeds {','.join(map(str, scale.seeds))}", *override_notes(scale)])
+    env = _flag_pairs("--env", scale.env)  # no --agent: the settings it may set do not change how a policy acts
     steps: list[Step] = []
 
     def curves(label: str, ground: str, series: Sequence[tuple[str, str]], tags: Sequence[str], title: str) -> None:
@@ -368,7 +427,8 @@ _DATE = re.compile(r"(\d{4}-\d{2}-\d{2})")
 
 @dataclass(frozen=True)
 class Measurement:
-    """One (task, N) row of a bench JSON: its end-to-end PPO rate and device memory."""
+    """One (task, N) row of a bench JSON: its end-to-end PPO rate and device memory, and the PPO settings
+    (the file's ``agent_overrides``) it ran with: a rate holds for those only."""
 
     task: str
     num_envs: int
@@ -378,6 +438,7 @@ class Measurement:
     sim_cfg: dict
     train_rate: float | None  # policy steps x envs per second (bench's train_env_steps_per_s)
     device_bytes_per_env: float | None
+    agent: dict = field(default_factory=dict)  # the bench's --agent overrides ({}: TrainCfg's defaults)
 
 
 def load_measurements(paths: Sequence[str | Path]) -> list[Measurement]:
@@ -404,7 +465,8 @@ def load_measurements(paths: Sequence[str | Path]) -> list[Measurement]:
             found.append(Measurement(
                 task=str(row["task"]), num_envs=int(row["num_envs"]), card=str(data.get("device", "?")),
                 source=file.name, date=date.group(1) if date else "", sim_cfg=dict(row.get("sim_cfg") or {}),
-                train_rate=row.get("train_env_steps_per_s"), device_bytes_per_env=memory.get("device_bytes_per_env")))
+                train_rate=row.get("train_env_steps_per_s"), device_bytes_per_env=memory.get("device_bytes_per_env"),
+                agent=dict(data.get("agent_overrides") or {})))
     return found
 
 
@@ -437,18 +499,24 @@ def physics_settings(env_cfg) -> dict:
 
 
 def find_rate(measurements: Sequence[Measurement], task: str, num_envs: int, sim_cfg: dict,
-              card: str) -> Measurement | None:
-    """The rate of (task, N) with this sim config on a card whose name contains ``card``: from the
-    newest file (by the date in its name), and of its rows the fastest (an older, slower row of the same
-    config is a measurement before a fix). None when nothing matches: the plan says so."""
+              card: str, agent: dict | None = None) -> Measurement | None:
+    """The rate of (task, N) with this sim config and these PPO overrides (``agent``; None: the defaults)
+    on a card whose name contains ``card``: from the newest file (by the date in its name), and of its
+    rows the fastest (an older, slower row of the same config is a measurement before a fix). None when
+    nothing matches: the plan says so. PPO settings match by :func:`agent_settings`: a tf32 row does not
+    price a default training, nor a ``fast_update=false`` one."""
+    ours = agent_settings(agent or {})
     rows = [m for m in measurements if m.task == task and m.num_envs == num_envs and m.train_rate
-            and card.lower() in m.card.lower() and _same_physics(m.sim_cfg, sim_cfg)]
+            and card.lower() in m.card.lower() and _same_physics(m.sim_cfg, sim_cfg)
+            and agent_settings(m.agent) == ours]
     return max(rows, key=lambda m: (m.date, m.train_rate), default=None)
 
 
 def training_bytes(measurements: Sequence[Measurement], task: str, num_envs: int, sim_cfg: dict) -> tuple[int, str]:
     """(planned device bytes of one training, where the figure comes from): the largest measured bytes
-    per env of (task, N) on any card, else the unmeasured rule, plus the per-process allowance."""
+    per env of (task, N) on any card, else the unmeasured rule, plus the per-process allowance. PPO settings
+    are not told apart: most leave memory alone, and num_steps_per_env and the network sizes change only the
+    rollout storage and the networks, beside the simulator's state."""
     rows = [m for m in measurements if m.task == task and m.num_envs == num_envs and m.device_bytes_per_env
             and _same_physics(m.sim_cfg, sim_cfg)]
     if rows:
@@ -529,7 +597,8 @@ def plan_rows(protocol: Protocol, measurements: Sequence[Measurement], card: str
     """Each training's envs, iterations left (from its run folders) and measured rate on ``card``."""
     from hexwarp.tasks import resolve_task
 
-    overrides = check_env_overrides(protocol.scale.env) if protocol.scale.env else {}
+    overrides = check_env_overrides(protocol.scale.env)
+    agent = check_agent_overrides(protocol.scale.agent)
     num_envs = protocol.scale.num_envs
     if num_envs is None and protocol.device == "cpu":
         from hexwarp.train import CPU_DEFAULT_NUM_ENVS  # what train.py uses on a CPU
@@ -537,19 +606,20 @@ def plan_rows(protocol: Protocol, measurements: Sequence[Measurement], card: str
         num_envs = CPU_DEFAULT_NUM_ENVS
     rows = []
     for run in protocol.training:
-        task = resolve_task(run.task, num_envs=num_envs, env_overrides=overrides)
+        task = resolve_task(run.task, num_envs=num_envs, env_overrides=overrides, agent_overrides=agent)
         sim = physics_settings(task.env)
         n = task.env.num_envs
         size, size_source = training_bytes(measurements, run.task, n, sim)
         rows.append(PlanRow(run, n, task.train.num_steps_per_env, iterations_left(protocol.log_root, run),
-                            size, size_source, find_rate(measurements, run.task, n, sim, card)))
+                            size, size_source, find_rate(measurements, run.task, n, sim, card, agent)))
     return rows
 
 
 def concurrent_hours(rows: Sequence[PlanRow], measurements: Sequence[Measurement], k: int,
                      card: str) -> float | None:
     """Wall hours of ``rows`` run K at a time, if K trainings of N envs share the GPU like one training
-    of K x N envs: sum of policy steps / rate(K x N). None unless that rate is measured for every row."""
+    of K x N envs: sum of policy steps / rate(K x N) with the row's physics and PPO settings. None unless
+    that rate is measured for every row."""
     if k <= 1:
         return None
     total = 0.0
@@ -557,7 +627,7 @@ def concurrent_hours(rows: Sequence[PlanRow], measurements: Sequence[Measurement
         if not row.iterations_left:
             continue
         sim = row.rate.sim_cfg if row.rate else None
-        wide = find_rate(measurements, row.run.task, k * row.num_envs, sim, card) if sim else None
+        wide = find_rate(measurements, row.run.task, k * row.num_envs, sim, card, row.rate.agent) if sim else None
         if wide is None:
             return None
         total += row.policy_steps / wide.train_rate / 3600.0
@@ -571,9 +641,9 @@ def format_plan(rows: Sequence[PlanRow], k: int, k_reason: str, card: str, rates
             f"{'hours':>7}  rate measured in")
     lines = [f"plan: {len(rows)} trainings, K = {k} at a time ({k_reason})",
              f"rates: python -m hexwarp.bench end-to-end PPO rows of {', '.join(rates)} on a card named "
-             f"'{card}' (same task, envs and sim config)", head, "-" * len(head)]
+             f"'{card}' (same task, envs, sim config and PPO settings)", head, "-" * len(head)]
     for r in rows:
-        where = f"{r.rate.source} ({r.rate.card})" if r.rate else "no measured rate for this task and envs"
+        where = f"{r.rate.source} ({r.rate.card})" if r.rate else "no measured rate for this task, envs and settings"
         lines.append(f"{r.run.task + ' seed' + str(r.run.seed):<36} {r.run.iterations:>6} {r.iterations_left:>6} "
                      f"{r.num_envs:>6} {r.policy_steps:>14,} "
                      f"{(f'{r.rate.train_rate:,.0f}' if r.rate else '-'):>9} "
@@ -584,10 +654,12 @@ def format_plan(rows: Sequence[PlanRow], k: int, k_reason: str, card: str, rates
     lines.append(f"total: {total:.2f} GPU-hours for the {len(measured)} trainings with a measured rate, run one "
                  f"after the other (PPO iterations only: each start adds its build and kernel load)")
     if missing:
-        tasks = sorted({r.run.task for r in missing})
-        envs = " ".join(sorted({str(r.num_envs) for r in missing}, key=int))
+        run = missing[0].run  # every training of a plan has the scale's overrides
+        bench = ["python", "-m", "hexwarp.bench", "--task", *sorted({r.run.task for r in missing}), "--num_envs",
+                 *sorted({str(r.num_envs) for r in missing}, key=int), *_flag_pairs("--env", run.env),
+                 *_flag_pairs("--agent", run.agent)]
         lines.append(f"not in the total: {len(missing)} trainings without a measured rate; measure them with "
-                     f"python -m hexwarp.bench --task {' '.join(tasks)} --num_envs {envs}")
+                     f"{format_command(bench)}")
     wide = concurrent_hours(rows, measurements, k, card) if not missing else None
     if k > 1:
         lines.append(f"K = {k} at a time: {wide:.2f} h of wall time if they share the GPU like one training of "
@@ -722,6 +794,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                         help="config override of every training and simulating evaluation (repeatable), e.g. "
                              "--env sim.dt=0.0005 --env sim.substeps=10 for 2 kHz physics; logs under a scale name "
                              "of its own")
+    parser.add_argument("--agent", action="append", default=[], metavar="KEY=VALUE",
+                        help="PPO setting (a TrainCfg field) of every training (repeatable), e.g. "
+                             "--agent matmul_precision=tf32; logs under a scale name of its own unless it is the "
+                             "default, and the plan takes rates measured with the same settings only")
     parser.add_argument("--methods", nargs="+", default=list(TRAINED_METHODS), choices=TRAINED_METHODS)
     parser.add_argument("--rewards", nargs="+", default=list(REWARD_SETS), choices=REWARD_SETS)
     parser.add_argument("--grounds", nargs="+", default=list(GROUNDS), choices=GROUNDS)
@@ -767,7 +843,7 @@ def main(argv: Sequence[str] | None = None, started: float | None = None) -> int
     args = parse_args(argv)
     try:
         scale = make_scale(args.seeds, args.iterations, num_envs=args.num_envs, robots_per_cell=args.robots_per_cell,
-                           env=args.env)
+                           env=args.env, agent=args.agent)
         protocol = build_protocol(scale, methods=args.methods, rewards=args.rewards, grounds=args.grounds,
                                   log_root=args.log_root, out_dir=args.out_dir, python=args.python,
                                   device=args.device)
@@ -779,7 +855,7 @@ def main(argv: Sequence[str] | None = None, started: float | None = None) -> int
         return 2
     print(f"# scale {scale.name}: {len(protocol.training)} trainings (seeds {list(scale.seeds)}, "
           f"{scale.flat_iterations} flat / {scale.rough_iterations} rough iterations"
-          f"{', env ' + ' '.join(scale.env) if scale.env else ''}), "
+          f"{''.join(', ' + note for note in override_notes(scale))}), "
           f"{len(protocol.figures)} figure commands; logs {protocol.log_root}, figures {protocol.out_dir}")
     train_stage, figure_stage = args.stage in ("all", "train"), args.stage in ("all", "figures")
     report = TrainingReport()
@@ -829,4 +905,8 @@ def main(argv: Sequence[str] | None = None, started: float | None = None) -> int
 
 
 if __name__ == "__main__":
-    sys.exit(main(started=_STARTED))
+    try:
+        sys.exit(main(started=_STARTED))
+    except BrokenPipeError:  # `--dry_run | head`: the reader has all it wanted; no traceback
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # Python's flush at exit fails else
+        sys.exit(1)

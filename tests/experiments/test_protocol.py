@@ -104,15 +104,64 @@ def test_env_overrides_reach_every_simulating_command_and_get_their_own_logs(
         assert message in capsys.readouterr().err
 
 
+def test_agent_settings_reach_every_training_and_get_their_own_logs(capsys: pytest.CaptureFixture[str]) -> None:
+    pairs = ("matmul_precision=tf32", "learning_rate=0.0003")
+    argv = ["--dry_run", "--concurrent", "1", "--seeds", "1", "--iterations", "5"]
+    assert protocol.main([*argv, "--agent", pairs[0], "--agent", pairs[1]]) == 0
+    out = capsys.readouterr().out
+    commands = [line for line in out.splitlines() if line and not line.startswith("#")]
+    trainings = [c for c in commands if " hexwarp.train " in c]
+    assert len(trainings) == 8 and all(c.endswith(" --agent matmul_precision=tf32 --agent learning_rate=0.0003")
+                                       for c in trainings)
+    assert not any("--agent" in c for c in commands if " hexwarp.train " not in c)  # evaluations restore their own
+    scale = make_scale(1, 5, agent=pairs)
+    assert scale.name.startswith("s1_flat5_rough5_agent") and scale.name != make_scale(1, 5).name
+    assert f"# scale {scale.name}: " in out and "agent matmul_precision=tf32 learning_rate=0.0003" in out
+    assert all(f"--log_root logs/{scale.name} " in c for c in trainings)
+    assert make_scale(1, 5, agent=pairs[::-1]).name == scale.name  # the same settings in another order
+    assert make_scale(1, 5, agent=("matmul_precision=tf32",)).name != scale.name
+    assert make_scale(agent=("matmul_precision=tf32",)).name.startswith("paper_agent")
+    env = ("sim.dt=0.0005", "sim.substeps=10")
+    agent_suffix = scale.name.removeprefix(make_scale(1, 5).name)
+    assert make_scale(1, 5, env=env, agent=pairs).name == make_scale(1, 5, env=env).name + agent_suffix
+    # an explicit default is the plain training: same logs, but the pair still reaches train.py
+    default = make_scale(1, 5, agent=("fast_update=true", "matmul_precision=ieee"))
+    assert default.name == make_scale(1, 5).name and make_scale(agent=("fast_update=true",)).name == "paper"
+    assert protocol.training_runs(default)[0].argv("py", "L", None, None)[-4:] == [
+        "--agent", "fast_update=true", "--agent", "matmul_precision=ieee"]
+
+
+@pytest.mark.parametrize("pairs, named", [
+    (["nope=1"], "TrainCfg has no field 'nope'"), (["fast_update=yes"], "train.fast_update = 'yes'"),
+    (["matmul_precision=fp8"], "train.matmul_precision = 'fp8'"), (["learning_rate"], "got 'learning_rate'"),
+    (["matmul_precision=tf32", "fast_update=false"], "needs train.fast_update = true"),
+    (["max_iterations=5"], "--agent max_iterations=5: the protocol sets it (use --iterations)"),
+    (["hidden_dims=[64, 64]"], "--agent hidden_dims=[64, 64]: the evaluations build"),
+    (["experiment_name=x"], "--agent experiment_name=\"x\": the protocol finds the runs")])
+def test_a_bad_agent_pair_is_a_one_line_error_before_anything_runs(
+        pairs: list[str], named: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a bad --agent pair must stop the protocol before any command")
+
+    monkeypatch.setattr(protocol.subprocess, "Popen", refuse)
+    monkeypatch.setattr(protocol.subprocess, "run", refuse)
+    agent = [arg for pair in pairs for arg in ("--agent", pair)]
+    assert protocol.main(["--concurrent", "1", "--log_root", str(tmp_path), *agent]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: --agent ") and named in err
+
+
 def test_an_interrupted_training_resumes_with_its_overrides(tmp_path: Path) -> None:
-    run = protocol.training_runs(make_scale(1, 10, env=("sim.dt=0.0005", "sim.substeps=10")),
-                                 ["foot_rl"], ["reward1"], ["rough"])[0]
+    run = protocol.training_runs(make_scale(1, 10, env=("sim.dt=0.0005", "sim.substeps=10"),
+                                            agent=("matmul_precision=tf32",)), ["foot_rl"], ["reward1"], ["rough"])[0]
     folder = tmp_path / run.task / "2026-01-01_00-00-00_seed1"
     folder.mkdir(parents=True)
     (folder / "model_4_interrupted.pt").write_bytes(b"")
     argv = resume_argv(run.argv("python", str(tmp_path), None, None), str(tmp_path), run)
     assert argv is not None and "--resume" in argv and "--env" in argv
     assert argv[argv.index("--max_iterations") + 1] == "5" and "sim.substeps=10" in argv
+    assert argv[argv.index("--agent") + 1] == "matmul_precision=tf32"
 
 
 def test_subsets_drop_the_figures_they_cannot_draw() -> None:
@@ -194,10 +243,14 @@ def test_shell_script_dry_run() -> None:
 
 
 # ------------------------------------------------------------------------- the plan and its arithmetic
-def _bench_json(path: Path, card: str, rows: list[tuple[str, int, float, float, dict]]) -> Path:
+def _bench_json(path: Path, card: str, rows: list[tuple[str, int, float, float, dict]],
+                agent: dict | None = None) -> Path:
+    """A bench JSON of ``rows`` (task, envs, rate, bytes per env, sim config); ``agent``: its agent_overrides
+    (None: a bench older than the key)."""
     results = [{"task": t, "num_envs": n, "sim_cfg": sim, "train_env_steps_per_s": rate,
                 "memory": {"device_bytes_per_env": mem}} for t, n, rate, mem, sim in rows]
-    path.write_text(json.dumps({"device": card, "results": results}))
+    path.write_text(json.dumps({"device": card, "results": results,
+                                **({} if agent is None else {"agent_overrides": agent})}))
     return path
 
 
@@ -242,6 +295,57 @@ def test_dry_run_plan_is_the_arithmetic_of_the_rates_file(tmp_path: Path, capsys
     assert protocol.plan_rows(plan, measurements, "Nobody's card")[0].rate is None
     assert protocol.main(["--dry_run", "--rates", str(tmp_path / "missing.json")]) == 2
     assert "missing.json" in capsys.readouterr().err
+
+
+def test_a_rate_prices_only_trainings_of_its_ppo_settings(tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    """A tf32 row (newer and faster) must not price a default training, nor a default row a tf32 one."""
+    from hexwarp.envs.config import to_dict
+    from hexwarp.tasks import resolve_task
+
+    sim = to_dict(resolve_task("hexapod_flat", num_envs=4).env.sim)
+    rates = tmp_path / "perf"
+    rates.mkdir()
+    _bench_json(rates / "bench_plain_2026-01-01.json", "Card", [("hexapod_flat", 4, 1.0, 1e6, sim),
+                                                               ("hexapod_flat", 8, 1.5, 1e6, sim)])
+    _bench_json(rates / "bench_tf32_2026-01-02.json", "Card", [("hexapod_flat", 4, 2.0, 1e6, sim),
+                                                              ("hexapod_flat", 8, 3.0, 1e6, sim)],
+                agent={"matmul_precision": "tf32"})
+    _bench_json(rates / "bench_eager_2026-01-03.json", "Card", [("hexapod_flat", 4, 0.5, 1e6, sim)],
+                agent={"fast_update": False})
+    measurements = protocol.load_measurements([rates])
+    assert {m.source: m.agent for m in measurements if m.num_envs == 4} == {
+        "bench_plain_2026-01-01.json": {}, "bench_tf32_2026-01-02.json": {"matmul_precision": "tf32"},
+        "bench_eager_2026-01-03.json": {"fast_update": False}}
+
+    def priced_by(*agent: str, k: int = 1) -> tuple[str | None, float | None]:
+        plan = build_protocol(make_scale(1, 3, num_envs=4, agent=agent), methods=["cpg_rl"], rewards=["reward1"],
+                              grounds=["flat"], log_root=str(tmp_path / "logs"))
+        rows = protocol.plan_rows(plan, measurements, "card")
+        return rows[0].rate and rows[0].rate.source, protocol.concurrent_hours(rows, measurements, k, "card")
+
+    assert priced_by() == ("bench_plain_2026-01-01.json", None)
+    assert priced_by("matmul_precision=tf32") == ("bench_tf32_2026-01-02.json", None)
+    assert priced_by("fast_update=false")[0] == "bench_eager_2026-01-03.json"
+    assert priced_by("learning_rate=0.0003") == (None, None)  # no row of this setting
+    steps = 3 * 24 * 4
+    assert priced_by(k=2)[1] == pytest.approx(steps / 1.5 / 3600)  # K x N = 8 envs, of the same settings too
+    assert priced_by("matmul_precision=tf32", k=2)[1] == pytest.approx(steps / 3.0 / 3600)
+    assert priced_by("fast_update=false", k=2)[1] is None  # no 8-env row of it: the default's is not used
+
+    _bench_json(rates / "bench_explicit_2026-01-04.json", "Card", [("hexapod_flat", 4, 1.2, 1e6, sim)],
+                agent={"fast_update": True, "matmul_precision": "ieee", "hidden_dims": [512, 256, 128]})
+    measurements = protocol.load_measurements([rates])
+    assert priced_by()[0] == priced_by("fast_update=true")[0] == "bench_explicit_2026-01-04.json"  # the defaults
+    assert priced_by("matmul_precision=tf32")[0] == "bench_tf32_2026-01-02.json"
+
+    argv = ["--dry_run", "--concurrent", "1", "--rates", str(rates), "--card", "card", "--num_envs", "4",
+            "--iterations", "3", "--seeds", "1", "--methods", "cpg_rl", "--rewards", "reward1", "--grounds", "flat",
+            "--log_root", str(tmp_path / "logs")]
+    assert protocol.main([*argv, "--agent", "matmul_precision=tf32"]) == 0
+    assert f"{steps / 2.0 / 3600:.3f}  bench_tf32_2026-01-02.json (Card)" in capsys.readouterr().out
+    assert protocol.main([*argv, "--agent", "init_std=0.5"]) == 0  # unmeasured: the hint measures its settings
+    assert "python -m hexwarp.bench --task hexapod_flat --num_envs 4 --agent init_std=0.5" in capsys.readouterr().out
 
 
 def test_concurrency_follows_the_memory() -> None:
