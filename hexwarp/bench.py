@@ -13,7 +13,9 @@ For every (task, N), in one process and one after the other, it builds the task'
   (the ceiling and sim.step run in short runs restarted from a snapshot of the env's states);
 - two pieces of that torch part: `env.compute_observations()` and `env.reset` with an empty mask
   (the masked reset every step runs, plus the observations it returns);
-- PPO end to end: `HexwarpRunner.learn` with log_dir=None, one untimed warm-up iteration first;
+- PPO end to end: `HexwarpRunner.learn` with log_dir=None, one untimed warm-up iteration first
+  (`--seeds_together G`: G learners on one env of G x N robots, as `train.py --seeds` trains; the
+  row's num_envs is then G x N and its training rate the sum over the G seeds);
 - on CUDA, GPU time per kernel of the bare physics (Warp's activity timing, eager launches);
 - memory (torch peak, Warp's memory pool, whole-device use; host RSS on a CPU), contacts and
   constraint rows per world (to size nconmax/njmax), and, on CUDA, host syncs per env.step.
@@ -25,6 +27,7 @@ both sides of each block. docs/performance.md explains the method and holds the 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import json
 import os
@@ -300,15 +303,16 @@ def _resident_bytes() -> int:
 # ------------------------------------------------------------------------- one (task, N)
 def bench_one(task: Task, device: torch.device, steps: int, repeats: int, warmup: int,
               train_iterations: int, check_for_nan: bool | None = None, train_log_dir: str | None = None,
-              log: Callable[[str], None] = print) -> dict[str, Any]:
-    """Every measurement of one task at one env count; the env is freed before returning."""
+              log: Callable[[str], None] = print, seeds_together: int = 1) -> dict[str, Any]:
+    """Every measurement of one task at one env count (the env of ``seeds_together`` groups); the env
+    is freed before returning."""
     from hexwarp.envs.hexapod_env import HexapodEnv
 
     cfg = task.env
     n, substeps = cfg.num_envs, cfg.sim.substeps
     memory = MemoryProbe(device)
     start = time.perf_counter()
-    env = HexapodEnv(cfg, device=str(device))
+    env = HexapodEnv(cfg, device=str(device), num_groups=seeds_together)
     build_s = time.perf_counter() - start
     memory.sample()
 
@@ -333,12 +337,12 @@ def bench_one(task: Task, device: torch.device, steps: int, repeats: int, warmup
     memory.sample()
 
     meter = ContactMeter(env)
-    overflow_before = int(env.counters["contact_overflow_steps"])
+    overflow_before = int(env.counters["contact_overflow_steps"].sum())
     for _ in range(steps):
         env.step(actions)
         meter.sample()
     contacts = meter.summary()
-    contacts["overflow_world_steps"] = int(env.counters["contact_overflow_steps"]) - overflow_before
+    contacts["overflow_world_steps"] = int(env.counters["contact_overflow_steps"].sum()) - overflow_before
     contacts["nconmax"], contacts["njmax"] = cfg.sim.nconmax, cfg.sim.njmax
     syncs = count_host_syncs(lambda: env.step(actions), min(steps, 10)) if device.type == "cuda" else None
 
@@ -359,6 +363,7 @@ def bench_one(task: Task, device: torch.device, steps: int, repeats: int, warmup
     if train_iterations > 0:
         log_dir = os.path.join(train_log_dir, f"{task.name}_{n}") if train_log_dir else None
         training = bench_training(task, env, device, train_iterations, check_for_nan, log_dir)
+        training["train_seeds"] = seeds_together
     memory.sample()
     result = {
         "task": task.name, "num_envs": n, "dt": cfg.sim.dt, "substeps": substeps, "sim_cfg": to_dict(cfg.sim),
@@ -398,32 +403,46 @@ def bench_training(task: Task, env: Any, device: torch.device, iterations: int,
 
     check_for_nan None keeps the task's setting (rsl_rl's check syncs the host four times per
     step); log_dir None, as asked for the benchmark, also skips rsl_rl's per-step episode
-    bookkeeping, which a logged run (train.py) pays for with three more syncs per step.
+    bookkeeping, which a logged run (train.py) pays for with three more syncs per step. An env of
+    several groups trains one learner per group (train.py --seeds): the rate is the sum over them.
     """
-    from hexwarp.runner import HexwarpRunner
+    from hexwarp.runner import EnvGroupView, HexwarpRunner, learn_together
 
     train_cfg = task.train.rsl_rl_dict()
     if check_for_nan is not None:
         train_cfg["check_for_nan"] = check_for_nan
-    runner = HexwarpRunner(env, train_cfg, log_dir=log_dir, device=str(device))
-    update = runner.alg.update
+
+    groups = env.num_groups
+    if groups == 1:
+        runners = [HexwarpRunner(env, train_cfg, log_dir=log_dir, device=str(device))]
+    else:  # as train.py --seeds builds them
+        runners = [HexwarpRunner(EnvGroupView(env, g, dataclasses.replace(env.cfg, num_envs=env.group_size,
+                                                                          seed=env.cfg.seed + g)),
+                                 dict(train_cfg), log_dir=log_dir and os.path.join(log_dir, f"seed{g}"),
+                                 device=str(device)) for g in range(groups)]
     update_s: list[float] = []
-    update_end: list[float] = []
+    update_end: list[float] = []  # the end of each iteration's last update
 
-    def timed_update() -> Any:
-        synchronize(device)
-        start = time.perf_counter()
-        out = update()
-        synchronize(device)
-        update_end.append(time.perf_counter())
-        update_s.append(update_end[-1] - start)
-        return out
+    def timed(update: Callable[[], Any], last: bool) -> Callable[[], Any]:
+        def timed_update() -> Any:
+            synchronize(device)
+            start = time.perf_counter()
+            out = update()
+            synchronize(device)
+            end = time.perf_counter()
+            update_s.append(end - start)
+            if last:
+                update_end.append(end)
+            return out
 
-    runner.alg.update = timed_update
-    runner.learn(num_learning_iterations=iterations + 1)
+        return timed_update
+
+    for i, runner in enumerate(runners):
+        runner.alg.update = timed(runner.alg.update, last=i == groups - 1)
+    learn_together(runners, env, iterations + 1)
     wall = update_end[-1] - update_end[0]
     steps = iterations * train_cfg["num_steps_per_env"] * env.num_envs
-    learning = sum(update_s[1:]) / iterations
+    learning = sum(update_s[groups:]) / iterations
     return {"train_iterations": iterations, "train_env_steps_per_s": steps / wall,
             "train_s_per_iteration": wall / iterations, "train_learn_s_per_iteration": learning,
             "train_collect_s_per_iteration": wall / iterations - learning,
@@ -498,6 +517,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--repeats", type=int, default=3, help="timed blocks per measurement (the median is kept)")
     p.add_argument("--warmup", type=int, default=5, help="env steps before timing (at least 2)")
     p.add_argument("--train_iterations", type=int, default=5, help="timed PPO iterations after one warm-up (0: skip)")
+    p.add_argument("--seeds_together", type=int, default=1, metavar="G",
+                   help="train G seeds in one env of G x N robots, as train.py --seeds (rows: num_envs G x N)")
     p.add_argument("--no_nan_check", action="store_true",
                    help="train with rsl_rl's check_for_nan off (it syncs the host four times per step)")
     p.add_argument("--train_log_dir", default=None,
@@ -515,6 +536,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = parse_args(argv)
     if args.steps < 1 or args.repeats < 1:
         raise SystemExit("--steps and --repeats must be >= 1")
+    if args.seeds_together < 1:
+        raise SystemExit(f"--seeds_together must be >= 1, got {args.seeds_together}")
     device = torch.device(args.device or ("cuda:0" if torch.cuda.is_available() else "cpu"))
     if device.type == "cuda" and device.index is None:
         device = torch.device("cuda", 0)
@@ -528,17 +551,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "warp": wp.config.version, "argv": sys.argv[1:] if argv is None else list(argv),
         "env_overrides": overrides, "agent_overrides": agent, "results": []}
     try:  # every (task, N) resolved up front: a bad one is one line, not a traceback after the others ran
-        tasks = {(name, n): resolve_task(name, num_envs=n, seed=args.seed, env_overrides=overrides,
+        tasks = {(name, n): resolve_task(name, num_envs=n * args.seeds_together, seed=args.seed, env_overrides=overrides,
                                          agent_overrides=agent) for name in args.task for n in args.num_envs}
     except (KeyError, ValueError) as e:
         raise SystemExit(error_message(e)) from None
     for name in args.task:
         for n in args.num_envs:
             task = tasks[name, n]
-            print(f"[bench] {name} N={n} on {report['device']}", flush=True)
+            together = f" ({args.seeds_together} seeds x {n})" if args.seeds_together > 1 else ""
+            print(f"[bench] {name} N={n * args.seeds_together}{together} on {report['device']}", flush=True)
             report["results"].append(bench_one(task, device, args.steps, args.repeats, args.warmup,
                                                args.train_iterations, False if args.no_nan_check else None,
-                                               args.train_log_dir))
+                                               args.train_log_dir, seeds_together=args.seeds_together))
             if args.out:  # written after every N, so a run cut short keeps what it measured
                 write_json(args.out, report)
     report["scaling"] = scaling_summary(report["results"])

@@ -137,3 +137,37 @@ def remove_orphan_temp_files(task_dir: str | Path, now: float | None = None) -> 
             except FileNotFoundError:  # its writer renamed it meanwhile
                 pass
     return removed
+
+
+def member_checkpoints(task_dir: str | Path, run_suffix: str) -> dict[int, str]:
+    """iteration -> checkpoint path over the run folders ``*_<run_suffix>`` of ``task_dir``; of two files of
+    one iteration the newer folder's (by name) wins, and in one folder the interrupted one (see _order)."""
+    found: dict[int, str] = {}
+    for run in runs_with_checkpoints(task_dir):
+        if run.endswith(f"_{run_suffix}"):
+            for name in checkpoints_in(os.path.join(task_dir, run)):
+                found[checkpoint_iteration(name)] = os.path.join(str(task_dir), run, name)
+    return found
+
+
+def find_group_checkpoints(task_dir: str | Path, run_suffixes: list[str], checkpoint: int = -1) -> tuple[int, list[str]]:
+    """(iteration, one path per member) for resuming a training of several seeds in one process
+    (``train.py --seeds``): the newest iteration that every member's run folders ``*_<suffix>`` hold, or
+    ``checkpoint``. A save of the group that a crash cut short leaves some members one checkpoint ahead:
+    they go back to the last iteration all of them saved, so the members stay in step."""
+    per_member = [member_checkpoints(task_dir, suffix) for suffix in run_suffixes]
+    missing = [s for s, found in zip(run_suffixes, per_member) if not found]
+    if missing:
+        raise CheckpointNotFoundError(f"no run *_{missing[0]} with a checkpoint under {task_dir}")
+    common = set.intersection(*(set(found) for found in per_member))
+    if checkpoint != -1:
+        if checkpoint not in common:
+            raise CheckpointNotFoundError(f"iteration {checkpoint} is not saved by every one of "
+                                          f"{', '.join(run_suffixes)} under {task_dir}; common: {sorted(common)}")
+        iteration = checkpoint
+    elif not common:
+        raise CheckpointNotFoundError(f"{', '.join(run_suffixes)} under {task_dir} share no checkpoint iteration "
+                                      f"(each: {[max(found) for found in per_member]})")
+    else:
+        iteration = max(common)
+    return iteration, [found[iteration] for found in per_member]

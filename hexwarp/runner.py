@@ -35,6 +35,8 @@ from collections.abc import Callable
 from typing import Any
 
 import torch
+from tensordict import TensorDict
+from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils import check_nan
 
@@ -379,90 +381,40 @@ class HexwarpRunner(OnPolicyRunner):
         say so). The first iteration always runs (its cost is unknown until then). An exception writes
         no checkpoint.
         """
-        self.stop_reason = self.stopped_checkpoint = None
-        with _StopSignals() as signals:
-            self._learn(num_learning_iterations, init_at_random_ep_len, deadline, signals)
+        learn_together([self], self.env, num_learning_iterations, init_at_random_ep_len, deadline=deadline)
 
-    def _learn(self, num_learning_iterations: int, init_at_random_ep_len: bool, deadline: float | None,
-               signals: _StopSignals) -> None:
-        if init_at_random_ep_len:
-            self.env.episode_length_buf = torch.randint_like(
-                self.env.episode_length_buf, high=int(self.env.max_episode_length))
-        obs = self.env.get_observations().to(self.device)
-        self.alg.train_mode()
-        if self.is_distributed:
-            print(f"Synchronizing parameters for rank {self.gpu_global_rank}...")
-            self.alg.broadcast_parameters()
+    def _start_logging(self) -> bool:
+        """Put rsl_rl's writer (or the placeholder that opens it on the first log) in place; True if
+        this runner writes logs and checkpoints."""
         lg = self.logger
         if lg.log_dir is not None and not lg.disable_logs:
             if lg.writer is None:
                 lg.writer = _LazyWriter(self._open_run_folder)
         else:
             lg.init_logging_writer()
-        writes = lg.writer is not None
+        return lg.writer is not None
 
-        start_it = self.current_learning_iteration
-        total_it = start_it + num_learning_iterations
-        self.plan = {"start": start_it, "end": total_it,
-                     "requested": self.requested_iterations or num_learning_iterations}
-        recent: deque[float] = deque(maxlen=5)
-        steps, rnd = self.cfg["num_steps_per_env"], bool(self.cfg["algorithm"].get("rnd_cfg"))
-        for it in range(start_it, total_it):
-            began = time.monotonic()
-            start = time.time()
-            with torch.inference_mode():
-                for _ in range(steps):
-                    actions = self.alg.act(obs)
-                    obs, rewards, dones, extras = self.env.step(actions.to(self.env.device))
-                    if self.cfg.get("check_for_nan", True):
-                        check_nan(obs, rewards, dones)
-                    obs, rewards, dones = (obs.to(self.device), rewards.to(self.device), dones.to(self.device))
-                    self.alg.process_env_step(obs, rewards, dones, extras)
-                    intrinsic_rewards = self.alg.intrinsic_rewards if rnd else None
-                    self.logger.process_env_step(rewards, dones, extras, intrinsic_rewards)
-                stop = time.time()
-                collect_time = stop - start
-                start = stop
-                self.alg.compute_returns(obs)
-            loss_dict = self.alg.update()
-            stop = time.time()
-            learn_time = stop - start
-            self.current_learning_iteration = it
-            self.logger.log(it=it, start_it=start_it, total_it=total_it, collect_time=collect_time,
-                            learn_time=learn_time, loss_dict=loss_dict, learning_rate=self.alg.learning_rate,
-                            action_std=self.alg.get_policy().output_std,
-                            rnd_weight=self.alg.rnd.weight if rnd else None)
-            if writes and it % self.cfg["save_interval"] == 0:
-                self.save(os.path.join(self.logger.log_dir, f"model_{it}.pt"))
-            if it == total_it - 1:
-                break
-            recent.append(time.monotonic() - began)
-            reason = self._stop_requested(signals, deadline, recent)
-            if reason is not None:
-                self.stop_reason = reason
-                if writes:
-                    path = os.path.join(self.logger.log_dir, f"model_{it}{INTERRUPTED_SUFFIX}")
-                    self.save(path)
-                    self.stopped_checkpoint = path
-                break
-        if writes:
-            if self.stop_reason is None:
-                self.save(os.path.join(self.logger.log_dir, f"model_{self.current_learning_iteration}.pt"))
-            self.logger.stop_logging_writer()
-            # close, not just flush: TensorBoard's writer thread otherwise holds the exit for seconds
-            # (measured ~4.6 s), which a wall-time limit must not lose; it reopens if logged to again
-            close = getattr(self.logger.writer, "close", None)
-            if callable(close) and not isinstance(self.logger.writer, _LazyWriter):
-                close()
+    def _finish_logging(self) -> None:
+        if self.stop_reason is None:
+            self.save(os.path.join(self.logger.log_dir, f"model_{self.current_learning_iteration}.pt"))
+        self.logger.stop_logging_writer()
+        # close, not just flush: TensorBoard's writer thread otherwise holds the exit for seconds
+        # (measured ~4.6 s), which a wall-time limit must not lose; it reopens if logged to again
+        close = getattr(self.logger.writer, "close", None)
+        if callable(close) and not isinstance(self.logger.writer, _LazyWriter):
+            close()
 
-    def _stop_requested(self, signals: _StopSignals, deadline: float | None, recent: deque) -> str | None:
-        """Why training stops after this iteration, if it does; every rank agrees (one all-reduce)."""
+    def _stop_requested(self, signals: _StopSignals, deadline: float | None, recent: deque,
+                        save_s: float | None = None) -> str | None:
+        """Why training stops after this iteration, if it does; every rank agrees (one all-reduce).
+        ``save_s``: what one round of saves costs (this runner's last save by default)."""
         code = 0
+        save_s = self._last_save_s if save_s is None else save_s
         if signals.received is not None:
             code = 2 + int(signals.received)
         elif deadline is not None:
-            next_cost = max(recent) + self._last_save_s
-            if time.monotonic() + self.WALL_TIME_MARGIN * next_cost + self._last_save_s > deadline:
+            next_cost = max(recent) + save_s
+            if time.monotonic() + self.WALL_TIME_MARGIN * next_cost + save_s > deadline:
                 code = 1
         if self.is_distributed:
             agreed = torch.tensor([code], device=self.device)
@@ -485,3 +437,129 @@ class HexwarpRunner(OnPolicyRunner):
                                  "world_size": world}
         if not torch.distributed.is_initialized():
             torch.distributed.init_process_group(backend="gloo", rank=self.gpu_global_rank, world_size=world)
+
+
+class EnvGroupView(VecEnv):
+    """Group ``group`` of an env of several groups (``HexapodEnv(num_groups=...)``): the VecEnv that one
+    of the trainings of :func:`learn_together` sees, its own robots' observations, episode counters
+    and resumable state. ``cfg`` is that training's config (its seed, its share of the robots)."""
+
+    def __init__(self, env: Any, group: int, cfg: Any) -> None:
+        self.env, self.group, self.cfg = env, group, cfg
+        self.block = env.group_slice(group)
+        self.num_envs = env.group_size
+        self.num_actions = env.num_actions
+        self.max_episode_length = env.max_episode_length
+        self.device = env.device
+
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        return self.env.episode_length_buf[self.block]
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        self.env.episode_length_buf[self.block] = value
+
+    def get_observations(self) -> TensorDict:
+        return self.env.get_observations()[self.block]
+
+    def step(self, actions: torch.Tensor):
+        raise RuntimeError("a group is stepped with its whole env, by hexwarp.runner.learn_together")
+
+    def state_dict(self) -> dict:
+        return self.env.state_dict(group=self.group)
+
+    def load_state_dict(self, d: dict) -> None:
+        self.env.load_state_dict(d, group=self.group)
+
+
+def _group_extras(extras: dict, group: int, block: slice) -> dict:
+    """The step's extras of one group: its time-outs and its entry of every per-group log value."""
+    return {"time_outs": extras["time_outs"][block], "log": {k: v[group] for k, v in extras["log"].items()}}
+
+
+def learn_together(runners: list[HexwarpRunner], env: Any, num_learning_iterations: int,
+                   init_at_random_ep_len: bool = False, *, deadline: float | None = None) -> None:
+    """rsl_rl's learning loop for one runner, or for several on the groups of one env, in step.
+
+    With several, runner g trains on group g (``runners[g].env`` is its :class:`EnvGroupView`): each
+    policy step, every runner acts on its own robots' observations, the whole env steps once, and
+    each runner stores its own transitions; each then updates its own policy, logs to its own run
+    folder and saves its own checkpoints at the same iterations. They share the env's random
+    streams and the torch RNG, so a runner's numbers are not those of the same seed trained alone.
+    A stop (signal, deadline) ends every runner after the same iteration, each with its interrupted
+    checkpoint. Collection and update times are the whole group's (what one iteration costs).
+    """
+    lead = runners[0]
+    many = len(runners) > 1
+    if many and any(r.is_distributed for r in runners):
+        raise ValueError("several trainings on one env do not run distributed (torchrun)")
+    if len({r.current_learning_iteration for r in runners}) > 1:
+        raise ValueError(f"the runners are at different iterations: {[r.current_learning_iteration for r in runners]}")
+    blocks = [r.env.block for r in runners] if many else [slice(None)]
+    for r in runners:
+        r.stop_reason = r.stopped_checkpoint = None
+    with _StopSignals() as signals:
+        if init_at_random_ep_len:
+            env.episode_length_buf = torch.randint_like(env.episode_length_buf, high=int(env.max_episode_length))
+        obs = env.get_observations().to(lead.device)
+        for r in runners:
+            r.alg.train_mode()
+            if r.is_distributed:
+                print(f"Synchronizing parameters for rank {r.gpu_global_rank}...")
+                r.alg.broadcast_parameters()
+        writes = [r._start_logging() for r in runners]
+        start_it = lead.current_learning_iteration
+        total_it = start_it + num_learning_iterations
+        for r in runners:
+            r.plan = {"start": start_it, "end": total_it, "requested": r.requested_iterations or num_learning_iterations}
+        recent: deque[float] = deque(maxlen=5)
+        steps, rnd = lead.cfg["num_steps_per_env"], bool(lead.cfg["algorithm"].get("rnd_cfg"))
+        check = lead.cfg.get("check_for_nan", True)
+        for it in range(start_it, total_it):
+            began = time.monotonic()
+            start = time.time()
+            with torch.inference_mode():
+                for _ in range(steps):
+                    if many:
+                        actions = torch.cat([r.alg.act(obs[b]) for r, b in zip(runners, blocks)])
+                    else:
+                        actions = lead.alg.act(obs)
+                    obs, rewards, dones, extras = env.step(actions.to(env.device))
+                    if check:
+                        check_nan(obs, rewards, dones)
+                    obs, rewards, dones = (obs.to(lead.device), rewards.to(lead.device), dones.to(lead.device))
+                    for g, (r, b) in enumerate(zip(runners, blocks)):
+                        part = (obs[b], rewards[b], dones[b], _group_extras(extras, g, b)) if many else \
+                            (obs, rewards, dones, extras)
+                        r.alg.process_env_step(*part)
+                        r.logger.process_env_step(*part[1:], r.alg.intrinsic_rewards if rnd else None)
+                stop = time.time()
+                collect_time = stop - start
+                start = stop
+                for r, b in zip(runners, blocks):
+                    r.alg.compute_returns(obs[b] if many else obs)
+            losses = [r.alg.update() for r in runners]
+            learn_time = time.time() - start
+            for r, loss_dict, w in zip(runners, losses, writes):
+                r.current_learning_iteration = it
+                r.logger.log(it=it, start_it=start_it, total_it=total_it, collect_time=collect_time,
+                             learn_time=learn_time, loss_dict=loss_dict, learning_rate=r.alg.learning_rate,
+                             action_std=r.alg.get_policy().output_std, rnd_weight=r.alg.rnd.weight if rnd else None)
+                if w and it % r.cfg["save_interval"] == 0:
+                    r.save(os.path.join(r.logger.log_dir, f"model_{it}.pt"))
+            if it == total_it - 1:
+                break
+            recent.append(time.monotonic() - began)
+            reason = lead._stop_requested(signals, deadline, recent, save_s=sum(r._last_save_s for r in runners))
+            if reason is not None:
+                for r, w in zip(runners, writes):
+                    r.stop_reason = reason
+                    if w:
+                        path = os.path.join(r.logger.log_dir, f"model_{it}{INTERRUPTED_SUFFIX}")
+                        r.save(path)
+                        r.stopped_checkpoint = path
+                break
+        for r, w in zip(runners, writes):
+            if w:
+                r._finish_logging()

@@ -7,6 +7,7 @@
     python -m hexwarp.train --task hexapod_flat --agent learning_rate=3e-4 --agent num_mini_batches=8
     python -m hexwarp.train --task hexapod_flat --env cpg.gait=tetrapod --experiment_name tetrapod
     python -m hexwarp.train --task hexapod_flat --print_config      # the resolved env + PPO config, then exit
+    python -m hexwarp.train --task hexapod_rough --seeds 1 2 3 4 [--resume]   # 4 seeds in one process
 
 Logs go to logs/<experiment_name>/<YYYY-mm-dd_HH-MM-SS>[_<run_name>]/ (the experiment name is the task's
 unless --experiment_name gives one; TensorBoard events, or W&B with --logger wandb, model_<it>.pt,
@@ -18,6 +19,12 @@ status 128 + signal); --max_wall_time S does the same before S seconds have pass
 --resume from an interrupted checkpoint carries on to the final iteration that the interrupted
 command was to reach (unless --max_iterations names another count: then that many more, as from a
 regular checkpoint). A resume checks the checkpoint's task and env config against this command.
+
+--seeds S1 S2 ... trains one policy per seed in one process, on one env of len(seeds) x num_envs
+robots (each seed its own block of num_envs), which uses a GPU far better than as many processes. Each
+seed logs to its own <stamp>[_<run_name>]_seed<S>/ folder; --resume continues every seed from the
+newest iteration all of them saved. The seeds share the env's random streams: seed S trained this way
+is an independent training, but not the numbers of --seed S alone.
 """
 
 from __future__ import annotations
@@ -35,7 +42,8 @@ import sys  # noqa: E402
 
 import torch  # noqa: E402
 
-from hexwarp.checkpoints import INTERRUPTED_SUFFIX, find_checkpoint, remove_orphan_temp_files  # noqa: E402
+from hexwarp.checkpoints import (  # noqa: E402
+    INTERRUPTED_SUFFIX, find_checkpoint, find_group_checkpoints, remove_orphan_temp_files)
 from hexwarp.cli import (  # noqa: E402
     CliError, check_logger, checked_resume, checkpoint_number, choose_device, configure_cpu_threads, experiment_dir,
     holds_tracked_files, parse_agent_overrides, parse_overrides, positive_float, positive_int, print_config,
@@ -66,6 +74,9 @@ def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Name
     p.add_argument("--max_iterations", type=positive_int, default=None,
                    help=f"default: the task's ({CPU_DEFAULT_MAX_ITERATIONS} on a CPU)")
     p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
+                   help="train one policy per seed in this process, each on its own --num_envs robots of one "
+                        "shared env (folders <stamp>_seed<S>; not with --seed, --distributed, --video, --load_run)")
     p.add_argument("--device", default=None, help="cuda:0, cpu, ... (default: cuda if available)")
     p.add_argument("--headless", action="store_true", help="accepted for legged_gym compatibility (always headless)")
     p.add_argument("--resume", action="store_true", help="resume from --load_run/--checkpoint")
@@ -128,11 +139,33 @@ def _iterations(args: argparse.Namespace, default: int, checkpoint: dict | None,
     return left, plan["requested"]
 
 
+def check_seeds(args: argparse.Namespace) -> list[int] | None:
+    """The --seeds list, checked: distinct, and none of the options one process of one seed needs."""
+    if args.seeds is None:
+        return None
+    if len(set(args.seeds)) != len(args.seeds):
+        raise CliError(f"--seeds {' '.join(map(str, args.seeds))}: each seed once")
+    for flag, given in (("--seed", args.seed is not None), ("--distributed", args.distributed),
+                        ("--video", args.video), ("--load_run", args.load_run not in ("-1", ""))):
+        if given:
+            raise CliError(f"--seeds with {flag}: not supported (--seeds names every seed and resumes each "
+                           f"from its own newest <stamp>_seed<S> folder)")
+    return list(args.seeds)
+
+
 def run(args: argparse.Namespace, started: float | None = None):
     """Build env + runner, train, and return (runner, log_dir) (tests and torchrun workers use this);
-    with --print_config, print the resolved config and return (None, None)."""
+    with --print_config, print the resolved config and return (None, None); with --seeds, the first
+    seed's runner and folder (:func:`run_seeds` returns all)."""
+    runners, log_dirs = run_seeds(args, started)
+    return (runners[0], log_dirs[0]) if runners else (None, None)
+
+
+def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[list, list[str]]:
+    """What :func:`run` does, returning every seed's runner and log folder (one unless --seeds)."""
     started = time.monotonic() if started is None else started
     deadline = started + args.max_wall_time - exit_reserve_s(args.max_wall_time) if args.max_wall_time else None
+    seeds = check_seeds(args)
     device = choose_device(args.device)
     rank, world = int(os.getenv("RANK", "0")), int(os.getenv("WORLD_SIZE", "1"))
     if world > 1 and not args.distributed:
@@ -145,11 +178,12 @@ def run(args: argparse.Namespace, started: float | None = None):
     num_envs = args.num_envs or (CPU_DEFAULT_NUM_ENVS if on_cpu else None)
     agent = _agent_overrides(args)
     max_it = args.max_iterations or (CPU_DEFAULT_MAX_ITERATIONS if on_cpu and "max_iterations" not in agent else None)
-    task = resolve_task(args.task, num_envs=num_envs, max_iterations=max_it, seed=args.seed,
-                        env_overrides=parse_overrides(args.env), agent_overrides=agent)
+    task = resolve_task(args.task, num_envs=num_envs, max_iterations=max_it,
+                        seed=seeds[0] if seeds else args.seed, env_overrides=parse_overrides(args.env),
+                        agent_overrides=agent)
     if args.print_config:
         print_config(task, device=device)
-        return None, None
+        return [], []
     if not task.trainable:
         raise CliError(f"task {task.name!r} is the plain CPG (nothing to train); replay it with python -m hexwarp.play")
 
@@ -161,31 +195,68 @@ def run(args: argparse.Namespace, started: float | None = None):
     if rank == 0:
         for path in remove_orphan_temp_files(task_dir):
             print(f"[hexwarp] removed {path}, left by a save that did not finish")
-    resume_path = checkpoint = None
+    # one member per seed: its env config (its seed, its share of the robots) and run-folder suffix
+    member_seeds = seeds or [task.env.seed + rank]  # distinct per rank: different commands, spawn and terrain start
+    suffix = f"_{args.run_name}" if args.run_name else ""
+    members = [(dataclasses.replace(task.env, seed=s), f"{suffix}_seed{s}" if seeds else suffix) for s in member_seeds]
+    resume_paths: list[str | None] = [None] * len(members)
+    checkpoint = None
     if args.resume:
-        resume_path = find_checkpoint(task_dir, args.load_run, args.checkpoint)
-        print(f"[hexwarp] resuming from run {os.path.basename(os.path.dirname(resume_path))}, "
-              f"checkpoint {os.path.basename(resume_path)}")
-        checkpoint = checked_resume(resume_path, task.name, task.env, args.allow_config_change)
-    iterations, requested = _iterations(args, task.train.max_iterations, checkpoint, resume_path)
+        if seeds:
+            _, resume_paths = find_group_checkpoints(task_dir, [m[1].lstrip("_") for m in members], args.checkpoint)
+        else:
+            resume_paths = [find_checkpoint(task_dir, args.load_run, args.checkpoint)]
+        for (cfg, _), path in zip(members, resume_paths):
+            print(f"[hexwarp] resuming from run {os.path.basename(os.path.dirname(path))}, "
+                  f"checkpoint {os.path.basename(path)}")
+            checkpoint = checked_resume(path, task.name, cfg if seeds else task.env, args.allow_config_change)
+    iterations, requested = _iterations(args, task.train.max_iterations, checkpoint, resume_paths[0])
     del checkpoint  # the runner reads it again onto its device
 
     from hexwarp.envs.hexapod_env import HexapodEnv
-    from hexwarp.runner import HexwarpRunner
+    from hexwarp.runner import EnvGroupView, HexwarpRunner, learn_together
 
-    seed = task.env.seed + rank  # distinct per rank: different commands, spawn and terrain start
-    torch.manual_seed(seed)
-    env_cfg = dataclasses.replace(task.env, seed=seed)
+    torch.manual_seed(member_seeds[0])
     stamp = datetime.datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
-    log_dir = os.path.join(task_dir, stamp + (f"_{args.run_name}" if args.run_name else ""))
-
-    env = HexapodEnv(env_cfg, device=device)
+    wide_cfg = dataclasses.replace(members[0][0], num_envs=members[0][0].num_envs * len(members))
+    env = HexapodEnv(wide_cfg, device=device, num_groups=len(members))
     train_cfg = task.train.rsl_rl_dict()
     train_cfg["run_name"] = args.run_name
-    runner = HexwarpRunner(env, train_cfg, log_dir=log_dir if rank == 0 else None, device=device)
-    runner.describe(task.name, task.env)  # rank 0's config: every rank resumes from rank 0's checkpoints
-    runner.requested_iterations = requested
+    runners, log_dirs = [], []
+    for group, ((cfg, folder_suffix), resume_path) in enumerate(zip(members, resume_paths)):
+        log_dir = os.path.join(task_dir, stamp + folder_suffix)
+        if seeds:
+            torch.manual_seed(cfg.seed)  # each seed's own initial weights
+        view = EnvGroupView(env, group, cfg) if seeds else env
+        runner = HexwarpRunner(view, dict(train_cfg), log_dir=log_dir if rank == 0 else None, device=device)
+        # rank 0's config: every rank resumes from rank 0's checkpoints
+        runner.describe(task.name, cfg if seeds else task.env)
+        runner.requested_iterations = requested
+        runner.run_folder_callbacks.append(
+            _params_writer(task.name, device, world, cfg, task, train_cfg, resume_path, seeds))
+        runners.append(runner)
+        log_dirs.append(log_dir)
+    if rank == 0:
+        together = f" x {len(seeds)} seeds in one env" if seeds else ""
+        print(f"[hexwarp] task {task.name}: {members[0][0].num_envs} envs{together} x {world} process(es) on "
+              f"{device}, {iterations} iterations, logging to {', '.join(log_dirs)}")
+    for runner, resume_path in zip(runners, resume_paths):
+        if resume_path:
+            runner.load(resume_path)
+            print(f"[hexwarp] resumed from {resume_path} (iteration {runner.current_learning_iteration})")
+    if args.video and rank == 0:
+        from hexwarp.video import attach_training_video
 
+        attach_training_video(runners[0], members[0][0], log_dirs[0], args.video_interval,
+                              seconds=args.video_length, title=task.name)
+    learn_together(runners, env, iterations, init_at_random_ep_len=not resume_paths[0], deadline=deadline)
+    _report_stop(runners[0], args, started)
+    return runners, log_dirs
+
+
+def _params_writer(task_name: str, device: str, world: int, env_cfg, task, train_cfg: dict,
+                   resume_path: str | None, seeds: list[int] | None):
+    """The run-folder callback that writes params/{env,train,provenance}.json for one seed."""
     def write_params(folder: str) -> None:
         from hexwarp.provenance import write_provenance
 
@@ -193,26 +264,15 @@ def run(args: argparse.Namespace, started: float | None = None):
         os.makedirs(params, exist_ok=True)
         with open(os.path.join(params, "env.json"), "w") as f:
             json.dump(to_dict(env_cfg), f, indent=2)
+        together = {"seeds_together": seeds} if seeds else {}
         with open(os.path.join(params, "train.json"), "w") as f:
-            json.dump({"task": task.name, "device": device, "world_size": world,
-                       "total_envs": env_cfg.num_envs * world, "agent": to_dict(task.train), "rsl_rl": train_cfg,
-                       "resumed_from": resume_path, "argv": sys.argv}, f, indent=2)
+            json.dump({"task": task_name, "device": device, "world_size": world,
+                       "total_envs": env_cfg.num_envs * world * len(seeds or [0]), **together,
+                       "agent": to_dict(task.train), "rsl_rl": train_cfg, "resumed_from": resume_path,
+                       "argv": sys.argv}, f, indent=2)
         write_provenance(params, device)
 
-    runner.run_folder_callbacks.append(write_params)
-    if rank == 0:
-        print(f"[hexwarp] task {task.name}: {env_cfg.num_envs} envs x {world} process(es) on {device}, "
-              f"{iterations} iterations, logging to {log_dir}")
-    if resume_path:
-        runner.load(resume_path)
-        print(f"[hexwarp] resumed from {resume_path} (iteration {runner.current_learning_iteration})")
-    if args.video and rank == 0:
-        from hexwarp.video import attach_training_video
-
-        attach_training_video(runner, env_cfg, log_dir, args.video_interval, seconds=args.video_length, title=task.name)
-    runner.learn(num_learning_iterations=iterations, init_at_random_ep_len=not resume_path, deadline=deadline)
-    _report_stop(runner, args, started)
-    return runner, log_dir
+    return write_params
 
 
 def _agent_overrides(args: argparse.Namespace) -> dict:

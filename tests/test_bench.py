@@ -6,6 +6,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 import torch
 
 from hexwarp import bench
@@ -49,6 +50,29 @@ def test_bench_cpu_smoke(tmp_path) -> None:
     assert _finite_number(r["memory"]["bytes_per_env"]) and r["memory"]["bytes_per_env"] >= 0
     assert r["host_syncs_per_env_step"] is None  # only counted on CUDA
     assert "hexapod_flat" in bench.format_table(report["results"])
+
+
+def test_seeds_together_trains_one_learner_per_group_on_the_wide_env(tmp_path, monkeypatch) -> None:
+    """--seeds_together G: the row is the env of G x N robots, trained by G learners, one update each per iteration."""
+    from hexwarp.ppo import FastPPO
+
+    updates: list[int] = []
+    update = FastPPO.update
+
+    def counted(self, *args, **kwargs):
+        updates.append(id(self))
+        return update(self, *args, **kwargs)
+
+    monkeypatch.setattr(FastPPO, "update", counted)
+    out = tmp_path / "bench.json"
+    bench.main(["--device", "cpu", "--task", "hexapod_flat", "--num_envs", "2", "--steps", "2", "--repeats", "1",
+                "--warmup", "2", "--train_iterations", "1", "--seeds_together", "3", "--out", str(out)])
+    (row,) = json.loads(out.read_text())["results"]
+    assert row["num_envs"] == 6 and row["train_seeds"] == 3
+    assert len(updates) == 2 * 3 and len(set(updates)) == 3  # warm-up + 1 timed iteration, 3 learners
+    assert _finite_number(row["train_env_steps_per_s"]) and row["train_env_steps_per_s"] > 0
+    with pytest.raises(SystemExit, match="--seeds_together must be >= 1, got 0"):
+        bench.main(["--device", "cpu", "--seeds_together", "0", "--out", str(out)])
 
 
 def test_contact_meter_matches_solver_contact_list() -> None:
@@ -98,7 +122,6 @@ def test_kernel_timings_are_summed_per_name_and_ranked() -> None:
 
 
 def test_a_bad_task_or_size_anywhere_in_the_lists_stops_before_the_first_measurement(tmp_path, monkeypatch) -> None:
-    import pytest
 
     def measured(*args, **kwargs):
         raise AssertionError("nothing is measured before every (task, N) resolves")

@@ -5,6 +5,11 @@ the env's device; resets are masked writes, so no step needs to know on the host
 ended. With `sim.capture_env_step` on CUDA (opt-in) the whole body is recorded once as a CUDA
 graph and replayed (docs/performance.md); otherwise the torch part runs eagerly around the Warp
 graph of the substeps.
+
+``num_groups`` > 1 splits the robots into that many equal, contiguous blocks for several independent
+trainings on one env (``train.py --seeds``): every block keeps its own episode statistics, counters
+and terrain-level log (``extras["log"]`` values are then one per block) and its own slice of the
+resumable state (``state_dict(group=g)``). The physics, the map and the random streams are shared.
 """
 
 from __future__ import annotations
@@ -35,7 +40,11 @@ MAX_JOINT_SPEED = 1.0e3  # rad/s; beyond this a world is treated as diverged
 
 
 class HexapodEnv(VecEnv):
-    def __init__(self, cfg: EnvCfg, device: str = "cpu") -> None:
+    def __init__(self, cfg: EnvCfg, device: str = "cpu", num_groups: int = 1) -> None:
+        if not (isinstance(num_groups, int) and num_groups >= 1 and cfg.num_envs % num_groups == 0):
+            raise ValueError(f"num_groups must be a positive divisor of num_envs={cfg.num_envs}, got {num_groups!r}")
+        self.num_groups = num_groups
+        self.group_size = cfg.num_envs // num_groups
         self.cfg = cfg
         self.device = torch.device(device)
         if self.device.type == "cuda" and self.device.index is None:
@@ -73,12 +82,17 @@ class HexapodEnv(VecEnv):
                             for term in ("hip_rotation", "joint_vel", "joint_acc", "torques")}
         self.term_names = [name for name, _ in cfg.rewards.terms]
         self.episode_sums = torch.zeros(len(self.term_names), n, device=dev)
-        self.stats = EpisodeStats([f"rew_{t}" for t in self.term_names], capacity=max(n, 256), device=dev)
-        # one tensor (logged with one cast), addressed by name through 0-dim views of it
+        self.group_stats = [EpisodeStats([f"rew_{t}" for t in self.term_names],
+                                         capacity=max(self.group_size, 256), device=dev)
+                            for _ in range(num_groups)]
+        self.stats = self.group_stats[0]
+        # one tensor (logged with one cast) of [group, counter], addressed by name through views of it:
+        # 0-dim with one group, one value per group otherwise
         counter_names = ("contact_overflow_steps", "nonfinite_resets", "nonfinite_actions", "thrown_resets",
                          "ik_clamped_steps")
-        self._counter_values = torch.zeros(len(counter_names), dtype=torch.long, device=dev)
-        self.counters = {k: self._counter_values[i] for i, k in enumerate(counter_names)}
+        self._counter_values = torch.zeros(num_groups, len(counter_names), dtype=torch.long, device=dev)
+        self.counters = {k: self._counter_values[:, i] if num_groups > 1 else self._counter_values[0, i]
+                         for i, k in enumerate(counter_names)}
         self.curriculum = None
         self.sampler = None
         self._all_env_ids = torch.arange(n, device=dev)
@@ -175,7 +189,7 @@ class HexapodEnv(VecEnv):
         """One policy step on the device, no host syncs: (obs, reward, dones, time_outs, log values)."""
         inline = self._inline_launches
         bad = ~torch.isfinite(actions)
-        self.counters["nonfinite_actions"] += bad.any(dim=1).sum()
+        self._count("nonfinite_actions", bad.any(dim=1))
         clip = self.cfg.action.clip
         self.last_actions.copy_(self.actions)
         self.actions.copy_(torch.clamp(torch.nan_to_num(actions, nan=0.0, posinf=clip, neginf=-clip), -clip, clip))
@@ -213,10 +227,10 @@ class HexapodEnv(VecEnv):
         reward = torch.where(finite_reward & ~nonfinite & ~thrown, reward, torch.zeros_like(reward))
         self.episode_sums += torch.nan_to_num(torch.stack([parts[t] for t in self.term_names]))
         self.last_joint_vel.copy_(torch.nan_to_num(s["joint_vel"]))
-        self.counters["contact_overflow_steps"] += (self.v.overflow != 0).sum()
-        self.counters["ik_clamped_steps"] += (self.v.ik_clamped != 0).sum()  # robots with a foot out of reach
-        self.counters["nonfinite_resets"] += nonfinite.sum()
-        self.counters["thrown_resets"] += thrown.sum()
+        self._count("contact_overflow_steps", self.v.overflow != 0)
+        self._count("ik_clamped_steps", self.v.ik_clamped != 0)  # robots with a foot out of reach
+        self._count("nonfinite_resets", nonfinite)
+        self._count("thrown_resets", thrown)
 
         self._finish_episodes(dones)
         self._reset(dones, inline=inline)
@@ -390,9 +404,24 @@ class HexapodEnv(VecEnv):
         return 3 + 3 + NUM_JOINTS + NUM_JOINTS + 3 + self.num_actions + 3
 
     # ------------------------------------------------------------------ episodes and resets
+    def _count(self, name: str, events: torch.Tensor) -> None:
+        """Add the worlds where ``events`` (bool, one per world) holds to counter ``name``, per group."""
+        self.counters[name] += events.view(self.num_groups, self.group_size).sum(dim=1).view(self.counters[name].shape)
+
+    def group_slice(self, group: int) -> slice:
+        if not (isinstance(group, int) and 0 <= group < self.num_groups):
+            raise ValueError(f"group must be an int in [0, {self.num_groups - 1}], got {group!r}")
+        return slice(group * self.group_size, (group + 1) * self.group_size)
+
     def _finish_episodes(self, dones: torch.Tensor) -> None:
         """Record the finished episodes' term sums (per second of max episode, as legged_gym logs)."""
-        self.stats.add(self.episode_sums / self.cfg.sim.episode_length_s, dones)
+        per_second = self.episode_sums / self.cfg.sim.episode_length_s
+        if self.num_groups == 1:
+            self.stats.add(per_second, dones)
+        else:
+            for g, stats in enumerate(self.group_stats):
+                block = self.group_slice(g)
+                stats.add(per_second[:, block], dones[block])
         self.episode_sums *= (~dones).float()
         if self.curriculum is not None and self.cfg.curriculum:
             dist = torch.linalg.vector_norm(self.v.joint_q[:, :2] - self.spawn_xy, dim=1)
@@ -480,12 +509,13 @@ class HexapodEnv(VecEnv):
 
     def _log_values(self) -> torch.Tensor:
         """The per-step log rsl_rl averages (episode term means, terrain level, counters) as one tensor,
-        in `_log_names` order: a handful of launches, not one per key."""
-        parts = [self.stats.mean_vector()]
+        in `_log_names` order ([name, group] with several groups): a handful of launches, not one per key."""
+        parts = [torch.stack([stats.mean_vector() for stats in self.group_stats])]
         if self.curriculum is not None:
-            parts.append(self.curriculum.mean_level().view(1))
+            parts.append(self.curriculum.levels.view(self.num_groups, self.group_size).float().mean(dim=1, keepdim=True))
         parts.append(self._counter_values.float())
-        return torch.cat(parts)
+        values = torch.cat(parts, dim=1)  # [group, name]
+        return values[0] if self.num_groups == 1 else values.T
 
     # ------------------------------------------------------------------ checkpoint support
     def _resumable_tensors(self) -> dict[str, torch.Tensor]:
@@ -500,33 +530,63 @@ class HexapodEnv(VecEnv):
             "last_actions": self.last_actions, "last_joint_vel": self.last_joint_vel, "commands": self.commands,
             "feet_air_time": self.feet_air_time, "last_foot_contact": self.last_foot_contact,
             "spawn_xy": self.spawn_xy, "episode_length_buf": self.episode_length_buf,
-            "episode_sums": self.episode_sums, "stats_buffer": self.stats.buffer, "stats_count": self.stats.count,
+            "episode_sums": self.episode_sums,
         }
 
-    def state_dict(self) -> dict:
-        """Everything a resumed run needs to continue exactly: physics, controller, RNG, curriculum."""
-        d = {"generator": self.generator.get_state(), "counters": {k: v.clone() for k, v in self.counters.items()},
-             "tensors": {k: v.clone() for k, v in self._resumable_tensors().items()},
-             "obs": self.obs.clone(), "cfg": to_dict(self.cfg), "randomization": self.randomizer.state_dict()}
+    def state_dict(self, group: int | None = None) -> dict:
+        """Everything a resumed run needs to continue exactly: physics, controller, RNG, curriculum.
+
+        ``group`` g: the state of block g only (the shared generators whole), which ``load_state_dict``
+        puts back into block g, or into an env of one block of that size."""
+        if group is None and self.num_groups > 1:
+            raise ValueError("an env of several groups saves one group at a time: state_dict(group=g)")
+        block = slice(None) if group is None else self.group_slice(group)
+        row = 0 if group is None else group
+        counters, stats = self._counter_values[row], self.group_stats[row]
+        tensors = {k: (v[:, block] if k == "episode_sums" else v[block]).clone()
+                   for k, v in self._resumable_tensors().items()}
+        tensors["stats_buffer"], tensors["stats_count"] = stats.buffer.clone(), stats.count.clone()
+        cfg = to_dict(self.cfg)
+        cfg["num_envs"] = self.group_size if group is not None else self.num_envs
+        d = {"generator": self.generator.get_state(),
+             "counters": {k: counters[i].clone() for i, k in enumerate(self.counters)},
+             "tensors": tensors, "obs": self.obs[block].clone(), "cfg": cfg,
+             "randomization": self.randomizer.state_dict(block)}
         if self.curriculum is not None:
-            d["curriculum"] = self.curriculum.state_dict()
+            d["curriculum"] = self.curriculum.state_dict(block)
         return d
 
-    def load_state_dict(self, d: dict) -> None:
-        """Restore in place (the sim's views and the captured graph keep pointing at the same memory)."""
-        for k, v in d["counters"].items():
-            self.counters[k].copy_(v)
+    def load_state_dict(self, d: dict, group: int | None = None) -> None:
+        """Restore in place (the sim's views and the captured graph keep pointing at the same memory);
+        ``group`` g restores block g from a ``state_dict(group=...)`` (or a one-block env's state)."""
+        if group is None and self.num_groups > 1:
+            raise ValueError("an env of several groups loads one group at a time: load_state_dict(d, group=g)")
+        block = slice(None) if group is None else self.group_slice(group)
+        size = self.num_envs if group is None else self.group_size
         saved_envs = d["tensors"]["joint_q"].shape[0]
-        if saved_envs != self.num_envs:
-            print(f"[hexwarp] checkpoint env state is for {saved_envs} envs, this env has {self.num_envs}: "
-                  "policy and optimizer resume, the env starts fresh")
+        if saved_envs != size:
+            print(f"[hexwarp] checkpoint env state is for {saved_envs} envs, this env has {size}"
+                  f"{' per group' if group is not None else ''}: policy and optimizer resume, the env starts fresh")
             return
+        row = self._counter_values[0 if group is None else group]
+        for i, k in enumerate(self.counters):
+            row[i].copy_(d["counters"][k])
         self.generator.set_state(d["generator"].cpu())  # CPU ByteTensor even for a CUDA generator
+        stats = self.group_stats[0 if group is None else group]
         targets = self._resumable_tensors()
         for k, v in d["tensors"].items():
-            targets[k].copy_(v.to(targets[k].device))
-        self.obs = d["obs"].to(self.device)
+            if k == "stats_buffer":
+                stats.buffer.copy_(v.to(stats.buffer.device))
+            elif k == "stats_count":
+                stats.count.copy_(v.to(stats.count.device))
+            else:
+                target = targets[k][:, block] if k == "episode_sums" else targets[k][block]
+                target.copy_(v.to(target.device))
+        if group is None:
+            self.obs = d["obs"].to(self.device)
+        else:
+            self.obs[block] = d["obs"].to(self.device)
         if "randomization" in d:
-            self.randomizer.load_state_dict(d["randomization"])
+            self.randomizer.load_state_dict(d["randomization"], block)
         if self.curriculum is not None and "curriculum" in d:
-            self.curriculum.load_state_dict(d["curriculum"])
+            self.curriculum.load_state_dict(d["curriculum"], block)

@@ -301,16 +301,17 @@ class Randomizer:
         return torch.clamp(torch.round(seconds / self.policy_dt), min=1).long()
 
     # ------------------------------------------------------------------ checkpoints
-    def state_dict(self) -> dict[str, Any]:
-        return {"generator": self.generator.get_state(), "params": {k: v.clone() for k, v in self.params.items()},
-                "history": self.history.clone(),
-                "last_push": self.last_push.clone()}
+    def state_dict(self, block: slice = slice(None)) -> dict[str, Any]:
+        """The draws and timers of the robots in ``block`` (all by default) and the shared generator."""
+        return {"generator": self.generator.get_state(),
+                "params": {k: v[block].clone() for k, v in self.params.items()},
+                "history": self.history[block].clone(), "last_push": self.last_push[block].clone()}
 
-    def load_state_dict(self, d: dict[str, Any]) -> None:
+    def load_state_dict(self, d: dict[str, Any], block: slice = slice(None)) -> None:
         """Restore in place (the PD kernel and the captured graph keep their buffers), then rewrite the model."""
         self.generator.set_state(d["generator"].cpu())
         for k, v in d["params"].items():
-            self.params[k].copy_(v.to(self.device))
-        self.history.copy_(d["history"].to(self.device))
-        self.last_push.copy_(d["last_push"].to(self.device))
+            self.params[k][block].copy_(v.to(self.device))
+        self.history[block].copy_(d["history"].to(self.device))
+        self.last_push[block].copy_(d["last_push"].to(self.device))
         self.apply()

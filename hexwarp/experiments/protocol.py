@@ -4,6 +4,7 @@
     python -m hexwarp.experiments.protocol                                 # paper scale, run it
     python -m hexwarp.experiments.protocol --max_wall_time 3000            # a time-limited job: repeat it
     python -m hexwarp.experiments.protocol --seeds 2 --iterations 300      # reduced scale
+    python -m hexwarp.experiments.protocol --seeds_together 4              # 4 seeds per training process
 
 Training: every trained method (cpg_rl, foot_rl) x reward set (reward1, reward2) x ground (flat,
 rough) x seed runs ``python -m hexwarp.train --task T --seed k --run_name seed<k>``, K of them at a
@@ -12,6 +13,15 @@ each a child process with its output in ``<log_root>/protocol/<task>_seed<k>.log
 per figure: learning curves for Figs. 4, 6 and 8 (``curves``), the per-terrain success rate for
 Fig. 7 (``success-eval``, once on the training map's seed and once on a held-out terrain seed) and
 the gait quality for Fig. 8 (``gait-eval``).
+
+``--seeds_together G`` (default 1) trains up to G seeds of a task in one process instead, ``python -m
+hexwarp.train --task T --seeds k1 k2 ...`` on one env of G x N robots (one learner per seed; folders
+``<stamp>_seed<k>`` as before), which uses a GPU far better than K processes do. A task's unfinished
+seeds go together only when they are at the same progress (their newest checkpoint, or none), by seed
+(:mod:`hexwarp.experiments.groups`); a G above the scale's seed count just puts all of them in one
+process. Each group logs to ``<log_root>/protocol/<task>_seed<k1>-<k2>-....log``, K groups at a time
+(K by G x one training's memory), and the dry run prices a group with the bench's rows of G seeds
+together (``python -m hexwarp.bench --seeds_together G``).
 
 Run again, the same command skips finished trainings and resumes the others from their newest
 checkpoint (``--max_wall_time S`` gives every training a deadline inside S, so each saves and
@@ -48,13 +58,15 @@ import signal  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import threading  # noqa: E402
-from collections.abc import Sequence  # noqa: E402
+from collections.abc import Callable, Sequence  # noqa: E402
 from dataclasses import dataclass, field, replace  # noqa: E402
+from functools import partial  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import IO  # noqa: E402
 
 from hexwarp.checkpoints import checkpoint_iteration  # noqa: E402
 from hexwarp.experiments.curves import DEFAULT_TAGS, TAG_MEAN_EPISODE_LENGTH, TAG_TERRAIN_LEVEL  # noqa: E402
+from hexwarp.experiments.groups import SeedGroup, group_trainings  # noqa: E402
 
 TRAINED_METHODS: tuple[str, ...] = ("cpg_rl", "foot_rl")
 REWARD_SETS: tuple[str, ...] = ("reward1", "reward2")
@@ -255,7 +267,8 @@ class Step:
     kind: str  # "train" or "figure"
     label: str
     argv: tuple[str, ...]
-    run: TrainingRun | None = None
+    run: TrainingRun | None = None  # the training (of a group: its first seed)
+    group: SeedGroup | None = None  # with --seeds_together G > 1: the seeds this one command trains
 
 
 @dataclass(frozen=True)
@@ -267,12 +280,24 @@ class Protocol:
     figures: tuple[Step, ...]
     python: str = field(default=sys.executable)
     device: str | None = None
+    seeds_together: int = 1  # G: seeds per training process (train.py --seeds)
 
     def steps(self) -> list[Step]:
-        train = [Step("train", f"train {r.task} seed{r.seed}", tuple(r.argv(self.python, self.log_root,
-                                                                               self.scale.num_envs, self.device)), r)
-                 for r in self.training]
+        """Every command. One seed per process: each training's fresh command. With G > 1: one command per
+        group of the unfinished seeds as they stand in the run folders now, resumes included."""
+        if self.seeds_together > 1:
+            train = [Step("train", f"train {g.task} {g.label}", tuple(g.command(
+                self.python, self.log_root, self.scale.num_envs, self.device)), g.runs[0], g)
+                     for g in self.groups()]
+        else:
+            train = [Step("train", f"train {r.task} seed{r.seed}", tuple(r.argv(
+                self.python, self.log_root, self.scale.num_envs, self.device)), r) for r in self.training]
         return train + list(self.figures)
+
+    def groups(self) -> list[SeedGroup]:
+        """The unfinished trainings in groups of up to ``seeds_together`` seeds of one progress."""
+        pending = [run for run in self.training if not has_finished_run(self.log_root, run)]
+        return group_trainings(pending, self.log_root, self.seeds_together)
 
 
 def training_runs(scale: Scale, methods: Sequence[str] = TRAINED_METHODS, rewards: Sequence[str] = REWARD_SETS,
@@ -347,8 +372,13 @@ def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, l
 def build_protocol(scale: Scale = PAPER_SCALE, *, methods: Sequence[str] = TRAINED_METHODS,
                    rewards: Sequence[str] = REWARD_SETS, grounds: Sequence[str] = GROUNDS,
                    log_root: str | None = None, out_dir: str | None = None, python: str = sys.executable,
-                   device: str | None = None) -> Protocol:
-    """The training runs and figure commands of a scale (optionally a subset of methods/rewards/grounds)."""
+                   device: str | None = None, seeds_together: int = 1) -> Protocol:
+    """The training runs and figure commands of a scale (optionally a subset of methods/rewards/grounds),
+    its trainings up to ``seeds_together`` seeds per process: more than the scale's seeds is clamped to them
+    (all of a task's seeds in one process; one seed is the plain one-seed command)."""
+    if seeds_together < 1:
+        raise ValueError(f"--seeds_together must be >= 1 (1: one seed per training process), got {seeds_together}")
+    seeds_together = min(seeds_together, len(scale.seeds))
     for name, chosen, valid in (("methods", methods, TRAINED_METHODS), ("rewards", rewards, REWARD_SETS),
                                 ("grounds", grounds, GROUNDS)):
         unknown = [c for c in chosen if c not in valid]
@@ -358,7 +388,7 @@ def build_protocol(scale: Scale = PAPER_SCALE, *, methods: Sequence[str] = TRAIN
     out_dir = out_dir or f"figures/{scale.name}"
     runs = training_runs(scale, methods, rewards, grounds)
     figures = figure_commands(scale, runs, python=python, log_root=log_root, out_dir=out_dir, device=device)
-    return Protocol(scale, log_root, out_dir, tuple(runs), tuple(figures), python, device)
+    return Protocol(scale, log_root, out_dir, tuple(runs), tuple(figures), python, device, seeds_together)
 
 
 def has_finished_run(log_root: str, run: TrainingRun) -> bool:
@@ -428,7 +458,9 @@ _DATE = re.compile(r"(\d{4}-\d{2}-\d{2})")
 @dataclass(frozen=True)
 class Measurement:
     """One (task, N) row of a bench JSON: its end-to-end PPO rate and device memory, and the PPO settings
-    (the file's ``agent_overrides``) it ran with: a rate holds for those only."""
+    (the file's ``agent_overrides``) it ran with: a rate holds for those only. A row of ``bench
+    --seeds_together G`` trained G seeds in one process: ``seeds`` G, ``num_envs`` the wide env's G x N
+    robots and ``train_rate`` the G seeds' aggregate; it prices a group of G seeds only, never one seed."""
 
     task: str
     num_envs: int
@@ -439,6 +471,7 @@ class Measurement:
     train_rate: float | None  # policy steps x envs per second (bench's train_env_steps_per_s)
     device_bytes_per_env: float | None
     agent: dict = field(default_factory=dict)  # the bench's --agent overrides ({}: TrainCfg's defaults)
+    seeds: int = 1  # the row's "train_seeds" (absent: one seed)
 
 
 def load_measurements(paths: Sequence[str | Path]) -> list[Measurement]:
@@ -466,7 +499,7 @@ def load_measurements(paths: Sequence[str | Path]) -> list[Measurement]:
                 task=str(row["task"]), num_envs=int(row["num_envs"]), card=str(data.get("device", "?")),
                 source=file.name, date=date.group(1) if date else "", sim_cfg=dict(row.get("sim_cfg") or {}),
                 train_rate=row.get("train_env_steps_per_s"), device_bytes_per_env=memory.get("device_bytes_per_env"),
-                agent=dict(data.get("agent_overrides") or {})))
+                agent=dict(data.get("agent_overrides") or {}), seeds=int(row.get("train_seeds") or 1)))
     return found
 
 
@@ -499,15 +532,17 @@ def physics_settings(env_cfg) -> dict:
 
 
 def find_rate(measurements: Sequence[Measurement], task: str, num_envs: int, sim_cfg: dict,
-              card: str, agent: dict | None = None) -> Measurement | None:
+              card: str, agent: dict | None = None, seeds: int = 1) -> Measurement | None:
     """The rate of (task, N) with this sim config and these PPO overrides (``agent``; None: the defaults)
     on a card whose name contains ``card``: from the newest file (by the date in its name), and of its
     rows the fastest (an older, slower row of the same config is a measurement before a fix). None when
     nothing matches: the plan says so. PPO settings match by :func:`agent_settings`: a tf32 row does not
-    price a default training, nor a ``fast_update=false`` one."""
+    price a default training, nor a ``fast_update=false`` one. ``seeds`` > 1: a group's aggregate rate, from
+    rows of that many seeds in one process with N = all their envs (a one-seed row never prices a group,
+    nor a group row one seed)."""
     ours = agent_settings(agent or {})
     rows = [m for m in measurements if m.task == task and m.num_envs == num_envs and m.train_rate
-            and card.lower() in m.card.lower() and _same_physics(m.sim_cfg, sim_cfg)
+            and m.seeds == seeds and card.lower() in m.card.lower() and _same_physics(m.sim_cfg, sim_cfg)
             and agent_settings(m.agent) == ours]
     return max(rows, key=lambda m: (m.date, m.train_rate), default=None)
 
@@ -516,9 +551,10 @@ def training_bytes(measurements: Sequence[Measurement], task: str, num_envs: int
     """(planned device bytes of one training, where the figure comes from): the largest measured bytes
     per env of (task, N) on any card, else the unmeasured rule, plus the per-process allowance. PPO settings
     are not told apart: most leave memory alone, and num_steps_per_env and the network sizes change only the
-    rollout storage and the networks, beside the simulator's state."""
+    rollout storage and the networks, beside the simulator's state. One-seed rows only: a group of G seeds
+    is planned as G of these (:func:`process_bytes`)."""
     rows = [m for m in measurements if m.task == task and m.num_envs == num_envs and m.device_bytes_per_env
-            and _same_physics(m.sim_cfg, sim_cfg)]
+            and m.seeds == 1 and _same_physics(m.sim_cfg, sim_cfg)]
     if rows:
         worst = max(rows, key=lambda m: m.device_bytes_per_env)
         return int(worst.device_bytes_per_env * num_envs) + PROCESS_OVERHEAD_BYTES, worst.source
@@ -551,31 +587,35 @@ def probe_device(device: str | None, python: str = sys.executable) -> DeviceInfo
 
 
 def choose_concurrency(per_training_bytes: Sequence[int], info: DeviceInfo | None, pending: int,
-                       cpus: int | None = None) -> tuple[int, str]:
-    """(K, why): as many trainings as fit in MEMORY_FRACTION of the device's free memory (sized by
-    the largest), at most one per CPU core (each drives its own launches) and no more than are pending."""
+                       cpus: int | None = None, unit: str = "training") -> tuple[int, str]:
+    """(K, why): as many trainings (processes: ``unit``) as fit in MEMORY_FRACTION of the device's free
+    memory (sized by the largest), at most one per CPU core (each drives its own launches) and no more than
+    are pending."""
     if info is None:
         return 1, "a CPU: one training at a time"
     cpus = cpus or os.cpu_count() or 1
     largest = max(per_training_bytes, default=PROCESS_OVERHEAD_BYTES)
     by_memory = int(MEMORY_FRACTION * info.free_bytes // largest)
     k = max(1, min(by_memory, cpus, max(pending, 1)))
-    return k, (f"{info.name}: {info.free_bytes / 2**30:.1f} GiB free / {largest / 2**30:.2f} GiB per training "
+    return k, (f"{info.name}: {info.free_bytes / 2**30:.1f} GiB free / {largest / 2**30:.2f} GiB per {unit} "
                f"-> {by_memory} by memory, {cpus} CPU cores, {pending} to run")
 
 
 # ------------------------------------------------------------------------- the plan
 @dataclass(frozen=True)
 class PlanRow:
-    """One training of the plan: what is left of it and what it should cost at the measured rate."""
+    """One training of the plan: what is left of it and what it should cost at the measured rate. With
+    seeds together, ``rate`` is its group's aggregate rate, so ``hours`` is the row's share of the group's
+    wall time and the rows of a group add up to it."""
 
     run: TrainingRun
-    num_envs: int
+    num_envs: int  # its own robots (a group's env holds len(group) x num_envs)
     steps_per_iteration: int  # policy steps per env per iteration
     iterations_left: int  # 0: finished; fewer than run.iterations: resumes from a checkpoint
     bytes: int
     bytes_source: str
     rate: Measurement | None
+    group: tuple[int, ...] = ()  # with --seeds_together G > 1: the seeds of its process (): one seed / finished
 
     @property
     def policy_steps(self) -> int:
@@ -584,6 +624,10 @@ class PlanRow:
     @property
     def hours(self) -> float | None:
         return None if self.rate is None else self.policy_steps / self.rate.train_rate / 3600.0
+
+    @property
+    def group_label(self) -> str:
+        return "seed" + "-".join(map(str, self.group))
 
 
 def iterations_left(log_root: str, run: TrainingRun) -> int:
@@ -594,7 +638,8 @@ def iterations_left(log_root: str, run: TrainingRun) -> int:
 
 
 def plan_rows(protocol: Protocol, measurements: Sequence[Measurement], card: str) -> list[PlanRow]:
-    """Each training's envs, iterations left (from its run folders) and measured rate on ``card``."""
+    """Each training's envs, iterations left (from its run folders) and measured rate on ``card``; with
+    seeds together, its group and the group's aggregate rate (a finished seed has neither)."""
     from hexwarp.tasks import resolve_task
 
     overrides = check_env_overrides(protocol.scale.env)
@@ -604,46 +649,103 @@ def plan_rows(protocol: Protocol, measurements: Sequence[Measurement], card: str
         from hexwarp.train import CPU_DEFAULT_NUM_ENVS  # what train.py uses on a CPU
 
         num_envs = CPU_DEFAULT_NUM_ENVS
+    together = protocol.seeds_together > 1
+    group_of = {(g.task, run.seed): g for g in protocol.groups() for run in g.runs} if together else {}
     rows = []
     for run in protocol.training:
         task = resolve_task(run.task, num_envs=num_envs, env_overrides=overrides, agent_overrides=agent)
         sim = physics_settings(task.env)
         n = task.env.num_envs
         size, size_source = training_bytes(measurements, run.task, n, sim)
-        rows.append(PlanRow(run, n, task.train.num_steps_per_env, iterations_left(protocol.log_root, run),
-                            size, size_source, find_rate(measurements, run.task, n, sim, card, agent)))
+        group = group_of.get((run.task, run.seed))
+        if not together:
+            left, rate = iterations_left(protocol.log_root, run), find_rate(measurements, run.task, n, sim, card, agent)
+        elif group is None:  # finished: in no group
+            left, rate = 0, None
+        else:
+            g = len(group.runs)
+            left, rate = group.iterations_left, find_rate(measurements, run.task, g * n, sim, card, agent, seeds=g)
+        rows.append(PlanRow(run, n, task.train.num_steps_per_env, left, size, size_source, rate,
+                            group.seeds if group else ()))
     return rows
+
+
+def process_bytes(rows: Sequence[PlanRow]) -> list[int]:
+    """Planned device bytes of each training process still to run: one training's, or a group's, its seeds'
+    sum (G x one training's: each seed's robots, rollout storage and networks; the per-process allowance
+    counted G times errs on the safe side)."""
+    per_process: dict[tuple, int] = {}
+    for row in rows:
+        if row.iterations_left:
+            key = (row.run.task, row.group or (row.run.seed,))
+            per_process[key] = per_process.get(key, 0) + row.bytes
+    return list(per_process.values())
 
 
 def concurrent_hours(rows: Sequence[PlanRow], measurements: Sequence[Measurement], k: int,
                      card: str) -> float | None:
-    """Wall hours of ``rows`` run K at a time, if K trainings of N envs share the GPU like one training
-    of K x N envs: sum of policy steps / rate(K x N) with the row's physics and PPO settings. None unless
-    that rate is measured for every row."""
+    """Wall hours of ``rows`` run K at a time, if K processes share the GPU like one process of K times the
+    envs (one training of K x N envs; a group of G seeds of K x N envs each): sum of policy steps /
+    that rate with the row's physics and PPO settings. None unless that rate is measured for every row."""
     if k <= 1:
         return None
     total = 0.0
     for row in rows:
         if not row.iterations_left:
             continue
-        sim = row.rate.sim_cfg if row.rate else None
-        wide = find_rate(measurements, row.run.task, k * row.num_envs, sim, card, row.rate.agent) if sim else None
+        rate = row.rate
+        wide = find_rate(measurements, row.run.task, k * rate.num_envs, rate.sim_cfg, card, rate.agent,
+                         seeds=rate.seeds) if rate and rate.sim_cfg else None
         if wide is None:
             return None
         total += row.policy_steps / wide.train_rate / 3600.0
     return total
 
 
+def _bench_hint(missing: Sequence[PlanRow]) -> str:
+    """The bench command(s) that measure the rates ``missing`` lacks: one per group size (``--seeds_together``
+    for groups; its --num_envs per seed, as train.py's)."""
+    by_size: dict[int, list[PlanRow]] = {}
+    for row in missing:
+        by_size.setdefault(len(row.group) or 1, []).append(row)
+    run = missing[0].run  # every training of a plan has the scale's overrides
+    commands = []
+    for size, group_rows in sorted(by_size.items(), reverse=True):
+        commands.append(format_command(
+            ["python", "-m", "hexwarp.bench", "--task", *sorted({r.run.task for r in group_rows}), "--num_envs",
+             *sorted({str(r.num_envs) for r in group_rows}, key=int),
+             *(["--seeds_together", str(size)] if size > 1 else []),
+             *_flag_pairs("--env", run.env), *_flag_pairs("--agent", run.agent)]))
+    return "; ".join(commands)
+
+
 def format_plan(rows: Sequence[PlanRow], k: int, k_reason: str, card: str, rates: Sequence[str],
-                measurements: Sequence[Measurement]) -> str:
+                measurements: Sequence[Measurement], seeds_together: int = 1) -> str:
     """The plan as a table of ``# `` lines (the dry run stays a runnable shell script)."""
+    together = seeds_together > 1
     head = (f"{'training':<36} {'iters':>6} {'left':>6} {'envs':>6} {'policy-steps':>14} {'steps/s':>9} "
             f"{'hours':>7}  rate measured in")
-    lines = [f"plan: {len(rows)} trainings, K = {k} at a time ({k_reason})",
-             f"rates: python -m hexwarp.bench end-to-end PPO rows of {', '.join(rates)} on a card named "
-             f"'{card}' (same task, envs, sim config and PPO settings)", head, "-" * len(head)]
+    if together:
+        pending = sum(1 for r in rows if r.iterations_left)
+        lines = [f"plan: {len(rows)} trainings, {pending} to run in {len(process_bytes(rows))} processes of up to "
+                 f"{seeds_together} seeds each (--seeds_together {seeds_together}), K = {k} at a time "
+                 f"({k_reason})",
+                 f"rates: python -m hexwarp.bench end-to-end PPO rows of {', '.join(rates)} on a card named "
+                 f"'{card}' (same task, sim config and PPO settings, as many seeds together and all their envs)",
+                 "steps/s: the aggregate rate of the training's group (its seeds in one process); hours: the "
+                 "training's share of its group's time"]
+    else:
+        lines = [f"plan: {len(rows)} trainings, K = {k} at a time ({k_reason})",
+                 f"rates: python -m hexwarp.bench end-to-end PPO rows of {', '.join(rates)} on a card named "
+                 f"'{card}' (same task, envs, sim config and PPO settings)"]
+    lines += [head, "-" * len(head)]
     for r in rows:
         where = f"{r.rate.source} ({r.rate.card})" if r.rate else "no measured rate for this task, envs and settings"
+        if together:
+            where = ("finished" if not r.iterations_left else
+                     f"group {r.group_label}: {where}" if r.rate else
+                     f"no measured rate for {len(r.group)} seeds together of this task, envs and settings"
+                     if len(r.group) > 1 else where)
         lines.append(f"{r.run.task + ' seed' + str(r.run.seed):<36} {r.run.iterations:>6} {r.iterations_left:>6} "
                      f"{r.num_envs:>6} {r.policy_steps:>14,} "
                      f"{(f'{r.rate.train_rate:,.0f}' if r.rate else '-'):>9} "
@@ -651,17 +753,24 @@ def format_plan(rows: Sequence[PlanRow], k: int, k_reason: str, card: str, rates
     measured = [r for r in rows if r.hours is not None]
     missing = [r for r in rows if r.hours is None and r.iterations_left]
     total = sum(r.hours for r in measured)
-    lines.append(f"total: {total:.2f} GPU-hours for the {len(measured)} trainings with a measured rate, run one "
-                 f"after the other (PPO iterations only: each start adds its build and kernel load)")
+    if together:
+        lines.append(f"total: {total:.2f} h of wall time for the {len(measured)} trainings with a measured rate, "
+                     f"{len(process_bytes(measured))} processes run one after the other, each its seeds' policy "
+                     f"steps at its aggregate rate (PPO iterations only: each start adds its build and kernel load)")
+    else:
+        lines.append(f"total: {total:.2f} GPU-hours for the {len(measured)} trainings with a measured rate, run one "
+                     f"after the other (PPO iterations only: each start adds its build and kernel load)")
     if missing:
-        run = missing[0].run  # every training of a plan has the scale's overrides
-        bench = ["python", "-m", "hexwarp.bench", "--task", *sorted({r.run.task for r in missing}), "--num_envs",
-                 *sorted({str(r.num_envs) for r in missing}, key=int), *_flag_pairs("--env", run.env),
-                 *_flag_pairs("--agent", run.agent)]
         lines.append(f"not in the total: {len(missing)} trainings without a measured rate; measure them with "
-                     f"{format_command(bench)}")
+                     f"{_bench_hint(missing)}")
     wide = concurrent_hours(rows, measurements, k, card) if not missing else None
-    if k > 1:
+    if k > 1 and together:
+        lines.append(f"K = {k} at a time: {wide:.2f} h of wall time if they share the GPU like one process of its "
+                     f"seeds on K x N envs each (its measured rate; optimistic: two hexapod_rough trainings at "
+                     f"once ran at 1.02 x one alone on an H200, docs/performance.md)" if wide is not None else
+                     f"K = {k} at a time: no rate measured for a group's seeds on K x N envs each, so no gain "
+                     f"over one at a time assumed")
+    elif k > 1:
         lines.append(f"K = {k} at a time: {wide:.2f} h of wall time if they share the GPU like one training of "
                      f"K x N envs (its measured rate; optimistic: two hexapod_rough trainings at "
                      f"once ran at 1.02 x one alone on an H200, docs/performance.md)" if wide is not None else
@@ -670,9 +779,20 @@ def format_plan(rows: Sequence[PlanRow], k: int, k_reason: str, card: str, rates
 
 
 # ------------------------------------------------------------------------- running the trainings
+@dataclass(frozen=True)
+class _Job:
+    """One child process to start: the trainings it runs (one, or a group's seeds), its name and log, and
+    its command (built when it starts, so that it resumes from the checkpoints there are then)."""
+
+    runs: tuple[TrainingRun, ...]
+    label: str
+    log_path: Path
+    command: Callable[[], list[str]]
+
+
 @dataclass
 class _Child:
-    run: TrainingRun
+    runs: tuple[TrainingRun, ...]
     label: str
     log_path: Path
     proc: subprocess.Popen
@@ -698,9 +818,35 @@ def training_log(log_root: str, run: TrainingRun) -> Path:
     return Path(log_root) / "protocol" / f"{run.task}_{run.run_name}.log"
 
 
+def group_log(log_root: str, group: SeedGroup) -> Path:
+    """The one log of a group's process: ``protocol/<task>_seed1-2-3-4.log``."""
+    return Path(log_root) / "protocol" / f"{group.task}_{group.label}.log"
+
+
+def _seed_label(run: TrainingRun) -> str:
+    return f"{run.task} seed{run.seed}"
+
+
+def _training_jobs(protocol: Protocol, pending: Sequence[TrainingRun]) -> list[_Job]:
+    """A process per unfinished training, or with ``seeds_together`` > 1 one per group of seeds."""
+    python, log_root, num_envs, device = protocol.python, protocol.log_root, protocol.scale.num_envs, protocol.device
+    if protocol.seeds_together > 1:
+        return [_Job(g.runs, f"{g.task} {g.label}", group_log(log_root, g),
+                     partial(g.command, python, log_root, num_envs, device))
+                for g in group_trainings(pending, log_root, protocol.seeds_together)]
+
+    def command(run: TrainingRun) -> list[str]:
+        base = run.argv(python, log_root, num_envs, device)
+        return resume_argv(base, log_root, run) or base
+
+    return [_Job((run,), _seed_label(run), training_log(log_root, run), partial(command, run)) for run in pending]
+
+
 def run_trainings(protocol: Protocol, concurrent: int, *, deadline: float | None = None,
                   min_child_time: float = DEFAULT_MIN_CHILD_TIME_S, poll_s: float = 0.2) -> TrainingReport:
-    """Run the unfinished trainings, ``concurrent`` at a time, each a child process of train.py.
+    """Run the unfinished trainings, ``concurrent`` processes at a time, each a child process of train.py
+    (of one training, or with ``protocol.seeds_together`` > 1 of a group of seeds; the report still names
+    every seed).
 
     A finished training is skipped, an unfinished one resumes from its newest checkpoint. With a
     ``deadline`` (time.monotonic()), each child gets ``--max_wall_time`` up to it less the protocol's
@@ -712,10 +858,11 @@ def run_trainings(protocol: Protocol, concurrent: int, *, deadline: float | None
     pending: list[TrainingRun] = []
     for run in protocol.training:
         if has_finished_run(protocol.log_root, run):
-            report.finished.append(f"{run.task} seed{run.seed}")
-            print(f"skip {run.task} seed{run.seed}: finished", flush=True)
+            report.finished.append(_seed_label(run))
+            print(f"skip {_seed_label(run)}: finished", flush=True)
         else:
             pending.append(run)
+    jobs = _training_jobs(protocol, pending)
     running: list[_Child] = []
     stopping: list[int] = []
 
@@ -728,20 +875,18 @@ def run_trainings(protocol: Protocol, concurrent: int, *, deadline: float | None
     in_main = threading.current_thread() is threading.main_thread()
     previous = {s: signal.signal(s, forward) for s in (signal.SIGTERM, signal.SIGINT)} if in_main else {}
     try:
-        while pending or running:
-            while pending and len(running) < concurrent and not stopping:
-                run = pending.pop(0)
-                label = f"{run.task} seed{run.seed}"
-                base = run.argv(protocol.python, protocol.log_root, protocol.scale.num_envs, protocol.device)
-                argv = resume_argv(base, protocol.log_root, run) or base
+        while jobs or running:
+            while jobs and len(running) < concurrent and not stopping:
+                job = jobs.pop(0)
+                label, log_path = job.label, job.log_path
+                argv = job.command()
                 if deadline is not None:
                     left = deadline - time.monotonic() - PROTOCOL_RESERVE_S
                     if left < max(min_child_time, 1.0):
-                        report.not_started.append(label)
+                        report.not_started += [_seed_label(run) for run in job.runs]
                         print(f"not started {label}: {max(left, 0):.0f} s left (< {min_child_time:g} s)", flush=True)
                         continue
                     argv += ["--max_wall_time", f"{left:.1f}"]
-                log_path = training_log(protocol.log_root, run)
                 log_path.parent.mkdir(parents=True, exist_ok=True)
                 log_file = open(log_path, "a")
                 log_file.write(f"\n# {time.strftime('%Y-%m-%d %H:%M:%S')} {format_command(argv)}\n")
@@ -750,31 +895,34 @@ def run_trainings(protocol: Protocol, concurrent: int, *, deadline: float | None
                     proc = subprocess.Popen(argv, stdout=log_file, stderr=subprocess.STDOUT, start_new_session=True)
                 except OSError as error:  # e.g. a --python that does not exist
                     log_file.close()
-                    report.failed.append(f"{label} (could not start: {error}; log {log_path})")
+                    report.failed += [f"{_seed_label(run)} (could not start: {error}; log {log_path})"
+                                      for run in job.runs]
                     print(f"error: {label} could not start: {error}", file=sys.stderr, flush=True)
                     continue
-                running.append(_Child(run, label, log_path, proc, log_file))
+                running.append(_Child(job.runs, label, log_path, proc, log_file))
                 report.max_running = max(report.max_running, sum(c.proc.poll() is None for c in running))
                 print(f"start {label} ({len(running)} running): {format_command(argv)}", flush=True)
             if stopping:
-                report.not_started += [f"{r.task} seed{r.seed}" for r in pending]
-                pending = []
+                report.not_started += [_seed_label(run) for job in jobs for run in job.runs]
+                jobs = []
             time.sleep(poll_s)
             for child in [c for c in running if c.proc.poll() is not None]:
                 running.remove(child)
                 child.log_file.close()
                 code = child.proc.returncode
-                if has_finished_run(protocol.log_root, child.run):
-                    report.finished.append(child.label)
-                    print(f"finished {child.label}", flush=True)
-                elif stopping or (code == 0 and newest_checkpoint(protocol.log_root, child.run)):
-                    report.stopped.append(child.label)  # a child stopped before its first iteration saved nothing
-                    print(f"stopped {child.label} before the end (a rerun continues from its newest checkpoint); "
-                          f"log {child.log_path}", flush=True)
-                else:
-                    report.failed.append(f"{child.label} (exit status {code}; log {child.log_path})")
-                    print(f"error: {child.label} failed with exit status {code}; log {child.log_path}",
-                          file=sys.stderr, flush=True)
+                for run in child.runs:  # every seed of a group for itself, as it stands in its run folders
+                    label = _seed_label(run)
+                    if has_finished_run(protocol.log_root, run):
+                        report.finished.append(label)
+                        print(f"finished {label}", flush=True)
+                    elif stopping or (code == 0 and newest_checkpoint(protocol.log_root, run)):
+                        report.stopped.append(label)  # a child stopped before its first iteration saved nothing
+                        print(f"stopped {label} before the end (a rerun continues from its newest checkpoint); "
+                              f"log {child.log_path}", flush=True)
+                    else:
+                        report.failed.append(f"{label} (exit status {code}; log {child.log_path})")
+                        print(f"error: {label} failed with exit status {code}; log {child.log_path}",
+                              file=sys.stderr, flush=True)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -807,8 +955,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--python", default=sys.executable, help="interpreter for the commands")
     parser.add_argument("--stage", choices=("all", "train", "figures"), default="all")
     parser.add_argument("--concurrent", type=int, default=None, metavar="K",
-                        help="trainings at a time (default: as many as the device's memory holds, by the bench's "
-                             "measured memory per env; 1 on a CPU)")
+                        help="trainings (with --seeds_together: processes) at a time (default: as many as the "
+                             "device's memory holds, by the bench's measured memory per env; 1 on a CPU)")
+    parser.add_argument("--seeds_together", type=int, default=1, metavar="G",
+                        help="train up to G seeds of a task in one process (train.py --seeds, one env of G x N "
+                             "robots), seeds of the same progress only; a G above the seed count puts them all in "
+                             "one (default 1: one seed per process)")
     parser.add_argument("--max_wall_time", type=float, default=None, metavar="S",
                         help="every training saves and exits before S seconds from now; run the same command again "
                              "to continue (exit status 75 while work is left)")
@@ -846,7 +998,7 @@ def main(argv: Sequence[str] | None = None, started: float | None = None) -> int
                            env=args.env, agent=args.agent)
         protocol = build_protocol(scale, methods=args.methods, rewards=args.rewards, grounds=args.grounds,
                                   log_root=args.log_root, out_dir=args.out_dir, python=args.python,
-                                  device=args.device)
+                                  device=args.device, seeds_together=args.seeds_together)
         rates = args.rates if args.rates is not None else (
             [os.path.relpath(DEFAULT_RATES)] if DEFAULT_RATES.is_dir() else [])
         measurements = load_measurements(rates)
@@ -857,6 +1009,10 @@ def main(argv: Sequence[str] | None = None, started: float | None = None) -> int
           f"{scale.flat_iterations} flat / {scale.rough_iterations} rough iterations"
           f"{''.join(', ' + note for note in override_notes(scale))}), "
           f"{len(protocol.figures)} figure commands; logs {protocol.log_root}, figures {protocol.out_dir}")
+    if args.seeds_together > protocol.seeds_together:
+        n = len(scale.seeds)
+        print(f"# --seeds_together {args.seeds_together} > the scale's {n} seed{'s' * (n > 1)}: "
+              + (f"{n} together" if n > 1 else "one seed per process"))
     train_stage, figure_stage = args.stage in ("all", "train"), args.stage in ("all", "figures")
     report = TrainingReport()
     if train_stage:
@@ -864,17 +1020,20 @@ def main(argv: Sequence[str] | None = None, started: float | None = None) -> int
         card = args.card or (info.name if info else DEFAULT_CARD)
         rows = plan_rows(protocol, measurements, card)
         pending = [r for r in rows if r.iterations_left]
+        processes = process_bytes(rows)  # one per pending training, or per group of seeds
+        together = protocol.seeds_together > 1
         if args.concurrent is not None:
             k, why = args.concurrent, "--concurrent"
         else:
-            k, why = choose_concurrency([r.bytes for r in pending], info, len(pending))
-        print(format_plan(rows, k, why, card, rates or ["(none)"], measurements), flush=True)
+            k, why = choose_concurrency(processes, info, len(processes), unit="process" if together else "training")
+        print(format_plan(rows, k, why, card, rates or ["(none)"], measurements, protocol.seeds_together), flush=True)
         if args.dry_run:
             for step in protocol.steps():
                 if step.run is not None:
                     print(format_command(step.argv))
         else:
-            print(f"# {len(pending)} of {len(rows)} trainings to run, K = {k} at a time ({why})", flush=True)
+            in_groups = f" in {len(processes)} processes of up to {protocol.seeds_together} seeds" if together else ""
+            print(f"# {len(pending)} of {len(rows)} trainings to run{in_groups}, K = {k} at a time ({why})", flush=True)
             deadline = started + args.max_wall_time if args.max_wall_time else None
             report = run_trainings(protocol, k, deadline=deadline, min_child_time=args.min_child_time)
             print(f"# trainings: {len(report.finished)} finished, {len(report.stopped)} stopped before the end, "

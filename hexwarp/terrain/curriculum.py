@@ -85,21 +85,21 @@ class TerrainCurriculum:
         """Mean terrain level over envs, a 0-dim tensor on the device (log it without .item())."""
         return self.levels.float().mean()
 
-    def state_dict(self) -> dict[str, Any]:
-        """Levels, columns and the generator state, for checkpoints."""
-        return {"levels": self.levels.clone(), "cols": self.cols.clone(), "generator": self.generator.get_state()}
+    def state_dict(self, block: slice = slice(None)) -> dict[str, Any]:
+        """Levels and columns of the envs in ``block`` (all by default) and the generator state, for checkpoints."""
+        return {"levels": self.levels[block].clone(), "cols": self.cols[block].clone(),
+                "generator": self.generator.get_state()}
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
+    def load_state_dict(self, state: dict[str, Any], block: slice = slice(None)) -> None:
         """Restore in place (tensor identities kept, so views held elsewhere stay valid)."""
         levels = torch.as_tensor(state["levels"]).to(self.device, torch.long)
         cols = torch.as_tensor(state["cols"]).to(self.device, torch.long)
-        if levels.shape != self.levels.shape or cols.shape != self.cols.shape:
-            raise ValueError(
-                f"curriculum state is for {tuple(levels.shape)} envs, this curriculum has {tuple(self.levels.shape)}"
-            )
+        ours = self.levels[block].shape
+        if levels.shape != ours or cols.shape != ours:
+            raise ValueError(f"curriculum state is for {tuple(levels.shape)} envs, this curriculum has {tuple(ours)}")
         if bool((levels < 0).any() | (levels >= self.num_levels).any() | (cols < 0).any() | (cols >= self.num_cols).any()):
             raise ValueError(f"curriculum state has levels/cols outside this map ({self.num_levels} x {self.num_cols})")
-        self.levels.copy_(levels)
-        self.cols.copy_(cols)
+        self.levels[block].copy_(levels)
+        self.cols[block].copy_(cols)
         if "generator" in state:
             self.generator.set_state(state["generator"].cpu())  # CPU ByteTensor even for a CUDA generator

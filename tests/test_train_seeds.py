@@ -1,0 +1,122 @@
+"""Several seeds in one process (train.py --seeds): one env of groups, one learner per group.
+
+Each seed must train on its own robots only, log and checkpoint on its own, resume in step with the
+others byte for byte, and leave checkpoints that play and resume like a one-seed training's."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+import torch
+from test_interrupts import _state  # every tensor a checkpoint's future depends on
+
+from hexwarp import train
+from hexwarp.checkpoints import CheckpointNotFoundError, find_group_checkpoints
+from hexwarp.cli import CliError
+from hexwarp.envs.hexapod_env import HexapodEnv
+from hexwarp.runner import read_checkpoint
+from hexwarp.tasks import resolve_task
+
+torch.set_num_threads(1)
+N = 4  # robots per seed
+ARGS = ["--task", "hexapod_flat", "--num_envs", str(N), "--device", "cpu", "--save_interval", "1",
+        "--env", "sim.episode_length_s=0.06"]  # episodes end every iteration
+
+
+def _run_seeds(root: Path, *extra: str):
+    return train.run_seeds(train.parse_args(ARGS + ["--log_root", str(root), *extra]))
+
+
+@pytest.fixture(scope="module")
+def grouped(tmp_path_factory) -> Path:
+    """Seeds 1 and 2 for 4 iterations in one process."""
+    root = tmp_path_factory.mktemp("grouped")
+    _run_seeds(root, "--seeds", "1", "2", "--max_iterations", "4")
+    return root
+
+
+def _model(root: Path, seed: int, iteration: int) -> Path:
+    (found,) = (root / "hexapod_flat").glob(f"*_seed{seed}/model_{iteration}.pt")
+    return found
+
+
+def test_each_seed_gets_its_own_folder_policy_and_share_of_the_env(grouped):
+    first, second = (read_checkpoint(str(_model(grouped, s, 3))) for s in (1, 2))
+    for seed, ckpt in ((1, first), (2, second)):
+        meta = ckpt["infos"]["hexwarp_meta"]
+        assert meta["env_cfg"]["seed"] == seed and meta["env_cfg"]["num_envs"] == N
+        env_state = ckpt["infos"]["hexwarp"]["env_state"]
+        assert env_state["tensors"]["joint_q"].shape[0] == N and env_state["obs"].batch_size == torch.Size([N])
+    weights = [ckpt["actor_state_dict"] for ckpt in (first, second)]
+    assert any(not torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    assert sorted(p.name for p in (grouped / "hexapod_flat").iterdir()) == \
+        sorted(p.parent.name for p in (_model(grouped, 1, 3), _model(grouped, 2, 3)))
+
+
+def test_a_resumed_group_continues_byte_for_byte(grouped, tmp_path):
+    _run_seeds(tmp_path, "--seeds", "1", "2", "--max_iterations", "2")
+    _run_seeds(tmp_path, "--seeds", "1", "2", "--max_iterations", "2", "--resume")
+    for seed in (1, 2):
+        ours, straight = _state(_model(tmp_path, seed, 3)), _state(_model(grouped, seed, 3))
+        assert ours.keys() == straight.keys()
+        different = [k for k in ours if not torch.equal(ours[k], straight[k])]
+        assert not different, f"seed {seed}: {different[:5]}"
+
+
+def test_a_seed_of_a_group_resumes_alone(grouped, tmp_path):
+    """Its checkpoint holds its own robots' state: a one-seed command of that seed takes it up."""
+    source = _model(grouped, 2, 3).parent
+    target = tmp_path / "hexapod_flat" / source.name
+    target.mkdir(parents=True)
+    (target / "model_3.pt").write_bytes((source / "model_3.pt").read_bytes())
+    runner, _ = train.run(train.parse_args(ARGS + ["--log_root", str(tmp_path), "--seed", "2", "--resume",
+                                                   "--max_iterations", "1"]))
+    assert runner.current_learning_iteration == 4
+
+
+def test_group_env_keeps_statistics_and_state_per_group():
+    cfg = resolve_task("hexapod_flat", num_envs=2 * N, seed=5).env
+    env = HexapodEnv(cfg, num_groups=2)
+    actions = torch.zeros(2 * N, env.num_actions)
+    actions[N + 1, 0] = float("nan")  # one robot of group 1 gets a bad action
+    _, _, _, extras = env.step(actions)
+    assert env.counters["nonfinite_actions"].tolist() == [0, 1]
+    assert all(v.shape == (2,) for v in extras["log"].values())
+    assert extras["log"]["nonfinite_actions"].tolist() == [0.0, 1.0]
+    # group 1's state is a one-group env's state of N robots, and goes back into either group
+    lone = HexapodEnv(dataclasses.replace(cfg, num_envs=N))
+    lone.load_state_dict(env.state_dict(group=1))
+    assert torch.equal(lone.get_observations()["policy"], env.get_observations()["policy"][N:])
+    assert int(lone.counters["nonfinite_actions"]) == 1
+    env.load_state_dict(env.state_dict(group=1), group=0)
+    assert torch.equal(env.get_observations()["policy"][:N], env.get_observations()["policy"][N:])
+    with pytest.raises(ValueError, match="num_groups must be a positive divisor of num_envs=8, got 3"):
+        HexapodEnv(cfg, num_groups=3)
+    with pytest.raises(ValueError, match="one group at a time"):
+        env.state_dict()
+
+
+def test_group_resume_goes_back_to_the_iteration_every_seed_saved(tmp_path):
+    for seed, iterations in ((1, (0, 1, 2)), (2, (0, 1))):  # a crash between the two saves of iteration 2
+        folder = tmp_path / f"2026-01-01_00-00-00_seed{seed}"
+        folder.mkdir()
+        for it in iterations:
+            (folder / f"model_{it}.pt").write_bytes(b"")
+    iteration, paths = find_group_checkpoints(tmp_path, ["seed1", "seed2"])
+    assert iteration == 1 and [Path(p).name for p in paths] == ["model_1.pt", "model_1.pt"]
+    with pytest.raises(CheckpointNotFoundError, match="iteration 2 is not saved by every one"):
+        find_group_checkpoints(tmp_path, ["seed1", "seed2"], checkpoint=2)
+    with pytest.raises(CheckpointNotFoundError, match=r"no run \*_seed3"):
+        find_group_checkpoints(tmp_path, ["seed1", "seed3"])
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--seeds", "1", "1"], "each seed once"),
+    (["--seeds", "1", "2", "--seed", "3"], "--seeds with --seed: not supported"),
+    (["--seeds", "1", "2", "--load_run", "x"], "--seeds with --load_run: not supported"),
+])
+def test_bad_seed_lists_are_one_line_errors(extra, message, tmp_path):
+    with pytest.raises(CliError, match=message):
+        _run_seeds(tmp_path, *extra)
