@@ -4,13 +4,14 @@
 #
 #   scripts/reproduce_paper.sh --dry_run                       # the plan (hours from measured rates) and its commands
 #   scripts/reproduce_paper.sh                                 # paper scale: 4 seeds x 1000 flat / 1500 rough
+#   scripts/reproduce_paper.sh --seeds_together 4              # each task's 4 seeds in one process (x1.45, rough, H200)
 #   scripts/reproduce_paper.sh --seeds 2 --iterations 300      # reduced scale (logs/ and figures/ per scale)
 #   scripts/reproduce_paper.sh --stage figures                 # only the figure commands (runs exist)
 #   scripts/reproduce_paper.sh --max_wall_time 3000            # stop cleanly in time; the same command again resumes
 #   scripts/reproduce_paper.sh --env sim.dt=0.0005 --env sim.substeps=10   # 2 kHz physics (own logs)
 #
 # All options: python -m hexwarp.experiments.protocol --help. The protocol itself (which runs feed
-# which figure) is data in hexwarp/experiments/protocol.py.
+# which figure) is data in hexwarp/experiments/paper.py.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}"

@@ -65,6 +65,20 @@ def test_a_resumed_group_continues_byte_for_byte(grouped, tmp_path):
         assert not different, f"seed {seed}: {different[:5]}"
 
 
+def test_a_wall_time_stop_saves_every_seed_at_one_iteration_and_the_command_goes_on(grouped, tmp_path):
+    """Each command of a too-short limit runs one iteration, then every seed saves its interrupted
+    checkpoint of that iteration; the same command with --resume, repeated, ends where the straight run did."""
+    command = ["--seeds", "1", "2", "--max_iterations", "4", "--max_wall_time", "0.001"]
+    _run_seeds(tmp_path, *command)
+    for resumed in range(1, 4):
+        for seed in (1, 2):
+            assert any((tmp_path / "hexapod_flat").glob(f"*_seed{seed}/model_{resumed - 1}_interrupted.pt"))
+        _run_seeds(tmp_path, *command, "--resume")
+    for seed in (1, 2):
+        ours, straight = _state(_model(tmp_path, seed, 3)), _state(_model(grouped, seed, 3))
+        assert [k for k in ours if not torch.equal(ours[k], straight[k])] == []
+
+
 def test_a_seed_of_a_group_resumes_alone(grouped, tmp_path):
     """Its checkpoint holds its own robots' state: a one-seed command of that seed takes it up."""
     source = _model(grouped, 2, 3).parent

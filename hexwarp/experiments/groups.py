@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 from hexwarp.checkpoints import CheckpointNotFoundError, find_group_checkpoints, member_checkpoints
 
 if TYPE_CHECKING:
-    from hexwarp.experiments.protocol import TrainingRun
+    from hexwarp.experiments.paper import TrainingRun
 
 
 def seed_progress(log_root: str, run: TrainingRun) -> int | None:
