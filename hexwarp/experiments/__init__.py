@@ -5,7 +5,9 @@ recorded CSVs. Plotting lives in :mod:`hexwarp.experiments.plots` (imported on d
 in matplotlib); the CLI is ``python -m hexwarp.experiments``. The simulating evaluations, by job:
 :mod:`maps` (which block each robot walks, maps that hold an episode), :mod:`methods` (method
 specs, checkpoints, policies), :mod:`success_eval` (Fig. 7), :mod:`gait_eval` (Fig. 8),
-:mod:`reports` (their CSVs and messages) and :mod:`eval_cli` (their commands).
+:mod:`reports` (their CSVs and messages) and :mod:`eval_cli` (their commands). The paper's protocol:
+:mod:`paper` (its trainings and figure commands, as data), :mod:`groups` (seeds trained together),
+:mod:`plan` (measured rates and the expected wall time) and :mod:`protocol` (the command that runs it).
 """
 
 from hexwarp.experiments.curves import (
