@@ -19,6 +19,8 @@
 - The PPO update is :class:`hexwarp.ppo.FastPPO` (TrainCfg.fast_update, on by default): rsl_rl's
   maths without host syncs, CUDA-graphed on CUDA, as is the rollout's policy inference
   (TrainCfg.cuda_graph_act); checkpoints keep rsl_rl's format.
+- :func:`learn_together` trains several runners in step on the groups of one env (``train.py --seeds``),
+  each through its :class:`EnvGroupView`: its own transitions, update, logs and checkpoints.
 - :func:`slim_checkpoint` keeps a checkpoint's actor only (~0.8 of ~10 MB): small enough to keep
   in git, enough for play.py and the evaluations, refused (with a clear error) by ``--resume``.
 """
