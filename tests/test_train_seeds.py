@@ -55,19 +55,10 @@ def test_each_seed_gets_its_own_folder_policy_and_share_of_the_env(grouped):
         sorted(p.parent.name for p in (_model(grouped, 1, 3), _model(grouped, 2, 3)))
 
 
-def test_a_resumed_group_continues_byte_for_byte(grouped, tmp_path):
-    _run_seeds(tmp_path, "--seeds", "1", "2", "--max_iterations", "2")
-    _run_seeds(tmp_path, "--seeds", "1", "2", "--max_iterations", "2", "--resume")
-    for seed in (1, 2):
-        ours, straight = _state(_model(tmp_path, seed, 3)), _state(_model(grouped, seed, 3))
-        assert ours.keys() == straight.keys()
-        different = [k for k in ours if not torch.equal(ours[k], straight[k])]
-        assert not different, f"seed {seed}: {different[:5]}"
-
-
 def test_a_wall_time_stop_saves_every_seed_at_one_iteration_and_the_command_goes_on(grouped, tmp_path):
     """Each command of a too-short limit runs one iteration, then every seed saves its interrupted
-    checkpoint of that iteration; the same command with --resume, repeated, ends where the straight run did."""
+    checkpoint of that iteration; the same command with --resume, repeated, ends byte for byte where the
+    straight run did (networks, optimiser, each seed's block of the env, RNG, logger)."""
     command = ["--seeds", "1", "2", "--max_iterations", "4", "--max_wall_time", "0.001"]
     _run_seeds(tmp_path, *command)
     for resumed in range(1, 4):
