@@ -27,7 +27,6 @@ both sides of each block. docs/performance.md explains the method and holds the 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import gc
 import json
 import os
@@ -416,10 +415,9 @@ def bench_training(task: Task, env: Any, device: torch.device, iterations: int,
     if groups == 1:
         runners = [HexwarpRunner(env, train_cfg, log_dir=log_dir, device=str(device))]
     else:  # as train.py --seeds builds them
-        runners = [HexwarpRunner(EnvGroupView(env, g, dataclasses.replace(env.cfg, num_envs=env.group_size,
-                                                                          seed=env.cfg.seed + g)),
-                                 dict(train_cfg), log_dir=log_dir and os.path.join(log_dir, f"seed{g}"),
-                                 device=str(device)) for g in range(groups)]
+        runners = [HexwarpRunner(EnvGroupView(env, g), dict(train_cfg),
+                                 log_dir=log_dir and os.path.join(log_dir, f"seed{g}"), device=str(device))
+                   for g in range(groups)]
     update_s: list[float] = []
     update_end: list[float] = []  # the end of each iteration's last update
 

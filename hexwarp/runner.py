@@ -27,6 +27,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import tempfile
@@ -444,9 +445,12 @@ class HexwarpRunner(OnPolicyRunner):
 class EnvGroupView(VecEnv):
     """Group ``group`` of an env of several groups (``HexapodEnv(num_groups=...)``): the VecEnv that one
     of the trainings of :func:`learn_together` sees, its own robots' observations, episode counters
-    and resumable state. ``cfg`` is that training's config (its seed, its share of the robots)."""
+    and resumable state. ``cfg`` is that training's config: its share of the robots and its seed
+    (by default the env's seed + group)."""
 
-    def __init__(self, env: Any, group: int, cfg: Any) -> None:
+    def __init__(self, env: Any, group: int, cfg: Any = None) -> None:
+        if cfg is None:
+            cfg = dataclasses.replace(env.cfg, num_envs=env.group_size, seed=env.cfg.seed + group)
         self.env, self.group, self.cfg = env, group, cfg
         self.block = env.group_slice(group)
         self.num_envs = env.group_size

@@ -233,7 +233,7 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
         runner.describe(task.name, cfg if seeds else task.env)
         runner.requested_iterations = requested
         runner.run_folder_callbacks.append(
-            _params_writer(task.name, device, world, cfg, task, train_cfg, resume_path, seeds))
+            _params_writer(task, cfg, device, world, train_cfg, resume_path, seeds))
         runners.append(runner)
         log_dirs.append(log_dir)
     if rank == 0:
@@ -254,8 +254,8 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
     return runners, log_dirs
 
 
-def _params_writer(task_name: str, device: str, world: int, env_cfg, task, train_cfg: dict,
-                   resume_path: str | None, seeds: list[int] | None):
+def _params_writer(task, env_cfg, device: str, world: int, train_cfg: dict, resume_path: str | None,
+                   seeds: list[int] | None):
     """The run-folder callback that writes params/{env,train,provenance}.json for one seed."""
     def write_params(folder: str) -> None:
         from hexwarp.provenance import write_provenance
@@ -266,8 +266,8 @@ def _params_writer(task_name: str, device: str, world: int, env_cfg, task, train
             json.dump(to_dict(env_cfg), f, indent=2)
         together = {"seeds_together": seeds} if seeds else {}
         with open(os.path.join(params, "train.json"), "w") as f:
-            json.dump({"task": task_name, "device": device, "world_size": world,
-                       "total_envs": env_cfg.num_envs * world * len(seeds or [0]), **together,
+            json.dump({"task": task.name, "device": device, "world_size": world,
+                       "total_envs": env_cfg.num_envs * world * (len(seeds) if seeds else 1), **together,
                        "agent": to_dict(task.train), "rsl_rl": train_cfg, "resumed_from": resume_path,
                        "argv": sys.argv}, f, indent=2)
         write_provenance(params, device)

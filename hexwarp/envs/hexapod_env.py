@@ -85,7 +85,6 @@ class HexapodEnv(VecEnv):
         self.group_stats = [EpisodeStats([f"rew_{t}" for t in self.term_names],
                                          capacity=max(self.group_size, 256), device=dev)
                             for _ in range(num_groups)]
-        self.stats = self.group_stats[0]
         # one tensor (logged with one cast) of [group, counter], addressed by name through views of it:
         # 0-dim with one group, one value per group otherwise
         counter_names = ("contact_overflow_steps", "nonfinite_resets", "nonfinite_actions", "thrown_resets",
@@ -106,7 +105,7 @@ class HexapodEnv(VecEnv):
             if not cfg.curriculum:  # uniform over all levels, no promotion
                 self.curriculum.levels.copy_(torch.randint(0, self.curriculum.num_levels, (n,),
                                                            generator=self.generator, device=dev))
-        self._log_names = [*self.stats.keys, *(["terrain_level"] if self.curriculum is not None else []),
+        self._log_names = [*self.group_stats[0].keys, *(["terrain_level"] if self.curriculum is not None else []),
                            *self.counters]
         self.flat_origins = self._flat_grid_origins()
         self._alloc_state_buffers()
@@ -409,6 +408,7 @@ class HexapodEnv(VecEnv):
         self.counters[name] += events.view(self.num_groups, self.group_size).sum(dim=1).view(self.counters[name].shape)
 
     def group_slice(self, group: int) -> slice:
+        """The robots of group ``group``: a contiguous block of ``group_size`` (all of them with one group)."""
         if not (isinstance(group, int) and 0 <= group < self.num_groups):
             raise ValueError(f"group must be an int in [0, {self.num_groups - 1}], got {group!r}")
         return slice(group * self.group_size, (group + 1) * self.group_size)
@@ -416,12 +416,9 @@ class HexapodEnv(VecEnv):
     def _finish_episodes(self, dones: torch.Tensor) -> None:
         """Record the finished episodes' term sums (per second of max episode, as legged_gym logs)."""
         per_second = self.episode_sums / self.cfg.sim.episode_length_s
-        if self.num_groups == 1:
-            self.stats.add(per_second, dones)
-        else:
-            for g, stats in enumerate(self.group_stats):
-                block = self.group_slice(g)
-                stats.add(per_second[:, block], dones[block])
+        for g, stats in enumerate(self.group_stats):
+            block = self.group_slice(g)
+            stats.add(per_second[:, block], dones[block])
         self.episode_sums *= (~dones).float()
         if self.curriculum is not None and self.cfg.curriculum:
             dist = torch.linalg.vector_norm(self.v.joint_q[:, :2] - self.spawn_xy, dim=1)
@@ -512,7 +509,7 @@ class HexapodEnv(VecEnv):
         in `_log_names` order ([name, group] with several groups): a handful of launches, not one per key."""
         parts = [torch.stack([stats.mean_vector() for stats in self.group_stats])]
         if self.curriculum is not None:
-            parts.append(self.curriculum.levels.view(self.num_groups, self.group_size).float().mean(dim=1, keepdim=True))
+            parts.append(self.curriculum.mean_level(self.num_groups).view(self.num_groups, 1))
         parts.append(self._counter_values.float())
         values = torch.cat(parts, dim=1)  # [group, name]
         return values[0] if self.num_groups == 1 else values.T
@@ -540,14 +537,14 @@ class HexapodEnv(VecEnv):
         puts back into block g, or into an env of one block of that size."""
         if group is None and self.num_groups > 1:
             raise ValueError("an env of several groups saves one group at a time: state_dict(group=g)")
-        block = slice(None) if group is None else self.group_slice(group)
-        row = 0 if group is None else group
-        counters, stats = self._counter_values[row], self.group_stats[row]
+        group = 0 if group is None else group  # one group: the whole env
+        block = self.group_slice(group)
+        counters, stats = self._counter_values[group], self.group_stats[group]
         tensors = {k: (v[:, block] if k == "episode_sums" else v[block]).clone()
                    for k, v in self._resumable_tensors().items()}
         tensors["stats_buffer"], tensors["stats_count"] = stats.buffer.clone(), stats.count.clone()
         cfg = to_dict(self.cfg)
-        cfg["num_envs"] = self.group_size if group is not None else self.num_envs
+        cfg["num_envs"] = self.group_size
         d = {"generator": self.generator.get_state(),
              "counters": {k: counters[i].clone() for i, k in enumerate(self.counters)},
              "tensors": tensors, "obs": self.obs[block].clone(), "cfg": cfg,
@@ -561,18 +558,19 @@ class HexapodEnv(VecEnv):
         ``group`` g restores block g from a ``state_dict(group=...)`` (or a one-block env's state)."""
         if group is None and self.num_groups > 1:
             raise ValueError("an env of several groups loads one group at a time: load_state_dict(d, group=g)")
-        block = slice(None) if group is None else self.group_slice(group)
-        size = self.num_envs if group is None else self.group_size
+        whole = group is None
+        group = 0 if whole else group  # one group: the whole env
+        block = self.group_slice(group)
         saved_envs = d["tensors"]["joint_q"].shape[0]
-        if saved_envs != size:
-            print(f"[hexwarp] checkpoint env state is for {saved_envs} envs, this env has {size}"
-                  f"{' per group' if group is not None else ''}: policy and optimizer resume, the env starts fresh")
+        if saved_envs != self.group_size:
+            print(f"[hexwarp] checkpoint env state is for {saved_envs} envs, this env has {self.group_size}"
+                  f"{'' if whole else ' per group'}: policy and optimizer resume, the env starts fresh")
             return
-        row = self._counter_values[0 if group is None else group]
+        row = self._counter_values[group]
         for i, k in enumerate(self.counters):
             row[i].copy_(d["counters"][k])
         self.generator.set_state(d["generator"].cpu())  # CPU ByteTensor even for a CUDA generator
-        stats = self.group_stats[0 if group is None else group]
+        stats = self.group_stats[group]
         targets = self._resumable_tensors()
         for k, v in d["tensors"].items():
             if k == "stats_buffer":
@@ -582,7 +580,7 @@ class HexapodEnv(VecEnv):
             else:
                 target = targets[k][:, block] if k == "episode_sums" else targets[k][block]
                 target.copy_(v.to(target.device))
-        if group is None:
+        if whole:
             self.obs = d["obs"].to(self.device)
         else:
             self.obs[block] = d["obs"].to(self.device)

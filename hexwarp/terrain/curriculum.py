@@ -81,9 +81,12 @@ class TerrainCurriculum:
             return self.origins[self.levels, self.cols]
         return self.origins[self.levels[env_ids], self.cols[env_ids]]
 
-    def mean_level(self) -> torch.Tensor:
-        """Mean terrain level over envs, a 0-dim tensor on the device (log it without .item())."""
-        return self.levels.float().mean()
+    def mean_level(self, groups: int = 1) -> torch.Tensor:
+        """Mean terrain level over envs, a 0-dim tensor on the device (log it without .item()); with
+        ``groups`` > 1, one mean per equal, contiguous block of envs (the env's groups)."""
+        if groups == 1:
+            return self.levels.float().mean()
+        return self.levels.view(groups, -1).float().mean(dim=1)
 
     def state_dict(self, block: slice = slice(None)) -> dict[str, Any]:
         """Levels and columns of the envs in ``block`` (all by default) and the generator state, for checkpoints."""
