@@ -150,6 +150,16 @@ def member_checkpoints(task_dir: str | Path, run_suffix: str) -> dict[int, str]:
     return found
 
 
+def newest_member_checkpoint(task_dir: str | Path, run_suffix: str) -> tuple[str, int] | None:
+    """(path, iteration) of the newest checkpoint over the run folders ``*_<run_suffix>`` (the rule of
+    :func:`member_checkpoints`), or None when there is none."""
+    found = member_checkpoints(task_dir, run_suffix)
+    if not found:
+        return None
+    iteration = max(found)
+    return found[iteration], iteration
+
+
 def find_group_checkpoints(task_dir: str | Path, run_suffixes: list[str], checkpoint: int = -1) -> tuple[int, list[str]]:
     """(iteration, one path per member) for resuming a training of several seeds in one process
     (``train.py --seeds``): the newest iteration that every member's run folders ``*_<suffix>`` hold, or

@@ -15,7 +15,7 @@ import torch
 from hexwarp import play, train
 from hexwarp import runner as hexwarp_runner
 from hexwarp.checkpoints import CheckpointNotFoundError, find_checkpoint
-from hexwarp.cli import CliError, config_changes, holds_tracked_files, restore_config
+from hexwarp.cli import CliError, config_changes, holds_tracked_files, restore_config, run_main
 from hexwarp.envs.config import to_dict, with_overrides
 from hexwarp.envs.hexapod_env import HexapodEnv
 from hexwarp.runner import CheckpointError
@@ -74,22 +74,30 @@ def test_play_numbers_out_of_range_are_errors(argv):
         play.parse_args(argv)
 
 
-def test_user_errors_end_in_one_line_and_exit_2(tmp_path):
-    """The real commands, as a user runs them: no traceback, one ``PROG: error: ...`` line."""
-    cases = [(["train.py", "--task", "hexapod_nope"], "unknown task 'hexapod_nope'"),
-             (["train.py", "--device", "cpu", "--env", "sim.nope=1"], "unknown config key 'sim.nope'"),
-             (["play.py", "--device", "cpu", "--log_root", str(tmp_path)], "no run with a checkpoint under"),
-             (["train.py", "--device", "cpu", "--num_envs", "2", "--log_root", str(tmp_path),
-               "--env", "robot.urdf=nope.urdf"], "robot file not found: nope.urdf"),
-             (["train.py", "--device", "cpu", "--num_envs", "2", "--log_root", str(tmp_path),
-               "--env", "robot.stance_radius=0.9"], "out of the robot's reach or joint limits: leg RF"),
-             (["train.py", "--task", "hexapod_flat_dr", "--device", "cpu", "--num_envs", "2", "--log_root",
-               str(tmp_path), "--env", "randomization.added_mass_range=[-7,-6.5]"], "would have a mass <= 0")]
-    if not torch.cuda.is_available():
-        cases.append((["play.py", "--device", "cuda:0"], "no CUDA device: "))
+def test_user_errors_end_in_one_line_and_exit_2(tmp_path, capsys):
+    """The real commands, as a user runs them: no traceback, one ``PROG: error: ...`` line. Two run as
+    processes (the entry points themselves); the rest go through the same ``run_main`` in this process."""
+    commands = [(["train.py", "--task", "hexapod_nope"], "unknown task 'hexapod_nope'"),
+                (["play.py", "--device", "cpu", "--log_root", str(tmp_path)], "no run with a checkpoint under")]
     started = [subprocess.Popen([sys.executable, *argv], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                text=True) for argv, _ in cases]  # side by side: each one is mostly imports
-    for (argv, expected), process in zip(cases, started, strict=True):
+                                text=True) for argv, _ in commands]  # side by side: each one is mostly imports
+    train_args = ["--device", "cpu", "--num_envs", "2", "--log_root", str(tmp_path)]
+    in_process = [(["train.py", "--device", "cpu", "--env", "sim.nope=1"], "unknown config key 'sim.nope'"),
+                  (["train.py", *train_args, "--env", "robot.urdf=nope.urdf"], "robot file not found: nope.urdf"),
+                  (["train.py", *train_args, "--env", "robot.stance_radius=0.9"],
+                   "out of the robot's reach or joint limits: leg RF"),
+                  (["train.py", "--task", "hexapod_flat_dr", *train_args,
+                    "--env", "randomization.added_mass_range=[-7,-6.5]"], "would have a mass <= 0")]
+    if not torch.cuda.is_available():
+        in_process.append((["play.py", "--device", "cuda:0"], "no CUDA device: "))
+    for argv, expected in in_process:
+        main = train.main if argv[0] == "train.py" else play.main
+        with pytest.raises(SystemExit) as stop:
+            run_main(lambda: main(argv[1:], prog=argv[0]), prog=argv[0])  # noqa: B023 (called at once)
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert stop.value.code == 2 and len(lines) == 1 and lines[0].startswith(f"{argv[0]}: error: "), (argv, lines)
+        assert expected in lines[-1], (argv, lines[-1])
+    for (argv, expected), process in zip(commands, started, strict=True):
         _, stderr = process.communicate(timeout=300)
         lines = stderr.strip().splitlines()
         assert process.returncode == 2, (argv, stderr)

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from hexwarp.checkpoints import CheckpointNotFoundError, find_group_checkpoints, member_checkpoints
+from hexwarp.checkpoints import CheckpointNotFoundError, find_group_checkpoints, newest_member_checkpoint
 
 if TYPE_CHECKING:
     from hexwarp.experiments.paper import TrainingRun
@@ -30,8 +30,8 @@ if TYPE_CHECKING:
 def seed_progress(log_root: str, run: TrainingRun) -> int | None:
     """The newest iteration that the run's ``*_seed<k>`` folders hold a checkpoint of (None: none yet),
     read as train.py's group resume reads it."""
-    found = member_checkpoints(Path(log_root) / run.task, run.run_name)
-    return max(found) if found else None
+    found = newest_member_checkpoint(Path(log_root) / run.task, run.run_name)
+    return None if found is None else found[1]
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from hexwarp.checkpoints import checkpoint_iteration
+from hexwarp.checkpoints import newest_member_checkpoint
 from hexwarp.experiments.curves import DEFAULT_TAGS, TAG_MEAN_EPISODE_LENGTH, TAG_TERRAIN_LEVEL
 from hexwarp.experiments.groups import SeedGroup, group_trainings
 
@@ -352,14 +352,10 @@ def has_finished_run(log_root: str, run: TrainingRun) -> bool:
 
 
 def newest_checkpoint(log_root: str, run: TrainingRun) -> tuple[Path, int] | None:
-    """(run folder, iteration) of the newest ``model_<it>[_interrupted].pt`` over the run's ``*_seed<k>`` folders."""
-    newest: tuple[Path, int] | None = None
-    for folder in sorted((Path(log_root) / run.task).glob(f"*_{run.run_name}")):
-        for model in folder.glob("model_*.pt"):
-            iteration = checkpoint_iteration(model)
-            if newest is None or iteration > newest[1]:
-                newest = (folder, iteration)
-    return newest
+    """(run folder, iteration) of the newest checkpoint over the run's ``*_seed<k>`` folders, found as
+    train.py's resume finds it (of two folders holding that iteration, the newer one)."""
+    found = newest_member_checkpoint(Path(log_root) / run.task, run.run_name)
+    return None if found is None else (Path(found[0]).parent, found[1])
 
 
 def resume_argv(argv: Sequence[str], log_root: str, run: TrainingRun) -> list[str] | None:

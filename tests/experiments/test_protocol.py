@@ -223,6 +223,11 @@ def test_an_interrupted_training_resumes_from_its_newest_checkpoint(tmp_path: Pa
     assert resumed[resumed.index("--max_iterations") + 1] == "50"  # 250..299
     assert resumed[-5:] == ["--resume", "--load_run", later.name, "--checkpoint", "-1"]
     assert resumed[:resumed.index("--max_iterations")] == argv[:argv.index("--max_iterations")]
+    newest = tmp_path / "hexapod_rough" / "2026-01-03_00-00-00_seed1"  # the same iteration again: as train.py
+    newest.mkdir()  # resumes, the newer folder wins; a file that is no checkpoint is not read
+    (newest / "model_249.pt").touch()
+    (newest / "model_best.pt").touch()
+    assert resume_argv(argv, str(tmp_path), run)[-5:] == ["--resume", "--load_run", newest.name, "--checkpoint", "-1"]
     (later / "model_299.pt").touch()
     assert resume_argv(argv, str(tmp_path), run) is None and has_finished_run(str(tmp_path), run)
 
