@@ -11,6 +11,7 @@ normal, which hexwarp's default surface contacts replace with the face's (the la
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import mujoco
@@ -139,9 +140,17 @@ def _stand(env: HexapodEnv, steps: int = 100) -> dict:
             "normal_z": np.concatenate(normal_z), "speed": torch.linalg.vector_norm(state["lin_vel"], dim=1).numpy()}
 
 
+@functools.lru_cache(maxsize=None)
+def _default_stand(backend: str) -> tuple[HexapodEnv, dict]:
+    """The default robot stood 100 steps on a flat field: built once for the tests that read it (each
+    build is most of a test's time on a CPU); they only read the env and the result."""
+    env = _standing_env("hfield", backend)
+    return env, _stand(env)
+
+
 @pytest.mark.parametrize("backend", ["mujoco_warp", "mujoco_c"])
 def test_robot_dropped_on_a_flat_heightfield_stands_as_on_the_plane(backend):
-    hfield = _stand(_standing_env("hfield", backend))  # MuJoCo-Warp: the default direct contacts
+    _, hfield = _default_stand(backend)  # MuJoCo-Warp: the default direct contacts
     plane = _stand(_standing_env("plane", backend))
     assert np.abs(hfield["height"] - plane["height"]).max() < 1e-3, (hfield["height"], plane["height"])
     assert np.percentile(hfield["depth"], 99) < 5e-3
@@ -166,7 +175,7 @@ def test_direct_contacts_leave_mujoco_the_box_and_stand_as_the_re_measured_ones(
     """Direct contacts take the robot's spheres and capsules out of MuJoCo's collision masks (so its narrow
     phase has the base box against the field alone) and find their contacts from the surface as the
     re-measured ones do: a robot standing on a flat field stands the same, on one contact per foot."""
-    direct = _standing_env("hfield", "mujoco_warp")
+    direct, ours = _default_stand("mujoco_warp")
     surface = _standing_env("hfield", "mujoco_warp", contact=dataclasses.replace(
         direct.cfg.sim.contact, heightfield_contacts="surface"))
     mj = direct.sim.solver.mj_model
@@ -180,7 +189,7 @@ def test_direct_contacts_leave_mujoco_the_box_and_stand_as_the_re_measured_ones(
     pairs = [(int(a), int(b)) for a, b in direct.sim.solver.mjw_model.nxn_geom_pair_filtered.numpy()]
     assert {tuple(sorted((int(kinds[a]), int(kinds[b])))) for a, b in pairs} == {
         (int(mujoco.mjtGeom.mjGEOM_HFIELD), int(mujoco.mjtGeom.mjGEOM_BOX))}
-    ours, theirs = _stand(direct), _stand(surface)
+    theirs = _stand(surface)
     np.testing.assert_allclose(ours["height"], theirs["height"], atol=2e-4)
     assert ours["normal_z"].min() > 0.9999 and ours["speed"].max() < 0.05
     contacts = direct.sim.foot_ground_contacts()
@@ -192,20 +201,19 @@ def test_foot_only_collision_drops_the_shank_capsules_and_stands_the_same():
     """sim.contact.foot_link_shapes = "foot": the six shank capsules above the foot spheres leave the
     MuJoCo model (20 -> 14 geoms a world) and a standing robot does not notice."""
     foot_only = dataclasses.replace(EnvCfg().sim.contact, foot_link_shapes="foot")
-    envs = {"all": _standing_env("hfield", "mujoco_warp"), "foot": _standing_env("hfield", "mujoco_warp", foot_only)}
-    types = {k: env.sim.solver.mjw_model.geom_type.numpy() for k, env in envs.items()}
+    (every_shape, standing), foot = _default_stand("mujoco_warp"), _standing_env("hfield", "mujoco_warp", foot_only)
+    types = {k: env.sim.solver.mjw_model.geom_type.numpy() for k, env in (("all", every_shape), ("foot", foot))}
     capsule = int(mujoco.mjtGeom.mjGEOM_CAPSULE)
     assert len(types["all"]) - len(types["foot"]) == 6
     assert (types["all"] == capsule).sum() - (types["foot"] == capsule).sum() == 6
-    standing = {k: _stand(env, steps=60) for k, env in envs.items()}
-    assert np.abs(standing["all"]["height"] - standing["foot"]["height"]).max() < 1e-3
+    assert np.abs(standing["height"] - _stand(foot)["height"]).max() < 1e-3
 
 
 def test_foot_only_collision_keeps_a_capsule_foot():
     """A robot whose foot is its shank capsule's end cap (robots/small_hexapod.json) keeps that capsule."""
     from hexwarp.tasks import make_env
 
-    geoms = {v: make_env("hexapod_rough", device="cpu", num_envs=1, env_overrides={
+    geoms = {v: make_env("hexapod_flat", device="cpu", num_envs=1, env_overrides={  # the rule ignores the ground
         "robot.urdf": "robots/small_hexapod.json", "sim.contact.foot_link_shapes": v}).sim.solver.mjw_model.ngeom
         for v in ("all", "foot")}
     assert geoms["all"] == geoms["foot"]
