@@ -67,6 +67,7 @@ def test_a_wall_time_stop_saves_every_seed_at_one_iteration_and_the_command_goes
         _run_seeds(tmp_path, *command, "--resume")
     for seed in (1, 2):
         ours, straight = _state(_model(tmp_path, seed, 3)), _state(_model(grouped, seed, 3))
+        assert ours.keys() == straight.keys()
         assert [k for k in ours if not torch.equal(ours[k], straight[k])] == []
 
 
