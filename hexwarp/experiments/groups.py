@@ -34,6 +34,14 @@ def seed_progress(log_root: str, run: TrainingRun) -> int | None:
     return None if found is None else found[1]
 
 
+def with_iterations_left(argv: Sequence[str], iterations: int, newest: int) -> list[str]:
+    """A training command with ``--max_iterations`` set to what is left of ``iterations`` after the checkpoint
+    of iteration ``newest`` (``model_<it>.pt`` holds iterations 0..it)."""
+    cmd = list(argv)
+    cmd[cmd.index("--max_iterations") + 1] = str(iterations - 1 - newest)
+    return cmd
+
+
 @dataclass(frozen=True)
 class SeedGroup:
     """Unfinished trainings of one task and one progress that one ``train.py --seeds`` process runs."""
@@ -84,9 +92,7 @@ class SeedGroup:
             return None
         if iteration >= self.iterations - 1:
             return None
-        cmd = list(argv)
-        cmd[cmd.index("--max_iterations") + 1] = str(self.iterations - 1 - iteration)
-        return cmd + ["--resume"]
+        return with_iterations_left(argv, self.iterations, iteration) + ["--resume"]
 
     def command(self, python: str, log_root: str, num_envs: int | None, device: str | None) -> list[str]:
         """The command to run now: the resume if there is one, else the fresh one."""

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from hexwarp.checkpoints import newest_member_checkpoint
 from hexwarp.experiments.curves import DEFAULT_TAGS, TAG_MEAN_EPISODE_LENGTH, TAG_TERRAIN_LEVEL
-from hexwarp.experiments.groups import SeedGroup, group_trainings
+from hexwarp.experiments.groups import SeedGroup, group_trainings, with_iterations_left
 
 TRAINED_METHODS: tuple[str, ...] = ("cpg_rl", "foot_rl")
 REWARD_SETS: tuple[str, ...] = ("reward1", "reward2")
@@ -369,9 +369,8 @@ def resume_argv(argv: Sequence[str], log_root: str, run: TrainingRun) -> list[st
     if found is None or found[1] >= run.iterations - 1:
         return None
     folder, iteration = found
-    cmd = list(argv)
-    cmd[cmd.index("--max_iterations") + 1] = str(run.iterations - 1 - iteration)
-    return cmd + ["--resume", "--load_run", folder.name, "--checkpoint", "-1"]
+    return with_iterations_left(argv, run.iterations, iteration) + ["--resume", "--load_run", folder.name,
+                                                                    "--checkpoint", "-1"]
 
 
 def format_command(argv: Sequence[str]) -> str:
