@@ -405,6 +405,7 @@ def bench_training(task: Task, env: Any, device: torch.device, iterations: int,
     bookkeeping, which a logged run (train.py) pays for with three more syncs per step. An env of
     several groups trains one learner per group (train.py --seeds): the rate is the sum over them.
     """
+    from hexwarp.ppo import GroupUpdate
     from hexwarp.runner import EnvGroupView, HexwarpRunner, learn_together
 
     train_cfg = task.train.rsl_rl_dict()
@@ -418,29 +419,25 @@ def bench_training(task: Task, env: Any, device: torch.device, iterations: int,
         runners = [HexwarpRunner(EnvGroupView(env, g), dict(train_cfg),
                                  log_dir=log_dir and os.path.join(log_dir, f"seed{g}"), device=str(device))
                    for g in range(groups)]
-    update_s: list[float] = []
-    update_end: list[float] = []  # the end of each iteration's last update
+    update_s: list[float] = []  # each iteration's update of every learner
+    update_end: list[float] = []
+    updates = GroupUpdate([r.alg for r in runners])  # the one train.py's loop builds, timed as a whole
+    group_update = updates.update
 
-    def timed(update: Callable[[], Any], last: bool) -> Callable[[], Any]:
-        def timed_update() -> Any:
-            synchronize(device)
-            start = time.perf_counter()
-            out = update()
-            synchronize(device)
-            end = time.perf_counter()
-            update_s.append(end - start)
-            if last:
-                update_end.append(end)
-            return out
+    def timed_update() -> list[dict[str, float]]:
+        synchronize(device)
+        start = time.perf_counter()
+        out = group_update()
+        synchronize(device)
+        update_end.append(time.perf_counter())
+        update_s.append(update_end[-1] - start)
+        return out
 
-        return timed_update
-
-    for i, runner in enumerate(runners):
-        runner.alg.update = timed(runner.alg.update, last=i == groups - 1)
-    learn_together(runners, env, iterations + 1)
+    updates.update = timed_update
+    learn_together(runners, env, iterations + 1, updates=updates)
     wall = update_end[-1] - update_end[0]
     steps = iterations * train_cfg["num_steps_per_env"] * env.num_envs
-    learning = sum(update_s[groups:]) / iterations
+    learning = sum(update_s[1:]) / iterations
     return {"train_iterations": iterations, "train_env_steps_per_s": steps / wall,
             "train_s_per_iteration": wall / iterations, "train_learn_s_per_iteration": learning,
             "train_collect_s_per_iteration": wall / iterations - learning,

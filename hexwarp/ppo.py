@@ -18,8 +18,14 @@ On CUDA one mini-batch step (gather, forward, KL and learning rate, losses, back
 clip, Adam step, loss sums) is captured once in a CUDA graph, after a warm-up on a side stream as
 torch documents (whose effects on weights, optimiser, learning rate and RNG are undone), and then
 replayed for every mini-batch; only the mini-batch's index slice is copied in before each replay.
-The graph draws the same random numbers as the eager step (the action sample rsl_rl's forward
-makes), so the RNG stream, and with it the next rollout, is the one stock PPO would give.
+The action sample rsl_rl's forward makes in each mini-batch step is never used, only its draw
+advances the RNG: the graph leaves the draw out and each replay advances the CUDA generator's offset
+on the host by what that draw takes (measured once), so the RNG stream, and with it the next rollout,
+is the one stock PPO would give, and the graph holds no random op.
+
+The seeds trained in one process (:func:`hexwarp.runner.learn_together`) update through
+:class:`GroupUpdate`: one graph per mini-batch holds every seed's step, each on a stream of its own,
+so the GPU runs them side by side (``overlap_updates``), with the numbers of the updates in turn.
 
 The rollout's policy inference (:meth:`FastPPO.act`: actor and critic forward, the action sample,
 its log-probability) is a second CUDA graph, replayed once per env step with the observations copied
@@ -39,7 +45,7 @@ from __future__ import annotations
 
 import contextlib
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import torch
@@ -76,11 +82,13 @@ class FastPPO(PPO):
     GRAPH_WARMUP_STEPS = 3  # torch's documented warm-up before capture
 
     def __init__(self, *args: Any, cuda_graph: bool = True, cuda_graph_act: bool = True,
-                 capturable: bool | None = None, matmul_precision: str = "ieee", **kwargs: Any) -> None:
+                 capturable: bool | None = None, matmul_precision: str = "ieee", overlap_updates: bool = True,
+                 **kwargs: Any) -> None:
         """`cuda_graph`: replay a captured mini-batch step on CUDA. `cuda_graph_act`: replay the
         rollout's policy inference as a captured graph on CUDA. `capturable` (default: on CUDA):
         Adam reads the learning rate from a device tensor; off, it gets a host float as in rsl_rl.
-        `matmul_precision`: "ieee" (float32) or "tf32" for the networks' products on CUDA."""
+        `matmul_precision`: "ieee" (float32) or "tf32" for the networks' products on CUDA.
+        `overlap_updates`: in a group of seeds on CUDA, this update may run on a stream of its own."""
         if matmul_precision not in MATMUL_PRECISIONS:
             raise ValueError(f"train.matmul_precision = {matmul_precision!r}: must be one of "
                              f"{', '.join(MATMUL_PRECISIONS)}")
@@ -110,6 +118,17 @@ class FastPPO(PPO):
         self._act_graph: torch.cuda.CUDAGraph | None = None
         self._act_in: dict[str, torch.Tensor] | None = None
         self._act_out: tuple[torch.Tensor, ...] | None = None
+        self._losses: torch.Tensor | None = None  # a queued update's loss sums and learning rate
+        self._draw_offset: int | None = None  # what the step's unused action draw moves the CUDA generator by
+        self.buffers_version = 0  # changes whenever what a captured step reads moves (a graph must be captured anew)
+        self.overlap_updates = bool(overlap_updates)
+
+    @property
+    def overlappable(self) -> bool:
+        """Whether this update can be one branch of a :class:`GroupUpdate` graph: the CUDA-graph update of a
+        Gaussian MLP actor, whose left-out action draw keeps random ops out of the graph."""
+        return (self.fast and self._on_cuda and self.overlap_updates and self.cuda_graph
+                and _plain_gaussian_mlp(self.actor))
 
     def compile(self, mode: str | None = None) -> None:
         """rsl_rl's torch.compile of the models; compiled models run the eager sync-free step."""
@@ -230,39 +249,66 @@ class FastPPO(PPO):
 
     # ------------------------------------------------------------------ update
     def update(self) -> dict[str, float]:
-        with self._precision():
-            return super().update() if not self.fast else self._fast_update()
+        if not self.fast:
+            with self._precision():
+                return super().update()
+        self.launch_update()
+        return self.finish_update()
 
     def compute_returns(self, obs: TensorDict) -> None:
         with self._precision():  # the critic's forward of the last observations
             super().compute_returns(obs)
 
-    def _fast_update(self) -> dict[str, float]:
+    def launch_update(self) -> None:
+        """Queue the whole update on the current stream (CUDA) without waiting for it; on a CPU it runs.
+        :meth:`finish_update` reads its losses."""
+        if not self.fast:
+            raise RuntimeError("launch_update needs the fast update (rsl_rl's own update waits for the GPU)")
+        with self._precision(), self._on_device():
+            batches = self._begin_update()
+            if self.cuda_graph and self._graph is None:
+                self._capture(batches[0])
+            generator = _cuda_generator() if self._graph is not None else None
+            for batch in batches:
+                if self._graph is not None:
+                    self._idx.copy_(batch)
+                    self._graph.replay()
+                    generator.set_offset(generator.get_offset() + self._draw_offset)  # the draw left out
+                else:
+                    self._step(batch)
+            self._end_update()
+
+    def _on_device(self) -> contextlib.AbstractContextManager:
+        """Graphs capture and replay on the current device's stream: make it this algorithm's device."""
+        return torch.cuda.device(self._device) if self._on_cuda else contextlib.nullcontext()
+
+    def _begin_update(self) -> list[torch.Tensor]:
+        """The rollout staged, the loss sums zeroed, and the mini-batches' indices, epoch by epoch, from the
+        same single draw as rsl_rl's mini_batch_generator (one permutation for all epochs)."""
         st = self.storage
         mini_batch = st.num_envs * st.num_transitions_per_env // self.num_mini_batches
-        # the same single draw as rsl_rl's mini_batch_generator (one permutation for all epochs)
         indices = torch.randperm(self.num_mini_batches * mini_batch, requires_grad=False, device=st.device)
         self._stage(mini_batch)
         self._acc.zero_()
-        # graphs capture and replay on the current device's stream: make it this algorithm's device
-        with torch.cuda.device(self._device) if self._on_cuda else contextlib.nullcontext():
-            if self.cuda_graph and self._graph is None:
-                self._capture(indices[:mini_batch])
-            for _ in range(self.num_learning_epochs):
-                for i in range(self.num_mini_batches):
-                    batch = indices[i * mini_batch:(i + 1) * mini_batch]
-                    if self._graph is not None:
-                        self._idx.copy_(batch)
-                        self._graph.replay()
-                    else:
-                        self._step(batch)
-        obs = st.observations.flatten(0, 1)
+        return [indices[i * mini_batch:(i + 1) * mini_batch]
+                for _ in range(self.num_learning_epochs) for i in range(self.num_mini_batches)]
+
+    def _end_update(self) -> None:
+        """The normalisers' update from the rollout, and the losses queued for :meth:`finish_update`."""
+        obs = self.storage.observations.flatten(0, 1)
         update_normalization(self.actor, obs)
         update_normalization(self.critic, obs)
-        value, surrogate, entropy, lr = torch.cat([self._acc, self._lr.view(1)]).tolist()  # the one host sync
+        self._losses = torch.cat([self._acc, self._lr.view(1)])
+
+    def finish_update(self) -> dict[str, float]:
+        """The mean losses of the update :meth:`launch_update` queued (the update's one host read)."""
+        if self._losses is None:
+            raise RuntimeError("finish_update without launch_update: no update is queued")
+        value, surrogate, entropy, lr = self._losses.tolist()
+        self._losses = None
         self._lr_value = lr
         num_updates = self.num_learning_epochs * self.num_mini_batches
-        st.clear()
+        self.storage.clear()
         return {"value": value / num_updates, "surrogate": surrogate / num_updates, "entropy": entropy / num_updates}
 
     def _stage(self, mini_batch: int) -> None:
@@ -278,11 +324,14 @@ class FastPPO(PPO):
             self._data = {"shapes": shapes, **{k: torch.empty_like(v.flatten(0, 1)) for k, v in sources.items()}}
             self._idx = torch.zeros(mini_batch, dtype=torch.long, device=self._device)
             self._graph = None
+            self._draw_offset = None
+            self.buffers_version += 1
         for key, value in sources.items():
             self._data[key].copy_(value.flatten(0, 1))
 
-    def _step(self, idx: torch.Tensor) -> None:
-        """One mini-batch of rsl_rl's update (same operations, same order), with no host read."""
+    def _step(self, idx: torch.Tensor, draw: bool = True) -> None:
+        """One mini-batch of rsl_rl's update (same operations, same order), with no host read.
+        ``draw=False`` leaves out the action sample's draw, whose value nothing reads (the graph's case)."""
         d = self._data
         take = lambda key: d[key].index_select(0, idx)  # noqa: E731
         obs = TensorDict({k[4:]: take(k) for k in d if k.startswith("obs/")}, batch_size=[idx.shape[0]])
@@ -294,7 +343,7 @@ class FastPPO(PPO):
                 advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
         with torch.amp.autocast(device_type=self._device.type, enabled=self.use_mixed_precision,
                                 dtype=torch.bfloat16):
-            self._stochastic_forward(obs)
+            self._stochastic_forward(obs, draw)
             actions_log_prob = self.actor.get_output_log_prob(actions)
             values = self.critic(obs)
             distribution_params = self.actor.output_distribution_params
@@ -326,20 +375,21 @@ class FastPPO(PPO):
             self._acc += torch.stack([value_loss.detach().double(), surrogate_loss.detach().double(),
                                       entropy.mean().detach().double()])
 
-    def _stochastic_forward(self, obs: TensorDict) -> None:
+    def _stochastic_forward(self, obs: TensorDict, draw: bool = True) -> None:
         """The actor's forward with stochastic output, as rsl_rl's update runs it: it sets the
         distribution the losses read, and its sample (unused) advances the RNG. A Gaussian's sample
         is drawn as ``normal_`` on a fresh tensor, the same Philox draws as ``torch.normal(mean, std)``
         (which is normal_(0, 1), then * std + mean) without that op's host-side ``std >= 0`` check,
-        which no CUDA graph can hold."""
+        which no CUDA graph can hold; ``draw=False`` leaves it out (the caller advances the RNG)."""
         actor = self.actor
         if not _plain_gaussian_mlp(actor):
             actor(obs, stochastic_output=True)
             return
         distribution = actor.distribution
         distribution.update(actor.mlp(actor.get_latent(obs)))
-        with torch.no_grad():  # the sample's shape is the mean's (the std broadcasts to it)
-            torch.empty_like(distribution.mean).normal_()
+        if draw:
+            with torch.no_grad():  # the sample's shape is the mean's (the std broadcasts to it)
+                torch.empty_like(distribution.mean).normal_()
 
     # ------------------------------------------------------------------ CUDA graph
     def _params(self) -> list[torch.Tensor]:
@@ -399,21 +449,36 @@ class FastPPO(PPO):
             raise
 
     def _capture(self, first: torch.Tensor) -> None:
-        """Capture one mini-batch step in a CUDA graph (warm-up on a side stream first, undone)."""
+        """Capture one mini-batch step in a CUDA graph (warm-up on a side stream first, undone). The step
+        is captured without its unused action draw when the actor's sample is :meth:`_stochastic_forward`'s
+        own draw, whose offset step is measured here; any other actor's sample stays in the graph."""
         self._idx.copy_(first)
         saved = self.snapshot()
+        draw = not _plain_gaussian_mlp(self.actor)
+        self._draw_offset = 0 if draw else self._measure_draw_offset()
 
         def undo() -> None:
             self.restore(saved)
             self.optimizer.zero_grad(set_to_none=True)  # backward allocates the grads in the graph's pool
 
         try:
-            self._graph, _ = self._capture_graph(lambda: self._step(self._idx), undo)
+            self._graph, _ = self._capture_graph(lambda: self._step(self._idx, draw), undo)
         except Exception as error:  # a sync or an unsupported op in the step: keep the eager sync-free path
             self._graph = None
             self.cuda_graph = False
             warnings.warn(f"FastPPO: CUDA-graph capture of the PPO mini-batch step failed ({error}); "
                           f"running the eager sync-free update instead", RuntimeWarning, stacklevel=2)
+
+    def _measure_draw_offset(self) -> int:
+        """How far one mini-batch step's action draw (``normal_`` of a [mini-batch, actions] tensor)
+        advances the CUDA generator: Philox's offset step depends on the tensor's size and the device,
+        not on the values. The generator is put back."""
+        generator = _cuda_generator()
+        before = generator.get_offset()
+        torch.empty(self._idx.shape[0], self._data["actions"].shape[1], device=self._device).normal_()
+        step = generator.get_offset() - before
+        generator.set_offset(before)
+        return step
 
     # ------------------------------------------------------------------ checkpoints
     def save(self) -> dict:
@@ -431,9 +496,103 @@ class FastPPO(PPO):
         """rsl_rl's load, then the optimiser set up again (its state tensors are new: recapture)."""
         result = super().load(loaded_dict, load_cfg, strict)  # its learning_rate assignment sets ours
         self._graph = self._act_graph = None
+        self.buffers_version += 1
         if self._lr_opt is not None:
             self._configure_optimizer()
         return result
+
+
+class GroupUpdate:
+    """The PPO updates of several learners in one process (the seeds of :func:`hexwarp.runner.learn_together`).
+
+    FastPPO learners on one CUDA device with one mini-batch plan update as one CUDA graph per mini-batch
+    that holds every learner's step as a branch on a stream of its own: one launch, and the GPU runs the
+    steps side by side. Each learner's numbers and the RNG stream are those of the updates one after the
+    other: the permutations are drawn in the same order, each followed by the offset step of its learner's
+    left-out action draws. Anything else (one learner, a CPU, rsl_rl's update, ``overlap_updates`` off, a
+    capture that fails) updates the learners in turn.
+    """
+
+    def __init__(self, algs: Sequence[PPO]) -> None:
+        self.algs = list(algs)
+        self.graphed = _group_graphable(self.algs)
+        self._graph: torch.cuda.CUDAGraph | None = None
+        self._versions: tuple[int, ...] | None = None
+
+    def update(self) -> list[dict[str, float]]:
+        """Every learner's update; returns each one's mean losses (one host read per learner, at the end)."""
+        if not self.graphed:
+            return [alg.update() for alg in self.algs]
+        lead = self.algs[0]
+        with lead._precision(), lead._on_device():
+            generator = _cuda_generator()
+            plans = []
+            for alg in self.algs:
+                plans.append(alg._begin_update())
+                if alg._draw_offset is None:
+                    alg._draw_offset = alg._measure_draw_offset()
+                generator.set_offset(generator.get_offset() + len(plans[-1]) * alg._draw_offset)  # its draws
+            versions = tuple(alg.buffers_version for alg in self.algs)
+            if self._graph is None or versions != self._versions:
+                self._capture([plan[0] for plan in plans])
+                self._versions = versions
+            for batches in zip(*plans, strict=True):
+                if self._graph is None:  # the capture failed: this update eagerly, the next ones in turn
+                    for alg, batch in zip(self.algs, batches):
+                        alg._step(batch, draw=False)
+                    continue
+                for alg, batch in zip(self.algs, batches):
+                    alg._idx.copy_(batch)
+                self._graph.replay()
+            for alg in self.algs:
+                alg._end_update()
+        return [alg.finish_update() for alg in self.algs]
+
+    def _capture(self, first: list[torch.Tensor]) -> None:
+        """One mini-batch step of every learner, each forked onto a stream of its own and joined again,
+        captured as one graph (warmed up and undone first, as :meth:`FastPPO._capture_graph` does)."""
+        lead = self.algs[0]
+        for alg, batch in zip(self.algs, first):
+            alg._idx.copy_(batch)
+        saved = [alg.snapshot() for alg in self.algs]
+        streams = [torch.cuda.Stream(device=lead._device) for _ in self.algs]
+
+        def step() -> None:
+            here = torch.cuda.current_stream(lead._device)
+            for alg, stream in zip(self.algs, streams):
+                stream.wait_stream(here)
+                with torch.cuda.stream(stream):
+                    alg._step(alg._idx, draw=False)
+            for stream in streams:
+                here.wait_stream(stream)
+
+        def undo() -> None:
+            for alg, state in zip(self.algs, saved):
+                alg.restore(state)
+                alg.optimizer.zero_grad(set_to_none=True)
+
+        try:
+            self._graph, _ = lead._capture_graph(step, undo)
+        except Exception as error:
+            self._graph = None
+            self.graphed = False
+            warnings.warn(f"FastPPO: CUDA-graph capture of the {len(self.algs)} learners' mini-batch steps failed "
+                          f"({error}); updating them in turn instead", RuntimeWarning, stacklevel=3)
+
+
+def _group_graphable(algs: Sequence[PPO]) -> bool:
+    """Two or more FastPPO learners whose steps can share one graph: each :attr:`FastPPO.overlappable`, on
+    one device, with one matrix-product precision and one count of epochs and mini-batches."""
+    if len(algs) < 2 or not all(isinstance(alg, FastPPO) and alg.overlappable for alg in algs):
+        return False
+    return all(len({key(alg) for alg in algs}) == 1 for key in (
+        lambda alg: alg._device, lambda alg: alg.matmul_precision,
+        lambda alg: (alg.num_learning_epochs, alg.num_mini_batches)))
+
+
+def _cuda_generator() -> torch.Generator:
+    """The current CUDA device's default generator (the one rsl_rl's draws use)."""
+    return torch.cuda.default_generators[torch.cuda.current_device()]
 
 
 def _plain_gaussian_mlp(model: nn.Module) -> bool:

@@ -46,7 +46,7 @@ from rsl_rl.utils import check_nan
 from hexwarp.checkpoints import INTERRUPTED_SUFFIX, temp_name
 from hexwarp.envs.config import to_dict
 from hexwarp.envs.episode_stats import EpisodeStats
-from hexwarp.ppo import FastPPO
+from hexwarp.ppo import FastPPO, GroupUpdate
 
 META_KEY = "hexwarp_meta"
 META_FORMAT = 1
@@ -485,7 +485,8 @@ def _group_extras(extras: dict, group: int, block: slice) -> dict:
 
 
 def learn_together(runners: list[HexwarpRunner], env: Any, num_learning_iterations: int,
-                   init_at_random_ep_len: bool = False, *, deadline: float | None = None) -> None:
+                   init_at_random_ep_len: bool = False, *, deadline: float | None = None,
+                   updates: GroupUpdate | None = None) -> None:
     """rsl_rl's learning loop for one runner, or for several on the groups of one env, in step.
 
     With several, runner g trains on group g (``runners[g].env`` is its :class:`EnvGroupView`): each
@@ -494,7 +495,9 @@ def learn_together(runners: list[HexwarpRunner], env: Any, num_learning_iteratio
     folder and saves its own checkpoints at the same iterations. They share the env's random
     streams and the torch RNG, so a runner's numbers are not those of the same seed trained alone.
     A stop (signal, deadline) ends every runner after the same iteration, each with its interrupted
-    checkpoint. Collection and update times are the whole group's (what one iteration costs).
+    checkpoint. Collection and update times are the whole group's (what one iteration costs); on CUDA
+    the runners' updates run side by side in one graph (``TrainCfg.overlap_updates``). ``updates``: the
+    :class:`GroupUpdate` of the runners' learners to use (default: a new one), e.g. one whose update is timed.
     """
     lead = runners[0]
     many = len(runners) > 1
@@ -502,6 +505,8 @@ def learn_together(runners: list[HexwarpRunner], env: Any, num_learning_iteratio
         raise ValueError("several trainings on one env do not run distributed (torchrun)")
     if len({r.current_learning_iteration for r in runners}) > 1:
         raise ValueError(f"the runners are at different iterations: {[r.current_learning_iteration for r in runners]}")
+    if updates is not None and updates.algs != [r.alg for r in runners]:
+        raise ValueError("learn_together: `updates` must update the runners' own learners, in the runners' order")
     blocks = [r.env.block for r in runners] if many else [slice(None)]
     for r in runners:
         r.stop_reason = r.stopped_checkpoint = None
@@ -520,6 +525,8 @@ def learn_together(runners: list[HexwarpRunner], env: Any, num_learning_iteratio
         for r in runners:
             r.plan = {"start": start_it, "end": total_it, "requested": r.requested_iterations or num_learning_iterations}
         recent: deque[float] = deque(maxlen=5)
+        if updates is None:
+            updates = GroupUpdate([r.alg for r in runners])  # on one GPU, the seeds' updates side by side
         steps, rnd = lead.cfg["num_steps_per_env"], bool(lead.cfg["algorithm"].get("rnd_cfg"))
         check = lead.cfg.get("check_for_nan", True)
         for it in range(start_it, total_it):
@@ -545,7 +552,7 @@ def learn_together(runners: list[HexwarpRunner], env: Any, num_learning_iteratio
                 start = stop
                 for r, b in zip(runners, blocks):
                     r.alg.compute_returns(obs[b] if many else obs)
-            losses = [r.alg.update() for r in runners]
+            losses = updates.update()
             learn_time = time.time() - start
             for r, loss_dict, w in zip(runners, losses, writes):
                 r.current_learning_iteration = it

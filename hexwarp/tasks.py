@@ -75,6 +75,9 @@ class TrainCfg:
     # the networks' float32 matrix products on CUDA: "ieee" (float32), or "tf32" (tensor cores, ~1e-3
     # relative rounding, as Isaac Lab's train.py sets); needs fast_update; no effect on a CPU
     matmul_precision: str = "ieee"
+    # with fast_update on CUDA and several seeds in one process (train.py --seeds): the seeds' mini-batch steps
+    # as branches of one CUDA graph, so the GPU runs them side by side; the same numbers as one after the other
+    overlap_updates: bool = True
 
     def __post_init__(self) -> None:
         if not self.hidden_dims:  # rsl_rl's MLP needs one hidden layer (an IndexError after the env is built)
@@ -106,7 +109,8 @@ class TrainCfg:
                           "gamma": self.gamma, "lam": self.lam, "value_loss_coef": self.value_loss_coef,
                           "entropy_coef": self.entropy_coef, "max_grad_norm": self.max_grad_norm,
                           "use_clipped_value_loss": True, "optimizer": "adam",
-                          **({"cuda_graph_act": self.cuda_graph_act, "matmul_precision": self.matmul_precision}
+                          **({"cuda_graph_act": self.cuda_graph_act, "matmul_precision": self.matmul_precision,
+                                 "overlap_updates": self.overlap_updates}
                              if self.fast_update else {})},
             "actor": {**model, "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": self.init_std,
                                                     "std_type": "scalar"}},

@@ -1,7 +1,8 @@
 """On CUDA, FastPPO's CUDA-graph update is rsl_rl's PPO update: from identical copies and a fixed
 seed, the same losses, adaptive learning rate and weights, and a rollout after it samples the same
-actions (the graph draws the RNG stream stock PPO draws). Skipped without CUDA; the eager
-sync-free path is checked against rsl_rl on every device by tests/test_ppo_update.py."""
+actions (the graph leaves the generator where stock PPO's draws leave it); several learners' steps in one
+graph (GroupUpdate) are their updates in turn, to the bit. Skipped without CUDA; the eager sync-free path
+is checked against rsl_rl on every device by tests/test_ppo_update.py."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from rsl_rl.models import MLPModel
 from rsl_rl.storage import RolloutStorage
 from tensordict import TensorDict
 
-from hexwarp.ppo import FastPPO
+from hexwarp.ppo import FastPPO, GroupUpdate
 
 pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="the CUDA-graph update needs CUDA")
 DEVICE = "cuda:0"
@@ -37,21 +38,24 @@ def _make(cls: type[PPO], **kwargs) -> PPO:
     return cls(actor.to(DEVICE), critic.to(DEVICE), storage, device=DEVICE, **cfg)
 
 
+def _rollout(alg: PPO, gen: torch.Generator) -> None:
+    obs = _obs(gen)
+    with torch.inference_mode():
+        for _ in range(T):
+            alg.act(obs)
+            obs = _obs(gen)
+            dones = (torch.rand(N, generator=gen, device=DEVICE) < 0.15).float()
+            extras = {"time_outs": (torch.rand(N, generator=gen, device=DEVICE) < 0.05).float()}
+            alg.process_env_step(obs, torch.randn(N, generator=gen, device=DEVICE), dones, extras)
+        alg.compute_returns(obs)
+
+
 def _train(alg: PPO, iterations: int) -> tuple[list[dict], torch.Tensor]:
     """`iterations` rollouts + updates, then the actions one more rollout step samples."""
     torch.manual_seed(7)
     log = []
     for it in range(iterations):
-        gen = torch.Generator(device=DEVICE).manual_seed(100 + it)
-        obs = _obs(gen)
-        with torch.inference_mode():
-            for _ in range(T):
-                alg.act(obs)
-                obs = _obs(gen)
-                dones = (torch.rand(N, generator=gen, device=DEVICE) < 0.15).float()
-                extras = {"time_outs": (torch.rand(N, generator=gen, device=DEVICE) < 0.05).float()}
-                alg.process_env_step(obs, torch.randn(N, generator=gen, device=DEVICE), dones, extras)
-            alg.compute_returns(obs)
+        _rollout(alg, torch.Generator(device=DEVICE).manual_seed(100 + it))
         log.append({**alg.update(), "lr": alg.learning_rate})
     with torch.inference_mode():
         next_actions = alg.act(_obs(torch.Generator(device=DEVICE).manual_seed(999))).clone()
@@ -76,6 +80,79 @@ def test_cuda_graph_update_matches_rsl_rl(kwargs):
     for (name, ps), pf in zip(stock.critic.state_dict().items(), fast.critic.state_dict().values()):
         torch.testing.assert_close(pf, ps, rtol=1e-4, atol=1e-5, msg=lambda m: f"critic {name}: {m}")
     torch.testing.assert_close(fast_next, stock_next, rtol=1e-4, atol=1e-4)  # the same RNG stream
+
+
+def test_the_graph_advances_the_rng_as_rsl_rls_update_draws():
+    """The graph leaves the unused action draw out and moves the generator on by its offset step: after
+    an update the CUDA generator is where stock PPO's leaves it, to the bit."""
+    after = []
+    for alg in (_make(PPO), _make(FastPPO)):
+        _rollout(alg, torch.Generator(device=DEVICE).manual_seed(5))
+        torch.manual_seed(21)
+        alg.update()
+        after.append(torch.cuda.get_rng_state(DEVICE))
+    assert alg._graph is not None and alg._draw_offset > 0
+    assert torch.equal(after[0], after[1])
+
+
+def _train_group(make_algs, side_by_side: bool, iterations: int = 3) -> tuple:
+    algs = make_algs()
+    group = GroupUpdate(algs)
+    assert group.graphed
+    torch.manual_seed(7)
+    log = []
+    for it in range(iterations):
+        for k, alg in enumerate(algs):
+            _rollout(alg, torch.Generator(device=DEVICE).manual_seed(100 * k + it))
+        log.append(group.update() if side_by_side else [alg.update() for alg in algs])
+    torch.cuda.synchronize()
+    weights = [torch.cat([p.detach().flatten() for p in (*alg.actor.parameters(), *alg.critic.parameters())])
+               for alg in algs]
+    return log, weights, [alg.learning_rate for alg in algs], torch.cuda.get_rng_state(DEVICE), group
+
+
+def _three_learners() -> list[FastPPO]:
+    return [_make(FastPPO), _make(FastPPO, desired_kl=1e-7), _make(FastPPO, schedule="fixed")]
+
+
+def test_a_group_graph_is_the_updates_one_after_the_other():
+    """Three learners' steps in one graph per mini-batch (as the seeds of one process update) give every
+    learner the losses, learning rate and weights, and the generator the state, of the same updates in turn."""
+    log0, w0, lr0, rng0, _ = _train_group(_three_learners, side_by_side=False)
+    with _no_warning():
+        log1, w1, lr1, rng1, group = _train_group(_three_learners, side_by_side=True)
+    assert group._graph is not None and group.graphed
+    assert log1 == log0 and lr1 == lr0 and torch.equal(rng1, rng0)
+    assert all(torch.equal(a, b) for a, b in zip(w0, w1))
+    assert not torch.equal(w0[0], w0[1])  # the learners did train differently
+
+
+def test_a_failed_group_capture_updates_in_turn_with_the_same_numbers(monkeypatch):
+    step = FastPPO._step
+
+    def step_with_a_host_read(self, idx, draw=True):
+        step(self, idx, draw)
+        if torch.cuda.is_current_stream_capturing():
+            float(self._acc.sum())  # not allowed while capturing: the capture fails
+
+    log0, w0, lr0, rng0, _ = _train_group(_three_learners, side_by_side=False)
+    monkeypatch.setattr(FastPPO, "_step", step_with_a_host_read)
+    with pytest.warns(RuntimeWarning, match="3 learners' mini-batch steps failed"):
+        log1, w1, lr1, rng1, group = _train_group(_three_learners, side_by_side=True)
+    assert group._graph is None and not group.graphed
+    assert lr1 == lr0 and torch.equal(rng1, rng0)
+    for a, b in zip(log0, log1):
+        for la, lb in zip(a, b):
+            assert lb == pytest.approx(la, rel=1e-5, abs=1e-7)
+    for a, b in zip(w0, w1):
+        torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6)
+
+
+def test_learners_that_cannot_share_a_graph_update_in_turn():
+    assert not GroupUpdate([_make(FastPPO)]).graphed  # one learner: nothing to overlap
+    assert not GroupUpdate([_make(FastPPO), _make(PPO)]).graphed  # rsl_rl's update waits for the GPU
+    assert not GroupUpdate([_make(FastPPO), _make(FastPPO, overlap_updates=False)]).graphed
+    assert not GroupUpdate([_make(FastPPO), _make(FastPPO, num_mini_batches=2)]).graphed
 
 
 def test_graphed_act_is_rsl_rl_act():

@@ -19,7 +19,7 @@ from torch.utils._python_dispatch import TorchDispatchMode
 
 from hexwarp import runner as hexwarp_runner
 from hexwarp.envs.hexapod_env import HexapodEnv
-from hexwarp.ppo import FastPPO
+from hexwarp.ppo import FastPPO, GroupUpdate
 from hexwarp.tasks import resolve_task
 
 torch.set_num_threads(1)
@@ -264,6 +264,34 @@ def test_update_reads_nothing_back_but_its_result(capturable_adam_on_cpu):
             alg.update()
         counts[name] = reads.count
     assert counts["fast"] == 0 and counts["stock"] > 100, counts
+
+
+def test_a_group_on_a_cpu_updates_in_turn():
+    """On a CPU (and wherever the steps cannot share a graph) a GroupUpdate is each learner's update in
+    turn, and a fast update split into launch and finish is the update: the same losses, weights and RNG."""
+    together = [_make(FastPPO), _make(PPO, model_seed=1)]
+    in_turn = [_make(FastPPO), _make(PPO, model_seed=1)]
+    group = GroupUpdate(together)
+    assert not group.graphed
+    torch.manual_seed(7)
+    logs = []
+    for it in range(2):
+        for k, alg in enumerate(together):
+            _rollout(alg, data_seed=100 * k + it)
+        logs.append(group.update())
+    torch.manual_seed(7)
+    reference = []
+    for it in range(2):
+        for k, alg in enumerate(in_turn):
+            _rollout(alg, data_seed=100 * k + it)
+        in_turn[0].launch_update()
+        reference.append([in_turn[0].finish_update(), in_turn[1].update()])
+    assert logs == reference
+    for a, b in zip(together, in_turn):
+        ta, tb = _tensors(a), _tensors(b)
+        assert all(torch.equal(ta[k], tb[k]) for k in ta)
+    with pytest.raises(RuntimeError, match="finish_update without launch_update"):
+        in_turn[0].finish_update()
 
 
 def test_learning_rate_setter_reaches_the_optimiser():
