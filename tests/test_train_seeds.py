@@ -130,14 +130,15 @@ def test_bad_seed_lists_are_one_line_errors(extra, message, tmp_path):
 
 def test_the_loop_refuses_an_update_group_of_other_learners():
     """learn_together's `updates` (the bench passes a timed one) must hold the runners' own learners in order:
-    another order would give seed g's update to seed h's rollout."""
-    from hexwarp.ppo import GroupUpdate
-    from hexwarp.runner import EnvGroupView, HexwarpRunner, learn_together
+    another order would give seed g's update to seed h's rollout. Refused before the env is touched."""
+    from types import SimpleNamespace
 
-    task = resolve_task("hexapod_flat", num_envs=2 * N, seed=5)
-    env = HexapodEnv(task.env, num_groups=2)
-    runners = [HexwarpRunner(EnvGroupView(env, g), task.train.rsl_rl_dict(), log_dir=None, device="cpu")
-               for g in range(2)]
+    from hexwarp.ppo import GroupUpdate
+    from hexwarp.runner import learn_together
+
+    runners = [SimpleNamespace(alg=object(), is_distributed=False, current_learning_iteration=0) for _ in range(2)]
+    untouched = object()  # an env that any use would fail on
     with pytest.raises(ValueError, match="must update the runners' own learners"):
-        learn_together(runners, env, 1, updates=GroupUpdate([runners[1].alg, runners[0].alg]))
-    assert all(r.current_learning_iteration == 0 for r in runners)  # refused before any step
+        learn_together(runners, untouched, 1, updates=GroupUpdate([runners[1].alg, runners[0].alg]))
+    with pytest.raises(ValueError, match="must update the runners' own learners"):
+        learn_together(runners, untouched, 1, updates=GroupUpdate([runners[0].alg]))
