@@ -88,7 +88,8 @@ class FastPPO(PPO):
         rollout's policy inference as a captured graph on CUDA. `capturable` (default: on CUDA):
         Adam reads the learning rate from a device tensor; off, it gets a host float as in rsl_rl.
         `matmul_precision`: "ieee" (float32) or "tf32" for the networks' products on CUDA.
-        `overlap_updates`: in a group of seeds on CUDA, this update may run on a stream of its own."""
+        `overlap_updates`: in a group of seeds on CUDA, this update's steps may be branches of the group's
+        graph (:class:`GroupUpdate`)."""
         if matmul_precision not in MATMUL_PRECISIONS:
             raise ValueError(f"train.matmul_precision = {matmul_precision!r}: must be one of "
                              f"{', '.join(MATMUL_PRECISIONS)}")
@@ -118,7 +119,6 @@ class FastPPO(PPO):
         self._act_graph: torch.cuda.CUDAGraph | None = None
         self._act_in: dict[str, torch.Tensor] | None = None
         self._act_out: tuple[torch.Tensor, ...] | None = None
-        self._losses: torch.Tensor | None = None  # a queued update's loss sums and learning rate
         self._draw_offset: int | None = None  # what the step's unused action draw moves the CUDA generator by
         self.buffers_version = 0  # changes whenever what a captured step reads moves (a graph must be captured anew)
         self.overlap_updates = bool(overlap_updates)
@@ -252,18 +252,6 @@ class FastPPO(PPO):
         if not self.fast:
             with self._precision():
                 return super().update()
-        self.launch_update()
-        return self.finish_update()
-
-    def compute_returns(self, obs: TensorDict) -> None:
-        with self._precision():  # the critic's forward of the last observations
-            super().compute_returns(obs)
-
-    def launch_update(self) -> None:
-        """Queue the whole update on the current stream (CUDA) without waiting for it; on a CPU it runs.
-        :meth:`finish_update` reads its losses."""
-        if not self.fast:
-            raise RuntimeError("launch_update needs the fast update (rsl_rl's own update waits for the GPU)")
         with self._precision(), self._on_device():
             batches = self._begin_update()
             if self.cuda_graph and self._graph is None:
@@ -276,7 +264,12 @@ class FastPPO(PPO):
                     generator.set_offset(generator.get_offset() + self._draw_offset)  # the draw left out
                 else:
                     self._step(batch)
-            self._end_update()
+            sums = self._end_update()
+        return self._mean_losses(sums)
+
+    def compute_returns(self, obs: TensorDict) -> None:
+        with self._precision():  # the critic's forward of the last observations
+            super().compute_returns(obs)
 
     def _on_device(self) -> contextlib.AbstractContextManager:
         """Graphs capture and replay on the current device's stream: make it this algorithm's device."""
@@ -293,19 +286,16 @@ class FastPPO(PPO):
         return [indices[i * mini_batch:(i + 1) * mini_batch]
                 for _ in range(self.num_learning_epochs) for i in range(self.num_mini_batches)]
 
-    def _end_update(self) -> None:
-        """The normalisers' update from the rollout, and the losses queued for :meth:`finish_update`."""
+    def _end_update(self) -> torch.Tensor:
+        """The normalisers' update from the rollout; returns the loss sums and learning rate, still on the device."""
         obs = self.storage.observations.flatten(0, 1)
         update_normalization(self.actor, obs)
         update_normalization(self.critic, obs)
-        self._losses = torch.cat([self._acc, self._lr.view(1)])
+        return torch.cat([self._acc, self._lr.view(1)])
 
-    def finish_update(self) -> dict[str, float]:
-        """The mean losses of the update :meth:`launch_update` queued (the update's one host read)."""
-        if self._losses is None:
-            raise RuntimeError("finish_update without launch_update: no update is queued")
-        value, surrogate, entropy, lr = self._losses.tolist()
-        self._losses = None
+    def _mean_losses(self, sums: torch.Tensor) -> dict[str, float]:
+        """The update's mean losses from :meth:`_end_update`'s sums (the update's one host read)."""
+        value, surrogate, entropy, lr = sums.tolist()
         self._lr_value = lr
         num_updates = self.num_learning_epochs * self.num_mini_batches
         self.storage.clear()
@@ -544,9 +534,8 @@ class GroupUpdate:
                 for alg, batch in zip(self.algs, batches):
                     alg._idx.copy_(batch)
                 self._graph.replay()
-            for alg in self.algs:
-                alg._end_update()
-        return [alg.finish_update() for alg in self.algs]
+            sums = [alg._end_update() for alg in self.algs]
+        return [alg._mean_losses(s) for alg, s in zip(self.algs, sums)]
 
     def _capture(self, first: list[torch.Tensor]) -> None:
         """One mini-batch step of every learner, each forked onto a stream of its own and joined again,
@@ -585,9 +574,10 @@ def _group_graphable(algs: Sequence[PPO]) -> bool:
     one device, with one matrix-product precision and one count of epochs and mini-batches."""
     if len(algs) < 2 or not all(isinstance(alg, FastPPO) and alg.overlappable for alg in algs):
         return False
-    return all(len({key(alg) for alg in algs}) == 1 for key in (
-        lambda alg: alg._device, lambda alg: alg.matmul_precision,
-        lambda alg: (alg.num_learning_epochs, alg.num_mini_batches)))
+    first = algs[0]
+    return all(alg._device == first._device and alg.matmul_precision == first.matmul_precision
+               and alg.num_learning_epochs == first.num_learning_epochs
+               and alg.num_mini_batches == first.num_mini_batches for alg in algs[1:])
 
 
 def _cuda_generator() -> torch.Generator:

@@ -268,7 +268,7 @@ def test_update_reads_nothing_back_but_its_result(capturable_adam_on_cpu):
 
 def test_a_group_on_a_cpu_updates_in_turn():
     """On a CPU (and wherever the steps cannot share a graph) a GroupUpdate is each learner's update in
-    turn, and a fast update split into launch and finish is the update: the same losses, weights and RNG."""
+    turn: the same losses, weights and RNG."""
     together = [_make(FastPPO), _make(PPO, model_seed=1)]
     in_turn = [_make(FastPPO), _make(PPO, model_seed=1)]
     group = GroupUpdate(together)
@@ -284,14 +284,11 @@ def test_a_group_on_a_cpu_updates_in_turn():
     for it in range(2):
         for k, alg in enumerate(in_turn):
             _rollout(alg, data_seed=100 * k + it)
-        in_turn[0].launch_update()
-        reference.append([in_turn[0].finish_update(), in_turn[1].update()])
+        reference.append([alg.update() for alg in in_turn])
     assert logs == reference
     for a, b in zip(together, in_turn):
         ta, tb = _tensors(a), _tensors(b)
         assert all(torch.equal(ta[k], tb[k]) for k in ta)
-    with pytest.raises(RuntimeError, match="finish_update without launch_update"):
-        in_turn[0].finish_update()
 
 
 def test_learning_rate_setter_reaches_the_optimiser():
