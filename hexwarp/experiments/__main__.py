@@ -5,6 +5,8 @@ Commands
   success       re-plot success rates from a per-episode records CSV → PREFIX.png + PREFIX.csv
   success-eval  simulate: success per terrain type and level (Fig. 7) → PREFIX_records.csv, PREFIX.csv, PREFIX.png
   gait-eval     simulate: duty factor, foot clearance, roll/pitch RMS, command following (Fig. 8) → PREFIX.csv, PREFIX.png
+  stress        success rate vs the scale of the terrain ranges, from success-eval records per scale → PREFIX.png, .csv
+  record        keep finished trainings in the repository (slim actors, params, curve tables, runs.csv rows)
 
 Examples
   python -m hexwarp.experiments curves \\
@@ -14,6 +16,8 @@ Examples
       --methods cpg=hexapod_rough_cpg cpg_rl=hexapod_rough:-1:-1 foot_rl=hexapod_rough_foot_rl:-1:-1
   python -m hexwarp.experiments gait-eval --out figures/fig8_gait \\
       --methods cpg=hexapod_flat_cpg cpg_rl=hexapod_flat foot_rl=hexapod_flat_foot_rl
+  python -m hexwarp.experiments record --runs 'logs/paper/hexapod_rough/*_seed*' --iterations 1500 \\
+      --out policies/paper --runs_csv docs/runs.csv
 """
 
 from __future__ import annotations
@@ -26,7 +30,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from hexwarp.experiments.curves import (DEFAULT_TAGS, TABLE_SUFFIXES, AggregatedCurve, MissingTagError, Scalars,
-                                        aggregate_seeds, has_event_files, load_runs, table_run, write_curves_csv)
+                                        aggregate_seeds, has_event_files, load_runs, read_table_source, table_run,
+                                        write_curves_csv)
 from hexwarp.experiments.eval_cli import add_gait_eval_command, add_success_eval_command
 from hexwarp.experiments.methods import EvalCliError
 from hexwarp.experiments.stats import SuccessRecord
@@ -69,23 +74,32 @@ def describe_scale(series: dict[str, dict[str, AggregatedCurve]], card: str, ext
     return "; ".join(parts) + "; band = ±1 std over seeds"
 
 
-def split_table_source(pattern: str) -> tuple[Path, str] | None:
-    """``TABLE.csv[.gz]#METHOD`` -> (table, method); None for a glob of run folders."""
+def split_table_source(pattern: str) -> tuple[Path, str | None] | None:
+    """``TABLE.csv[.gz]#METHOD`` -> (table, method), ``TABLE.csv[.gz]`` -> (table, None): the whole table;
+    None for a glob of run folders."""
     table, sep, method = pattern.rpartition("#")
-    if not sep or not table.endswith(TABLE_SUFFIXES):
+    if not sep:
+        table, method = pattern, None
+    if not table.endswith(TABLE_SUFFIXES):
         return None
-    if not method:
-        raise CliError(f"--runs source {pattern!r} names no method: TABLE.csv.gz#METHOD")
+    if sep and not method:
+        raise CliError(f"--runs source {pattern!r} names no method: TABLE.csv.gz#METHOD, or TABLE.csv.gz for all")
     if not Path(table).is_file():
         raise CliError(f"table {table} does not exist")
     return Path(table), method
 
 
-def load_source_runs(pattern: str, tags: Sequence[str]) -> tuple[list[dict[str, Scalars]], str]:
-    """The runs (one scalar set per seed) of one --runs source, and what they came from, for messages."""
+def load_source_runs(pattern: str, tags: Sequence[str]) -> tuple[list[dict[str, Scalars]] | dict[str, AggregatedCurve],
+                                                                  str]:
+    """The runs (one scalar set per seed) of one --runs source, or the curves of a table that averaged its seeds,
+    and what they came from, for messages."""
     table = split_table_source(pattern)
-    if table is not None:
+    if table is not None and table[1] is not None:
         return [table_run(*table, tags)], f"1 seed from {table[0].name}"
+    if table is not None:
+        source = read_table_source(table[0], tags)
+        what = f"{len(source)} seeds from {table[0]}" if isinstance(source, list) else f"a mean from {table[0]}"
+        return source, what
     run_dirs = resolve_run_dirs(pattern)
     return load_runs(run_dirs, tags), f"{len(run_dirs)} run folders"
 
@@ -101,13 +115,19 @@ def run_curves(args: argparse.Namespace) -> None:
     for method, patterns in sources.items():
         runs, origins = [], []
         try:
+            averaged = None
             for pattern in patterns:
                 source_runs, origin = load_source_runs(pattern, args.tags)
-                runs += source_runs
                 origins.append(origin)
+                if isinstance(source_runs, dict):
+                    if len(patterns) > 1:
+                        raise CliError(f"{method}: {pattern} holds a mean over seeds, which pools with no other source")
+                    averaged = source_runs
+                else:
+                    runs += source_runs
             with warnings.catch_warnings(record=True) as dropped:
                 warnings.simplefilter("always")
-                series[method] = aggregate_seeds(runs, args.tags, ddof=args.ddof)
+                series[method] = averaged or aggregate_seeds(runs, args.tags, ddof=args.ddof)
         except MissingTagError as error:
             raise CliError(f"{method}: {error}") from None
         except ValueError as error:  # e.g. two runs resumed from one folder, a table row of several seeds
@@ -240,7 +260,9 @@ def add_curves_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--runs", nargs="+", required=True, metavar="METHOD=GLOB",
                         help="GLOB matches a method's run folders, one per seed (quote it); TABLE.csv[.gz]#NAME "
                              "instead takes one seed's curve from a table written earlier (rows of n = 1), for runs "
-                             "whose logs are gone; a method given several entries pools their seeds")
+                             "whose logs are gone, and TABLE.csv[.gz] every seed of it (a record's curves.csv.gz; a "
+                             "table of one mean over seeds is used as it is); a method given several entries pools "
+                             "their seeds")
     parser.add_argument("--tags", nargs="+", default=list(DEFAULT_TAGS), metavar="TAG",
                         help=f"TensorBoard scalar tags, one panel each (default: {' '.join(DEFAULT_TAGS)})")
     parser.add_argument("--out", required=True, metavar="PREFIX", help="writes PREFIX.png and PREFIX.csv")
@@ -288,6 +310,41 @@ def add_stress_command(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(handler=run_stress)
 
 
+def run_record(args: argparse.Namespace) -> None:
+    from hexwarp.experiments.records import RecordError, record_runs
+
+    folders = sorted({Path(p) for pattern in args.runs for p in glob.glob(pattern) if Path(p).is_dir()})
+    if not folders:
+        raise CliError(f"no run folders matched {' '.join(args.runs)}")
+    try:
+        records, skipped = record_runs(folders, args.out, args.iterations, runs_csv=args.runs_csv, figure=args.figure)
+    except RecordError as error:
+        raise CliError(str(error)) from None
+    for reason in skipped:
+        print(f"skipped {reason}")
+    if not records:
+        raise CliError(f"none of the {len(folders)} folders ends a training at model_{args.iterations - 1}.pt")
+    for record in records:
+        print(f"recorded {record.task} seed{record.seed} ({len(record.chain)} folders, iteration {record.iteration}): "
+              f"{Path(args.out) / record.task / record.name}")
+    print(f"curves in {', '.join(sorted({str(Path(args.out) / r.task / 'curves.csv.gz') for r in records}))}"
+          + (f"; rows in {args.runs_csv}" if args.runs_csv else ""))
+
+
+def add_record_command(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("record", help="keep finished trainings in the repository: slim actors, params, "
+                                                  "curve tables, runs.csv rows")
+    parser.add_argument("--runs", nargs="+", required=True, metavar="GLOB",
+                        help="run folders of the trainings, resumed folders included (quote it), e.g. "
+                             "'logs/paper/hexapod_rough/*_seed*'")
+    parser.add_argument("--iterations", type=int, required=True,
+                        help="the trainings' length: only one that reached model_<iterations - 1>.pt is recorded")
+    parser.add_argument("--out", default="policies/paper", help="the records' root (default policies/paper)")
+    parser.add_argument("--runs_csv", default=None, help="add a row per seed to this run table (e.g. docs/runs.csv)")
+    parser.add_argument("--figure", default="", help="the figures the runs feed, for the runs.csv rows")
+    parser.set_defaults(handler=run_record)
+
+
 # The simulating commands (hexwarp.experiments.eval_cli) import the simulator in their handlers only,
 # so this module stays free of it; success-eval's records CSV is what `success` re-plots.
 COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
@@ -296,6 +353,7 @@ COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     add_stress_command,
     add_success_eval_command,
     add_gait_eval_command,
+    add_record_command,
 )
 
 

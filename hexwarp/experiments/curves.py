@@ -254,6 +254,26 @@ def table_run(path: str | Path, method: str, tags: Sequence[str] = DEFAULT_TAGS)
     return result
 
 
+def read_table_source(path: str | Path, tags: Sequence[str] = DEFAULT_TAGS
+                      ) -> list[dict[str, Scalars]] | dict[str, AggregatedCurve]:
+    """A whole curve table as a method's source: every method of it with rows of ``n = 1`` is one seed (a
+    record's table, :mod:`hexwarp.experiments.records`); a table of one method averaged over several seeds is
+    that method's curves as they are (their seeds cannot be pooled with others)."""
+    series = read_curves_csv(path)
+    if not series:
+        raise ValueError(f"table {path} has no rows")
+    averaged = [method for method, by_tag in series.items() if any(c.n != 1 for c in by_tag.values())]
+    if averaged and len(series) > 1:
+        raise ValueError(f"table {path} mixes seeds with a mean over seeds ({averaged[0]}): name one with #METHOD")
+    if averaged:
+        missing = [tag for tag in tags if tag not in series[averaged[0]]]
+        if missing:
+            raise MissingTagError(f"tag {missing[0]!r} not found in table {path}; "
+                                  f"it has: {', '.join(sorted(series[averaged[0]]))}")
+        return {tag: series[averaged[0]][tag] for tag in tags}
+    return [table_run(path, method, tags) for method in sorted(series)]
+
+
 def resumed_from_run(run_dir: str | Path) -> Path | None:
     """The run folder whose checkpoint ``run_dir`` was resumed from (train.py's params/train.json), if any."""
     params = Path(run_dir) / "params" / "train.json"

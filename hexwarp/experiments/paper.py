@@ -16,8 +16,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from hexwarp.checkpoints import newest_member_checkpoint
-from hexwarp.experiments.curves import DEFAULT_TAGS, TAG_MEAN_EPISODE_LENGTH, TAG_TERRAIN_LEVEL
+from hexwarp.experiments.curves import DEFAULT_TAGS, TAG_MEAN_REWARD, TAG_TERRAIN_LEVEL, episode_tag
 from hexwarp.experiments.groups import SeedGroup, group_trainings, with_iterations_left
+from hexwarp.experiments.records import curves_path
 
 TRAINED_METHODS: tuple[str, ...] = ("cpg_rl", "foot_rl")
 REWARD_SETS: tuple[str, ...] = ("reward1", "reward2")
@@ -232,6 +233,14 @@ class Protocol:
     python: str = field(default=sys.executable)
     device: str | None = None
     seeds_together: int = 1  # G: seeds per training process (train.py --seeds)
+    records_root: str | None = None  # where finished trainings are kept in the repository (records.py)
+
+    def recorded(self, run: TrainingRun) -> bool:
+        """The training's record is in the repository: it is done, whatever logs/ holds."""
+        return self.records_root is not None and has_finished_run(self.records_root, run)
+
+    def finished(self, run: TrainingRun) -> bool:
+        return self.recorded(run) or has_finished_run(self.log_root, run)
 
     def steps(self) -> list[Step]:
         """Every command. One seed per process: each training's fresh command. With G > 1: one command per
@@ -247,7 +256,7 @@ class Protocol:
 
     def groups(self) -> list[SeedGroup]:
         """The unfinished trainings in groups of up to ``seeds_together`` seeds of one progress."""
-        pending = [run for run in self.training if not has_finished_run(self.log_root, run)]
+        pending = [run for run in self.training if not self.finished(run)]
         return group_trainings(pending, self.log_root, self.seeds_together)
 
 
@@ -267,10 +276,20 @@ HELD_OUT_TERRAIN_SEED = 7
 A seed redraws the random-uniform blocks only; waves and slopes depend on their level alone."""
 
 
+FIG6_TAGS: tuple[str, ...] = (TAG_MEAN_REWARD, episode_tag("rew_tracking_lin_vel"), episode_tag("rew_torques"),
+                               TAG_TERRAIN_LEVEL)
+"""Fig. 6's panels: the curves every rough record keeps (the first rough group's table holds these four)."""
+
+
 def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, log_root: str, out_dir: str,
-                    device: str | None) -> list[Step]:
-    """One command per figure whose runs are all in ``runs`` (a figure missing a series is skipped)."""
+                    device: str | None, records_root: str | None = None) -> list[Step]:
+    """One command per figure whose runs are all in ``runs`` (a figure missing a series is skipped). With a
+    ``records_root`` the figures read the records (curve tables, slim actors) instead of the logs."""
     have = {(r.method, r.reward, r.ground) for r in runs}
+    policy_root = records_root or log_root
+
+    def curve_source(task: str) -> str:
+        return str(curves_path(records_root, task)) if records_root else _run_glob(log_root, task)
     cli = [python, "-m", "hexwarp.experiments"]
     dev = ["--device", device] if device else []
     note = "; ".join([f"scale {scale.name}: seeds {','.join(map(str, scale.seeds))}", *override_notes(scale)])
@@ -280,7 +299,7 @@ def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, l
     def curves(label: str, ground: str, series: Sequence[tuple[str, str]], tags: Sequence[str], title: str) -> None:
         if not all((m, r, ground) in have for m, r in series):
             return
-        specs = [f"{method_label(m, r)}={_run_glob(log_root, task_name(m, ground, r))}" for m, r in series]
+        specs = [f"{method_label(m, r)}={curve_source(task_name(m, ground, r))}" for m, r in series]
         iters = scale.iterations(ground)
         steps.append(Step("figure", label, tuple(cli + ["curves", "--runs", *specs, "--tags", *tags,
                                                         "--out", f"{out_dir}/{label}", "--title", title,
@@ -288,8 +307,7 @@ def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, l
 
     both = [("cpg_rl", "reward1"), ("foot_rl", "reward1")]
     curves("fig4_flat_curves", "flat", both, DEFAULT_TAGS, "Fig. 4: training on flat ground (reward1)")
-    curves("fig6_rough_curves", "rough", both, (*DEFAULT_TAGS, TAG_TERRAIN_LEVEL, TAG_MEAN_EPISODE_LENGTH),
-           "Fig. 6: training on the rough-terrain curriculum (reward1)")
+    curves("fig6_rough_curves", "rough", both, FIG6_TAGS, "Fig. 6: training on the rough-terrain curriculum (reward1)")
     all_rewards = [(m, r) for r in REWARD_SETS for m in TRAINED_METHODS]
     for ground in GROUNDS:
         curves(f"fig8_{ground}_reward_curves", ground, all_rewards, DEFAULT_TAGS,
@@ -305,7 +323,7 @@ def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, l
                                        f"; held-out terrain seed {HELD_OUT_TERRAIN_SEED}")):
             steps.append(Step("figure", label, tuple(
                 cli + ["success-eval", "--methods", *specs, "--robots_per_cell", str(scale.robots_per_cell),
-                       "--out", f"{out_dir}/{label}", "--log_root", log_root,
+                       "--out", f"{out_dir}/{label}", "--log_root", policy_root,
                        "--note", f"{note}; last checkpoint of every seed{where}", *dev, *env, *terrain])))
 
     gait_series = [(m, r) for r in REWARD_SETS for m in TRAINED_METHODS if (m, r, "flat") in have]
@@ -315,7 +333,7 @@ def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, l
                                             for m, r in gait_series]
         steps.append(Step("figure", "fig8_gait", tuple(
             cli + ["gait-eval", "--methods", *specs, "--num_envs", str(scale.gait_robots),
-                   "--seconds", f"{scale.gait_seconds:g}", "--out", f"{out_dir}/fig8_gait", "--log_root", log_root,
+                   "--seconds", f"{scale.gait_seconds:g}", "--out", f"{out_dir}/fig8_gait", "--log_root", policy_root,
                    "--note", f"{note}; policies of seed {seed}", *dev, *env])))
     return steps
 
@@ -323,10 +341,11 @@ def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, l
 def build_protocol(scale: Scale = PAPER_SCALE, *, methods: Sequence[str] = TRAINED_METHODS,
                    rewards: Sequence[str] = REWARD_SETS, grounds: Sequence[str] = GROUNDS,
                    log_root: str | None = None, out_dir: str | None = None, python: str = sys.executable,
-                   device: str | None = None, seeds_together: int = 1) -> Protocol:
+                   device: str | None = None, seeds_together: int = 1, records_root: str | None = None) -> Protocol:
     """The training runs and figure commands of a scale (optionally a subset of methods/rewards/grounds),
     its trainings up to ``seeds_together`` seeds per process: more than the scale's seeds is clamped to them
-    (all of a task's seeds in one process; one seed is the plain one-seed command)."""
+    (all of a task's seeds in one process; one seed is the plain one-seed command). A training recorded under
+    ``records_root`` is done, and the figures read the records there."""
     if seeds_together < 1:
         raise ValueError(f"--seeds_together must be >= 1 (1: one seed per training process), got {seeds_together}")
     seeds_together = min(seeds_together, len(scale.seeds))
@@ -338,8 +357,10 @@ def build_protocol(scale: Scale = PAPER_SCALE, *, methods: Sequence[str] = TRAIN
     log_root = log_root or f"logs/{scale.name}"
     out_dir = out_dir or f"figures/{scale.name}"
     runs = training_runs(scale, methods, rewards, grounds)
-    figures = figure_commands(scale, runs, python=python, log_root=log_root, out_dir=out_dir, device=device)
-    return Protocol(scale, log_root, out_dir, tuple(runs), tuple(figures), python, device, seeds_together)
+    figures = figure_commands(scale, runs, python=python, log_root=log_root, out_dir=out_dir, device=device,
+                              records_root=records_root)
+    return Protocol(scale, log_root, out_dir, tuple(runs), tuple(figures), python, device, seeds_together,
+                    records_root)
 
 
 def has_finished_run(log_root: str, run: TrainingRun) -> bool:

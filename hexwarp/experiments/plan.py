@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hexwarp.experiments.paper import (Protocol, TrainingRun, _flag_pairs, agent_settings, check_agent_overrides,
-                                       check_env_overrides, format_command, has_finished_run, newest_checkpoint)
+                                       check_env_overrides, format_command, newest_checkpoint)
 
 # ------------------------------------------------------------------------- measured rates and memory
 DEFAULT_RATES = Path(__file__).resolve().parents[2] / "docs" / "perf"
@@ -209,10 +209,11 @@ class PlanRow:
         return "seed" + "-".join(map(str, self.group))
 
 
-def iterations_left(log_root: str, run: TrainingRun) -> int:
-    if has_finished_run(log_root, run):
+def iterations_left(protocol: Protocol, run: TrainingRun) -> int:
+    """0 for a training recorded or finished in the logs; else what is left after its newest checkpoint."""
+    if protocol.finished(run):
         return 0
-    found = newest_checkpoint(log_root, run)
+    found = newest_checkpoint(protocol.log_root, run)
     return run.iterations if found is None else max(run.iterations - 1 - found[1], 0)
 
 
@@ -238,7 +239,7 @@ def plan_rows(protocol: Protocol, measurements: Sequence[Measurement], card: str
         size, size_source = training_bytes(measurements, run.task, n, sim)
         group = group_of.get((run.task, run.seed))
         if not together:
-            left, rate = iterations_left(protocol.log_root, run), find_rate(measurements, run.task, n, sim, card, agent)
+            left, rate = iterations_left(protocol, run), find_rate(measurements, run.task, n, sim, card, agent)
         elif group is None:  # finished: in no group
             left, rate = 0, None
         else:

@@ -23,6 +23,12 @@ process. Each group logs to ``<log_root>/protocol/<task>_seed<k1>-<k2>-....log``
 (K by G x one training's memory), and the dry run prices a group with the bench's rows of G seeds
 together (``python -m hexwarp.bench --seeds_together G``).
 
+Records: a finished training is kept in the repository under ``--records_root`` (default
+``policies/<scale>``; none with a ``--log_root`` of your own unless named): per seed its slim actor and
+params, per task a curve table, per seed a ``--runs_csv`` row (:mod:`hexwarp.experiments.records`). A
+recorded training is done, whatever the logs hold, and the figures read the records, so a checkout holds the
+paper's results without its logs; ``--dry_run`` lists per task what is recorded and the GPU-minutes left.
+
 Run again, the same command skips finished trainings and resumes the others from their newest
 checkpoint (``--max_wall_time S`` gives every training a deadline inside S, so each saves and
 exits before it); it exits 0 once every training and figure is done, 75 while work is left (run it
@@ -50,6 +56,7 @@ _STARTED = time.monotonic()  # --max_wall_time counts from here (python -m), bef
 
 import argparse  # noqa: E402
 import os  # noqa: E402
+import re  # noqa: E402
 import signal  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -61,13 +68,14 @@ from pathlib import Path  # noqa: E402
 from typing import IO  # noqa: E402
 
 from hexwarp.experiments.groups import SeedGroup, group_trainings  # noqa: E402
+from hexwarp.experiments.records import RecordError, SeedRecord, record_runs  # noqa: E402
 # the protocol's data and its plan, also importable from here (the command's module)
 from hexwarp.experiments.paper import (  # noqa: E402
     GROUNDS, HELD_OUT_TERRAIN_SEED, PAPER_SCALE, REWARD_SETS, TRAINED_METHODS, Protocol, TrainingRun, build_protocol,
     format_command, has_finished_run, make_scale, newest_checkpoint, override_notes, resume_argv, task_name,
     training_runs)
 from hexwarp.experiments.plan import (  # noqa: E402
-    DEFAULT_CARD, DEFAULT_RATES, PROCESS_OVERHEAD_BYTES, UNMEASURED_BYTES_PER_ENV, DeviceInfo, Measurement,
+    DEFAULT_CARD, DEFAULT_RATES, PROCESS_OVERHEAD_BYTES, UNMEASURED_BYTES_PER_ENV, DeviceInfo, Measurement, PlanRow,
     choose_concurrency, concurrent_hours, find_rate, format_plan, load_measurements, physics_settings, plan_rows,
     probe_device, process_bytes, training_bytes)
 
@@ -167,9 +175,9 @@ def run_trainings(protocol: Protocol, concurrent: int, *, deadline: float | None
     report = TrainingReport()
     pending: list[TrainingRun] = []
     for run in protocol.training:
-        if has_finished_run(protocol.log_root, run):
+        if protocol.finished(run):
             report.finished.append(_seed_label(run))
-            print(f"skip {_seed_label(run)}: finished", flush=True)
+            print(f"skip {_seed_label(run)}: {'recorded' if protocol.recorded(run) else 'finished'}", flush=True)
         else:
             pending.append(run)
     jobs = _training_jobs(protocol, pending)
@@ -239,6 +247,58 @@ def run_trainings(protocol: Protocol, concurrent: int, *, deadline: float | None
     return report
 
 
+def figures_of(protocol: Protocol, task: str) -> str:
+    """The figures whose commands read ``task``'s runs, as docs/runs.csv names them (``fig6;fig7``)."""
+    uses = re.compile(rf"(?<![\w]){re.escape(task)}(?=[/:])")
+    labels = [step.label.split("_")[0] for step in protocol.figures if any(uses.search(arg) for arg in step.argv)]
+    return ";".join(dict.fromkeys(labels))
+
+
+def record_trainings(protocol: Protocol, runs_csv: str | None) -> list[SeedRecord]:
+    """Record every training that finished in the logs and is not recorded yet (records.py): its slim actor and
+    params, its curves in the task's table, its runs.csv row."""
+    done: list[SeedRecord] = []
+    if protocol.records_root is None:
+        return done
+    by_task: dict[str, list[TrainingRun]] = {}
+    for run in protocol.training:
+        if not protocol.recorded(run) and has_finished_run(protocol.log_root, run):
+            by_task.setdefault(run.task, []).append(run)
+    for task, runs in by_task.items():
+        folders = sorted({d for run in runs for d in (Path(protocol.log_root) / task).glob(f"*_{run.run_name}")})
+        records, _ = record_runs(folders, protocol.records_root, runs[0].iterations, runs_csv=runs_csv,
+                                 figure=figures_of(protocol, task))
+        for record in records:
+            print(f"recorded {task} seed{record.seed}: {protocol.records_root}/{task}/{record.name}", flush=True)
+        done += records
+    return done
+
+
+def format_records(protocol: Protocol, rows: Sequence[PlanRow]) -> str:
+    """Per task: recorded (done), or what is left and its GPU-minutes at the plan's rates."""
+    lines = [f"records ({protocol.records_root}): a recorded training is done; the figures read the records"]
+    minutes_left, unpriced = 0.0, 0
+    for task in dict.fromkeys(r.run.task for r in rows):
+        task_rows = [r for r in rows if r.run.task == task]
+        recorded = [r.run.seed for r in task_rows if protocol.recorded(r.run)]
+        left = [r for r in task_rows if r.iterations_left]
+        seeds = ",".join(map(str, recorded))
+        if not left:
+            state = (f"done: seeds {seeds} recorded" if len(recorded) == len(task_rows) else
+                     f"done: seeds {seeds or '-'} recorded, the others finished in {protocol.log_root} (to record)")
+        else:
+            minutes = [r.hours * 60 for r in left if r.hours is not None]
+            minutes_left += sum(minutes)
+            unpriced += len(left) - len(minutes)
+            cost = f"{sum(minutes):.1f} GPU-minutes" if len(minutes) == len(left) else "no measured rate"
+            state = (f"missing: {len(left)} of {len(task_rows)} trainings "
+                     f"(seeds {','.join(str(r.run.seed) for r in left)}), {cost}")
+        lines.append(f"  {task:<32} {state}")
+    lines.append(f"left: {minutes_left:.1f} GPU-minutes of PPO iterations"
+                 + (f" (+ {unpriced} trainings without a measured rate)" if unpriced else ""))
+    return "\n".join(f"# {line}" for line in lines)
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m hexwarp.experiments.protocol", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -260,6 +320,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--rewards", nargs="+", default=list(REWARD_SETS), choices=REWARD_SETS)
     parser.add_argument("--grounds", nargs="+", default=list(GROUNDS), choices=GROUNDS)
     parser.add_argument("--log_root", default=None, help="default: logs/<scale name>")
+    parser.add_argument("--records_root", default=None,
+                        help="where finished trainings are kept (slim actors, params, curve tables; a recorded "
+                             "training is done and the figures read it; default: policies/<scale name>, or none "
+                             "with a --log_root of your own: its runs are then only in the logs)")
+    parser.add_argument("--runs_csv", default="docs/runs.csv",
+                        help="the run table that gets a row per recorded seed (default docs/runs.csv)")
     parser.add_argument("--out_dir", default=None, help="default: figures/<scale name>")
     parser.add_argument("--device", default=None, help="device of every command (default: train.py's, a GPU if any)")
     parser.add_argument("--python", default=sys.executable, help="interpreter for the commands")
@@ -308,7 +374,8 @@ def main(argv: Sequence[str] | None = None, started: float | None = None) -> int
                            env=args.env, agent=args.agent)
         protocol = build_protocol(scale, methods=args.methods, rewards=args.rewards, grounds=args.grounds,
                                   log_root=args.log_root, out_dir=args.out_dir, python=args.python,
-                                  device=args.device, seeds_together=args.seeds_together)
+                                  device=args.device, seeds_together=args.seeds_together,
+                                  records_root=args.records_root or (None if args.log_root else f"policies/{scale.name}"))
         rates = args.rates if args.rates is not None else (
             [os.path.relpath(DEFAULT_RATES)] if DEFAULT_RATES.is_dir() else [])
         measurements = load_measurements(rates)
@@ -337,6 +404,8 @@ def main(argv: Sequence[str] | None = None, started: float | None = None) -> int
         else:
             k, why = choose_concurrency(processes, info, len(processes), unit="process" if together else "training")
         print(format_plan(rows, k, why, card, rates or ["(none)"], measurements, protocol.seeds_together), flush=True)
+        if protocol.records_root:
+            print(format_records(protocol, rows), flush=True)
         if args.dry_run:
             for step in protocol.steps():
                 if step.run is not None:
@@ -346,6 +415,11 @@ def main(argv: Sequence[str] | None = None, started: float | None = None) -> int
             print(f"# {len(pending)} of {len(rows)} trainings to run{in_groups}, K = {k} at a time ({why})", flush=True)
             deadline = started + args.max_wall_time if args.max_wall_time else None
             report = run_trainings(protocol, k, deadline=deadline, min_child_time=args.min_child_time)
+            try:
+                record_trainings(protocol, args.runs_csv)
+            except (RecordError, OSError) as error:
+                print(f"error: recording: {error}", file=sys.stderr)
+                return 1
             print(f"# trainings: {len(report.finished)} finished, {len(report.stopped)} stopped before the end, "
                   f"{len(report.not_started)} not started, {len(report.failed)} failed", flush=True)
             for failure in report.failed:

@@ -376,6 +376,11 @@ TINY = ["--device", "cpu", "--num_envs", "4", "--iterations", "2", "--seeds", "2
 TINY_RUNS = [TrainingRun("cpg_rl", "reward1", "flat", seed, 2) for seed in (1, 2)]
 
 
+def _records_in(root: Path) -> list[str]:
+    """Where a test's finished trainings are recorded: beside its logs, never in the checkout."""
+    return ["--records_root", str(root / "records"), "--runs_csv", str(root / "records" / "runs.csv")]
+
+
 def _final_actor(log_root: Path, seed: int) -> tuple[int, dict]:
     import torch
 
@@ -392,7 +397,7 @@ def uninterrupted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, proto
     real = protocol.run_trainings
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(protocol, "run_trainings", lambda *a, **k: reports.append(real(*a, **k)) or reports[-1])
-        code = protocol.main([*TINY, "--log_root", str(logs)])
+        code = protocol.main([*TINY, "--log_root", str(logs), *_records_in(logs)])
     return logs, reports[0], code
 
 
@@ -402,6 +407,11 @@ def test_two_trainings_run_at_once(uninterrupted: tuple[Path, protocol.TrainingR
     assert sorted(report.finished) == ["hexapod_flat seed1", "hexapod_flat seed2"]
     assert all(has_finished_run(str(logs), run) for run in TINY_RUNS)
     assert "--seed 2 --run_name seed2" in protocol.training_log(str(logs), TINY_RUNS[1]).read_text()
+    # each finished training is recorded: its slim actor, its curves, its runs.csv row
+    assert all(has_finished_run(str(logs / "records"), run) for run in TINY_RUNS)
+    assert (logs / "records" / "hexapod_flat" / "curves.csv.gz").is_file()
+    rows = (logs / "records" / "runs.csv").read_text().splitlines()
+    assert len(rows) == 3 and all(",hexapod_flat," in row and ",fig8," in row for row in rows[1:])
 
 
 def test_a_wall_time_stop_and_a_rerun_finish_like_an_uninterrupted_run(
@@ -409,7 +419,8 @@ def test_a_wall_time_stop_and_a_rerun_finish_like_an_uninterrupted_run(
         uninterrupted: tuple[Path, protocol.TrainingReport, int]) -> None:
     # 12 s leave the child under 10 s, what train.py keeps for its exit at least: it stops after its first
     # iteration (whatever the machine's speed) and the rerun, with its last iteration left, finishes
-    argv = [*TINY, "--seeds", "1", "--log_root", str(tmp_path), "--max_wall_time", "12", "--min_child_time", "0"]
+    argv = [*TINY, "--seeds", "1", "--log_root", str(tmp_path), *_records_in(tmp_path), "--max_wall_time", "12",
+            "--min_child_time", "0"]
     assert protocol.main(argv) == protocol.EXIT_UNFINISHED
     for run in TINY_RUNS[:1]:
         assert not has_finished_run(str(tmp_path), run)
@@ -443,7 +454,7 @@ def test_a_failed_training_is_named_and_the_others_go_on(tmp_path: Path, capsys:
         """))
     fake.chmod(0o755)
     logs = tmp_path / "logs"
-    assert protocol.main([*TINY, "--log_root", str(logs), "--python", str(fake)]) == 1
+    assert protocol.main([*TINY, "--log_root", str(logs), *_records_in(logs), "--python", str(fake)]) == 1
     err = capsys.readouterr().err
     log = protocol.training_log(str(logs), TINY_RUNS[0])
     assert f"hexapod_flat seed1 failed with exit status 3; log {log}" in err
@@ -457,7 +468,8 @@ def test_no_training_starts_without_the_time_to_run(tmp_path: Path, monkeypatch:
         raise AssertionError("no training may start with less than --min_child_time left")
 
     monkeypatch.setattr(protocol.subprocess, "Popen", refuse)
-    argv = [*TINY, "--log_root", str(tmp_path), "--max_wall_time", "130", "--min_child_time", "60"]
+    argv = [*TINY, "--log_root", str(tmp_path), *_records_in(tmp_path), "--max_wall_time", "130",
+            "--min_child_time", "60"]
     assert protocol.main(argv, started=time.monotonic() - 100) == protocol.EXIT_UNFINISHED  # 30 s left
     assert "2 not started" in capsys.readouterr().out
 
