@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import re
 from pathlib import Path
 
@@ -11,6 +12,8 @@ import torch
 
 REPO = Path(__file__).resolve().parents[1]
 POLICY_FILES = sorted((REPO / "policies").glob("*/*/model_*.pt"))
+RECORDS = REPO / "policies" / "paper"  # the paper's trainings, recorded (hexwarp.experiments.records)
+RECORD_FILES = sorted(RECORDS.glob("*/*/model_*.pt"))
 
 
 def test_every_policy_is_listed_with_its_digest() -> None:
@@ -42,3 +45,34 @@ def test_policy_loads_strictly_and_acts(path: Path) -> None:
     with torch.no_grad():
         actions = policy(env.get_observations())
     assert actions.shape == (2, env.num_actions) and torch.isfinite(actions).all()
+
+
+def test_every_record_is_in_its_digest_list() -> None:
+    listed = dict(reversed(line.split("  ", 1)) for line in (RECORDS / "SHA256SUMS").read_text().splitlines())
+    assert RECORD_FILES and sorted(listed) == sorted(f"./{p.relative_to(RECORDS).as_posix()}" for p in RECORD_FILES)
+    for path in RECORD_FILES:
+        assert listed[f"./{path.relative_to(RECORDS).as_posix()}"] == hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.mark.parametrize("task_dir", sorted({p.parents[1] for p in RECORD_FILES}), ids=lambda p: p.name)
+def test_every_seed_of_a_record_loads_strictly_and_acts(task_dir: Path) -> None:
+    """One small env per task, every seed's actor on it: the record's stored config is today's task's."""
+    from hexwarp.envs.config import to_dict
+    from hexwarp.envs.hexapod_env import HexapodEnv
+    from hexwarp.experiments.methods import checkpoint_policy
+    from hexwarp.runner import checkpoint_meta, read_checkpoint
+    from hexwarp.tasks import get_task, resolve_task
+
+    small = {"terrain.num_levels": 2, "terrain.num_cols": 3} if "rough" in task_dir.name else {}
+    task = resolve_task(task_dir.name, num_envs=2, env_overrides=small)
+    env = HexapodEnv(task.env, device="cpu")
+    today = to_dict(get_task(task_dir.name).env)
+    for path in sorted(task_dir.glob("*/model_*.pt")):
+        meta = checkpoint_meta(read_checkpoint(str(path)))
+        assert meta["task"] == task_dir.name
+        trained = json.loads(json.dumps({k: v for k, v in meta["env_cfg"].items() if k not in ("num_envs", "seed")}))
+        assert trained == json.loads(json.dumps({k: v for k, v in today.items() if k not in ("num_envs", "seed")})), \
+            f"{path}: trained on another config than today's"
+        with torch.no_grad():
+            actions = checkpoint_policy(str(path))(task, env)(env.get_observations())
+        assert actions.shape == (2, env.num_actions) and torch.isfinite(actions).all()

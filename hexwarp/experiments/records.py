@@ -6,6 +6,7 @@ in git. A record keeps, per seed, what every figure and evaluation needs and not
     <records>/<task>/<run>_seed<k>/model_<last>.pt   the final actor, slimmed (scripts/slim_checkpoint.py)
     <records>/<task>/<run>_seed<k>/params/           env.json, train.json, provenance.json of that folder
     <records>/<task>/curves.csv.gz                   every seed's logged curves, one method per run (n = 1)
+    <records>/SHA256SUMS                             every actor's digest (``sha256sum -c SHA256SUMS`` checks them)
 
 and one ``docs/runs.csv`` row per seed (task, iterations, card, wall time, rate, commit). The layout is the
 run layout, so every command that takes ``--log_root logs`` takes ``--log_root <records>`` (play, success-eval,
@@ -18,6 +19,7 @@ Paths of the machine that trained a run (an absolute ``--log_root``) are written
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import re
 import shutil
@@ -42,6 +44,7 @@ RECORD_TAGS: tuple[str, ...] = (*DEFAULT_TAGS, TAG_TERRAIN_LEVEL, TAG_MEAN_EPISO
 """The scalars a record keeps: the figures' curves, and what its runs.csv row is computed from. A tag a run
 did not log (terrain level on flat ground) is left out of its rows."""
 CURVES_NAME = "curves.csv.gz"
+DIGESTS_NAME = "SHA256SUMS"
 DEFAULT_LOG_ROOT = "logs"  # train.py's
 RUNS_CSV_COLUMNS = ("run", "task", "seed", "iterations", "physics_hz", "card", "wall_s", "steps_per_s",
                     "gpu_shared_with", "figure", "notes", "commit")
@@ -172,6 +175,24 @@ def write_record(record: SeedRecord, records_root: str | Path) -> Path:
     return target
 
 
+def update_digests(records_root: str | Path, actors: Sequence[Path]) -> Path:
+    """``<records_root>/SHA256SUMS`` with these actors' digests (paths relative to the root, sorted), in the
+    format ``sha256sum -c`` reads."""
+    root = Path(records_root)
+    path = root / DIGESTS_NAME
+    lines = {}
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            digest, _, name = line.partition("  ")
+            lines[name] = digest
+    for actor in actors:
+        lines["./" + actor.relative_to(root).as_posix()] = hashlib.sha256(actor.read_bytes()).hexdigest()
+    temp = path.with_name(f".{path.name}.tmp")
+    temp.write_text("".join(f"{lines[name]}  {name}\n" for name in sorted(lines)))
+    temp.replace(path)
+    return path
+
+
 def _same_actor(recorded: Path, source: Path) -> bool:
     import torch
 
@@ -279,9 +300,9 @@ def record_runs(run_dirs: Sequence[str | Path], records_root: str | Path, iterat
     """Record every training among ``run_dirs`` that reached ``iterations``: actors and params, curve tables,
     runs.csv rows. Returns the records and the trainings left out (with why)."""
     records, skipped = read_seed_records(run_dirs, iterations)
-    for record in records:
-        write_record(record, records_root)
+    folders = [write_record(record, records_root) for record in records]
     if records:
+        update_digests(records_root, [folder / record.checkpoint.name for folder, record in zip(folders, records)])
         write_curves(records, records_root)
         if runs_csv is not None:
             update_runs_csv(runs_csv, [runs_csv_row(r, records_root, figure) for r in records])

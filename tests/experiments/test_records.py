@@ -4,6 +4,7 @@ counting a recorded training as done (synthetic run folders, no simulator)."""
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 from pathlib import Path
 
@@ -82,6 +83,11 @@ def test_a_record_keeps_the_actor_the_curves_and_a_row_and_names_no_machine(logs
         assert MACHINE_ROOT not in (folder / "params" / "train.json").read_text()
         assert (folder / "params" / "env.json").is_file() and (folder / "params" / "provenance.json").is_file()
     assert not (out / TASK / "2026-01-01_00-00-00_seed3").exists()
+    digests = (out / "SHA256SUMS").read_text().splitlines()
+    assert [line.split("  ")[1] for line in digests] == [
+        f"./{TASK}/2026-01-01_01-00-00_seed{k}/model_{ITERATIONS - 1}.pt" for k in (1, 2)]
+    assert digests[0].split("  ")[0] == hashlib.sha256(
+        (out / TASK / "2026-01-01_01-00-00_seed1" / f"model_{ITERATIONS - 1}.pt").read_bytes()).hexdigest()
 
     series = read_curves_csv(curves_path(out, TASK))
     assert sorted(series) == ["2026-01-01_01-00-00_seed1", "2026-01-01_01-00-00_seed2"]
