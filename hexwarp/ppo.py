@@ -548,12 +548,18 @@ class GroupUpdate:
 
         def step() -> None:
             here = torch.cuda.current_stream(lead._device)
-            for alg, stream in zip(self.algs, streams):
-                stream.wait_stream(here)
-                with torch.cuda.stream(stream):
-                    alg._step(alg._idx, draw=False)
-            for stream in streams:
-                here.wait_stream(stream)
+            forked = []
+            try:
+                for alg, stream in zip(self.algs, streams):
+                    stream.wait_stream(here)
+                    forked.append(stream)
+                    with torch.cuda.stream(stream):
+                        alg._step(alg._idx, draw=False)
+            finally:  # a branch that raised mid-capture is joined too: an unjoined fork would leave its stream,
+                # which torch's pool hands out again, capturing, and a later capture there aborts the process
+                for stream in forked:
+                    with contextlib.suppress(RuntimeError):
+                        here.wait_stream(stream)
 
         def undo() -> None:
             for alg, state in zip(self.algs, saved):

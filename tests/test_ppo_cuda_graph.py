@@ -146,6 +146,18 @@ def test_a_failed_group_capture_updates_in_turn_with_the_same_numbers(monkeypatc
             assert lb == pytest.approx(la, rel=1e-5, abs=1e-7)
     for a, b in zip(w0, w1):
         torch.testing.assert_close(b, a, rtol=1e-5, atol=1e-6)
+    _every_pooled_stream_captures()  # the failed branch was joined: no stream was left capturing
+
+
+def _every_pooled_stream_captures() -> None:
+    """A graph captured on each of torch's pooled streams (handed out round-robin, 32 per priority): a stream
+    left capturing by a failed capture aborted the next capture on it (the env's step graph, in one process)."""
+    for _ in range(40):
+        graph, stream = torch.cuda.CUDAGraph(), torch.cuda.Stream(device=DEVICE)
+        with torch.cuda.graph(graph, stream=stream):
+            out = torch.ones(4, device=DEVICE) * 2.0
+        graph.replay()
+        assert float(out.sum()) == 8.0
 
 
 def test_learners_that_cannot_share_a_graph_update_in_turn():
