@@ -6,6 +6,7 @@ Argument parsing needs no simulator; the handlers import it when they run.
 from __future__ import annotations
 
 import argparse
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -86,24 +87,38 @@ def run_success_eval(args: argparse.Namespace) -> None:
     from hexwarp.experiments.plots import save_success_outputs
     from hexwarp.experiments.reports import device_name, success_note, success_warnings, write_episodes_csv
     from hexwarp.experiments.stats import success_table, write_success_records_csv
-    from hexwarp.experiments.success_eval import EpisodeOutcome, evaluate_success_episodes
+    from hexwarp.experiments.success_eval import (EpisodeOutcome, Member, evaluate_success_episodes,
+                                                  evaluate_success_group)
 
     specs = [parse_method_spec(entry) for entry in args.methods]
     overrides = parse_env_overrides(args.env)
     device = setup_device(args.device)
     sources = [policy_source(spec, args.log_root) for spec in specs]  # fail on a bad checkpoint before simulating
-    outcomes: list[EpisodeOutcome] = []
+    # entries of one task and one config (a task's seeds) share one env and its map: one build for them all
+    groups: dict[str, list[int]] = {}
     for index, (spec, source) in enumerate(zip(specs, sources, strict=True)):
-        print(f"[success-eval] {source.where} (env seed {args.seed + index})", flush=True)
+        key = json.dumps([spec.task, source.env_overrides(overrides)], sort_keys=True, default=repr)
+        groups.setdefault(key, []).append(index)
+    outcomes: list[EpisodeOutcome] = []
+    for indices in groups.values():
+        first, seed = specs[indices[0]], args.seed + indices[0]
+        for index in indices:
+            print(f"[success-eval] {sources[index].where} (env seed {seed}"
+                  + (f", one env with {len(indices) - 1} more" if len(indices) > 1 else "") + ")", flush=True)
+        common = dict(robots_per_cell=args.robots_per_cell, levels=args.levels, terrain_types=args.terrain_types,
+                      seconds=args.seconds, device=device, seed=seed,
+                      env_overrides=sources[indices[0]].env_overrides(overrides), max_envs=args.max_envs,
+                      keep_on_block=not args.training_blocks, min_progress=args.min_progress)
         try:
-            outcomes += evaluate_success_episodes(
-                spec.task, spec.method, robots_per_cell=args.robots_per_cell, levels=args.levels,
-                terrain_types=args.terrain_types, seconds=args.seconds, make_policy=source.make_policy,
-                device=device, seed=args.seed + index, env_overrides=source.env_overrides(overrides),
-                max_envs=args.max_envs,
-                keep_on_block=not args.training_blocks, min_progress=args.min_progress)
+            if len(indices) == 1:
+                outcomes += evaluate_success_episodes(first.task, first.method,
+                                                      make_policy=sources[indices[0]].make_policy, **common)
+            else:
+                outcomes += evaluate_success_group(
+                    first.task, [Member(specs[i].method, make_policy=sources[i].make_policy) for i in indices],
+                    **common)
         except (ValueError, KeyError) as error:
-            raise EvalCliError(f"{spec.method}: {error}") from None
+            raise EvalCliError(f"{first.method}: {error}") from None
     records = [o.record() for o in outcomes]
     prefix = Path(args.out)
     records_path = prefix.with_name(prefix.name + "_records.csv")
@@ -183,9 +198,10 @@ def add_success_eval_command(subparsers: argparse._SubParsersAction) -> None:
                     "the joints did not supply (a failure is named in the episodes CSV: fell, tumbled, stalled, or "
                     "thrown by the contacts). "
                     "Writes PREFIX_records.csv (re-plot with `success`), PREFIX_episodes.csv, PREFIX.csv, PREFIX.png. "
-                    "Repeating a NAME pools its entries (e.g. one per training seed). The i-th --methods entry "
-                    "(from 0) runs with env seed --seed + i, so entries are independent samples and an entry's "
-                    "episodes depend on its position in the list, not on the other entries.")
+                    "Repeating a NAME pools its entries (e.g. one per training seed). Entries of one task and one "
+                    "config (a task's seeds) share one env and its map, built once: each entry drives its own "
+                    "robots, all on the same cells, with env seed --seed + i of the group's first entry i (from "
+                    "0); an entry's episodes depend on its group, not on the other groups.")
     _add_common(parser)
     parser.add_argument("--robots_per_cell", type=int, required=True, metavar="M",
                         help="robots per (terrain type, level) and --methods entry")

@@ -158,40 +158,77 @@ def run_single_episode(env: HexapodEnv, policy: Policy | None) -> dict[str, torc
     return episode.result()
 
 
+@dataclass(frozen=True)
+class Member:
+    """One policy of a shared evaluation: its method name and where its actions come from (neither for the
+    plain CPG)."""
+
+    method: str
+    policy: Policy | None = None
+    make_policy: PolicyFactory | None = None
+
+
+class BlockPolicy:
+    """Several policies stepping one env, each its own contiguous block of ``block`` robots: one build and
+    one rollout for every seed of a task, the seeds on the same cells."""
+
+    def __init__(self, policies: Sequence[Policy], block: int) -> None:
+        self.policies, self.block = list(policies), block
+
+    def __call__(self, obs):  # TensorDict [G * block] -> actions [G * block, A]
+        import torch
+
+        return torch.cat([policy(obs[g * self.block:(g + 1) * self.block]) for g, policy in enumerate(self.policies)])
+
+
 def evaluate_success_episodes(
     task: str,
     method: str,
+    *,
+    policy: Policy | None = None,
+    make_policy: PolicyFactory | None = None,
+    **kwargs: Any,
+) -> list[EpisodeOutcome]:
+    """Walk ``robots_per_cell`` robots per (terrain type, level) for one episode each (one policy; see
+    :func:`evaluate_success_group` for the arguments)."""
+    return evaluate_success_group(task, [Member(method, policy, make_policy)], **kwargs)
+
+
+def evaluate_success_group(
+    task: str,
+    members: Sequence[Member],
     *,
     robots_per_cell: int,
     levels: Sequence[int] | None = None,
     terrain_types: Sequence[str] = EVAL_TERRAIN_TYPES,
     seconds: float | None = None,
-    policy: Policy | None = None,
-    make_policy: PolicyFactory | None = None,
     device: str = "cpu",
     seed: int | None = None,
     env_overrides: Mapping[str, Any] | None = None,
     max_envs: int = 4096,
-    keep_on_map: bool = True,
     keep_on_block: bool = True,
+    keep_on_map: bool = True,
     min_progress: float = DEFAULT_MIN_PROGRESS,
 ) -> list[EpisodeOutcome]:
-    """Walk ``robots_per_cell`` robots per (terrain type, level) for one episode each.
+    """Walk ``robots_per_cell`` robots per (terrain type, level) for one episode each, for every member.
 
     ``task`` is a terrain task (e.g. hexapod_rough_cpg); each robot is placed on its block through
-    ``env.reset(levels=, cols=)``. ``seconds`` shortens the episode (default: the task's 20 s). A
-    trained task needs ``policy`` or ``make_policy``; the plain CPG needs neither. More than
-    ``max_envs`` robots run in batches on one env. ``keep_on_block`` (default) enlarges the blocks
-    so nobody leaves their own, ``keep_on_map`` widens the flat border so nobody walks off the map
-    (see :func:`maps.eval_task`). ``min_progress``: a robot must also cover that share of the
-    distance the slowest command asks for in the episode (:func:`stats.min_walk_distance`), or it is
-    "stalled" and fails.
+    ``env.reset(levels=, cols=)``. The members (e.g. the seeds of one task, trained with one config) share one
+    env: each drives its own block of robots, every block on the same cells, so a map is built once for all.
+    ``seconds`` shortens the episode (default: the task's 20 s). A trained task needs each member's ``policy``
+    or ``make_policy``; the plain CPG needs neither. More than ``max_envs`` robots in all run in batches on
+    one env. ``keep_on_block`` (default) enlarges the blocks so nobody leaves their own, ``keep_on_map``
+    widens the flat border so nobody walks off the map (see :func:`maps.eval_task`). ``min_progress``: a
+    robot must also cover that share of the distance the slowest command asks for in the episode
+    (:func:`stats.min_walk_distance`), or it is "stalled" and fails.
     """
     import torch
 
     from hexwarp.envs.hexapod_env import HexapodEnv
     from hexwarp.terrain import assign_column_types
 
+    if not members:
+        raise ValueError("evaluate_success_group needs at least one member")
     terrain_types = [map_terrain_type(name) for name in terrain_types]
     options = dict(seed=seed, seconds=seconds, env_overrides=env_overrides, terrain_types=terrain_types,
                    keep_on_block=keep_on_block, keep_on_map=keep_on_map)
@@ -200,28 +237,31 @@ def evaluate_success_episodes(
     levels = list(range(terrain_cfg.num_levels)) if levels is None else [int(level) for level in levels]
     plan = cell_assignments(assign_column_types(terrain_cfg), terrain_cfg.num_levels, terrain_types, levels,
                             robots_per_cell)
-    batch = min(len(plan), max_envs)
-    resolved, episode_s = eval_task(task, batch, **options)
+    batch = min(len(plan), max(max_envs // len(members), 1))  # robots per member and batch
+    resolved, episode_s = eval_task(task, batch * len(members), **options)
     min_distance = min_walk_distance(min_progress, slowest_speed(resolved.env.commands), episode_s)
     env = HexapodEnv(resolved.env, device=device)
-    outcomes: list[EpisodeOutcome] = []
+    outcomes: list[list[EpisodeOutcome]] = [[] for _ in members]
     with torch.inference_mode():
-        actor = build_policy(resolved, env, policy, make_policy)
+        actors = [build_policy(resolved, env, m.policy, m.make_policy) for m in members]
+        actor = actors[0] if len(actors) == 1 else (
+            None if actors[0] is None else BlockPolicy(actors, batch))
         for start in range(0, len(plan), batch):
             chunk = plan[start:start + batch]
-            padded = chunk + plan[: batch - len(chunk)]  # the last batch is topped up; extras are dropped
+            padded = (chunk + plan[: batch - len(chunk)]) * len(members)  # topped up; extras are dropped
             env.reset(levels=torch.tensor([a.level for a in padded], device=env.device),
                       cols=torch.tensor([a.col for a in padded], device=env.device))
             result = {k: v.cpu().numpy() for k, v in run_single_episode(env, actor).items()}
-            for i, cell in enumerate(chunk):
-                success = bool(result["success"][i])
-                fall_time = math.nan if success else float(result["fall_step"][i]) * env.policy_dt
-                outcomes.append(EpisodeOutcome(method, TERRAIN_LABELS[cell.terrain_type], cell.level, cell.col,
-                                               success, fall_time, float(result["on_block"][i]),
-                                               float(result["distance"][i]), float(result["max_height"][i]),
-                                               int(result["overflow_steps"][i]), min_distance,
-                                               float(result["max_energy_gain"][i])))
-    return outcomes
+            for g, member in enumerate(members):
+                for i, cell in enumerate(chunk):
+                    j = g * batch + i
+                    success = bool(result["success"][j])
+                    fall_time = math.nan if success else float(result["fall_step"][j]) * env.policy_dt
+                    outcomes[g].append(EpisodeOutcome(
+                        member.method, TERRAIN_LABELS[cell.terrain_type], cell.level, cell.col, success, fall_time,
+                        float(result["on_block"][j]), float(result["distance"][j]), float(result["max_height"][j]),
+                        int(result["overflow_steps"][j]), min_distance, float(result["max_energy_gain"][j])))
+    return [outcome for member_outcomes in outcomes for outcome in member_outcomes]
 
 
 def evaluate_success(task: str, method: str, **kwargs: Any) -> list[SuccessRecord]:

@@ -143,3 +143,33 @@ def test_trained_task_needs_a_policy() -> None:
     with pytest.raises(ValueError, match="policy"):
         evaluate_success("hexapod_rough", "cpg_rl", robots_per_cell=1, levels=[0], terrain_types=["wave"],
                          seconds=0.05, env_overrides=TINY_TERRAIN)
+
+
+def test_a_group_of_policies_shares_one_env_each_its_own_block_on_the_same_cells(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A task's seeds evaluated together: one env (one map build), each policy acting on its own robots only."""
+    from hexwarp.envs.hexapod_env import HexapodEnv
+    from hexwarp.experiments.success_eval import Member, evaluate_success_group
+
+    builds, seen = [], {}
+    init = HexapodEnv.__init__
+    monkeypatch.setattr(HexapodEnv, "__init__", lambda self, *a, **k: builds.append(1) or init(self, *a, **k))
+
+    def constant(value: float):
+        def make(task, env):
+            def act(obs):
+                seen.setdefault(value, set()).add(obs.batch_size[0])
+                return torch.full((obs.batch_size[0], env.num_actions), value)
+            return act
+        return make
+
+    outcomes = evaluate_success_group("hexapod_rough", [Member("low", make_policy=constant(-1.0)),
+                                                        Member("high", make_policy=constant(1.0))],
+                                      robots_per_cell=1, seconds=0.5, env_overrides=TINY_TERRAIN, max_envs=8)
+    assert len(builds) == 1 and seen == {-1.0: {4}, 1.0: {4}}  # 6 cells in 2 batches of 4 robots per policy
+    by_method = {m: [o for o in outcomes if o.method == m] for m in ("low", "high")}
+    cells = [(o.terrain_type, o.level, o.col) for o in by_method["low"]]
+    assert Counter((t, lv) for t, lv, _ in cells) == {cell: 1 for cell in EXPECTED_CELLS}
+    assert cells == [(o.terrain_type, o.level, o.col) for o in by_method["high"]]  # paired: the same cells
+    low, high = (np.array([o.distance_m for o in by_method[m]]) for m in ("low", "high"))
+    assert not np.allclose(low, high, atol=1e-3)  # each block walked under its own policy's actions
