@@ -12,6 +12,12 @@ geometry is not taken on trust from the description: it is measured from the URD
 at the zero pose (any frame orientation, tibia along x or z, negated axes), and only legs whose
 coxa axis is vertical and whose femur and tibia axes are parallel and horizontal are accepted.
 Without a description the packaged convention applies (joints `LEG_PART`, a foot sphere).
+
+The file is read as it comes (hexwarp.urdf): fixed-joint links folded into their parents, capsules
+sized with `height` or `length`, the legs found by name in any file order, every mass, inertia, shape
+size, origin and axis checked. Newton is given the file itself when nothing had to change, else the
+rewritten text (RobotSpec.newton_source). `python -m hexwarp.robot` prints what was made of a robot
+and stands it for a second (hexwarp.robot_check).
 """
 
 from __future__ import annotations
@@ -20,7 +26,6 @@ import dataclasses
 import importlib.resources
 import json
 import math
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,6 +33,8 @@ from typing import Any
 import numpy as np
 
 from hexwarp.config_check import BuildCheckError
+from hexwarp.urdf import (Inertial, Joint, Link, Problems, RobotFileError, UrdfTree, check_bodies, fold_fixed_joints,
+                          newton_source, parse_urdf, read_tree)
 
 LEGS: tuple[str, ...] = ("RF", "RM", "RB", "LB", "LM", "LF")
 PARTS: tuple[str, ...] = ("coxa", "femur", "tibia")
@@ -52,11 +59,7 @@ _PACKAGED_AXES = {"coxa": "+z", "femur": "+y", "tibia": "+y"}
 _AXIS_NAMES = {"+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0), "+y": (0.0, 1.0, 0.0), "-y": (0.0, -1.0, 0.0),
                "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0)}
 _TOL = 1e-5  # m / unit vectors: geometric tolerance of the planar-leg checks
-DESCRIPTION_KEYS = ("urdf", "legs", "joints", "axes", "foot", "gait")
-
-
-class RobotFileError(ValueError):
-    """The robot file is missing, malformed, or not a hexapod the closed-form IK can drive."""
+DESCRIPTION_KEYS = ("urdf", "legs", "joints", "axes", "foot", "gait", "derive_defaults")
 
 
 # ------------------------------------------------------------------------------------------ gait sizes
@@ -95,6 +98,8 @@ class GaitDefaults:
     fixed_k1: float
     foot_offset_scale: tuple[float, float, float]
     from_rules: tuple[str, ...] = ()  # the fields the description did not state
+    stride_factor: float | None = None  # the common factor the rule-made stride sizes were shrunk by (None: none made)
+    stride_bound: str | None = None  # what bound that factor (a joint and its limit, or a leg's reach); None: nothing
 
 
 def gait_from_rules(coxa: np.ndarray, femur: np.ndarray, tibia: np.ndarray, coxa_limit: float) -> dict[str, Any]:
@@ -105,6 +110,80 @@ def gait_from_rules(coxa: np.ndarray, femur: np.ndarray, tibia: np.ndarray, coxa
     return {"stance_radius": radius, "stance_height": 0.39 * reach, "d_step_range": (0.0, d_max),
             "k1_range": (0.0, 0.33 * reach), "fixed_d_step": min(0.30 * reach, d_max), "fixed_k1": 0.17 * reach,
             "foot_offset_scale": (0.39 * reach, 0.39 * reach, 0.26 * reach)}
+
+
+# ------------------------------------------------------------------------------------------ control defaults
+# Fitted to the packaged robot (within 3 %, tests/test_robot_defaults.py), applied only to a robot whose description
+# asks for them ("derive_defaults": true): a kept policy stores the config it was trained with as defaults
+# plus changes, so deriving for every robot would silently change how a policy trained on packaged values
+# replays (robots/README.md, "Using another robot").
+PD_SATURATION_RAD = 0.237  # kp = effort / this: the packaged robot's 23.7 N m at kp 100
+ARMATURE_PER_LEG_INERTIA = 0.55  # its 0.01 kg m^2 over its leg's 0.0182 kg m^2
+PD_DAMPING_RATIO = 1.5  # its kd 5 on kp 100 and leg + armature 0.0282 kg m^2: heavily damped (touch-down)
+COMMAND_SPEED_SHARE = (0.56, 0.70)  # of 4 d_step f: its 0.8-1.0 m/s at d_step 0.18 m and 2.0 Hz
+COMMAND_YAW_FOOT_SPEED = 0.049  # share of the top speed the yaw rate gives the nominal feet: its +-0.1 rad/s
+DEFAULT_RULES: dict[str, str] = {
+    "robot.kp": "effort / 0.237 rad (the weakest joint's effort limit; the torque saturates 0.237 rad off target)",
+    "robot.armature": "0.55 I_leg (I_leg: femur and tibia links about the femur axis at the nominal stance)",
+    "robot.kd": "2 x 1.5 sqrt(kp (I_leg + armature)) (damping ratio 1.5)",
+    "commands.lin_vel_x": "(0.56, 0.70) x 4 d_step f (d_step: the top of action.d_step_range, f: the CPG's "
+                          "locked step frequency; 4 d f is the speed of a foot that slips nowhere)",
+    "commands.ang_vel_yaw": "+-0.049 x the top of lin_vel_x / R (R: mean distance of the nominal feet from the "
+                            "base centre)",
+}
+CONTROL_FIELDS = ("kp", "kd", "armature")  # robot.* fields DEFAULT_RULES sets
+COMMAND_FIELDS = ("lin_vel_x", "ang_vel_yaw")  # commands.* fields DEFAULT_RULES sets
+
+
+@dataclass(frozen=True)
+class ControlDefaults:
+    """PD gains and armature of one robot from DEFAULT_RULES, and the numbers they come from."""
+
+    kp: float  # N m / rad
+    kd: float  # N m s / rad
+    armature: float  # kg m^2
+    effort: float  # N m, the weakest joint's limit
+    leg_inertia: float  # kg m^2, I_leg of DEFAULT_RULES (mean over the legs)
+
+
+def control_from_rules(spec: RobotSpec, leg_inertia: float) -> ControlDefaults:
+    effort = float(np.min(spec.effort_limit))
+    kp = effort / PD_SATURATION_RAD
+    armature = ARMATURE_PER_LEG_INERTIA * leg_inertia
+    kd = 2.0 * PD_DAMPING_RATIO * math.sqrt(kp * (leg_inertia + armature))
+    return ControlDefaults(kp=_round4(kp), kd=_round4(kd), armature=_round4(armature), effort=effort,
+                           leg_inertia=leg_inertia)
+
+
+def _round4(x: float) -> float:
+    """Four significant digits: a derived default reads as a number someone chose (it is no more precise)."""
+    return float(f"{x:.4g}")
+
+
+def commands_from_rules(spec: RobotSpec, stance_radius: float, d_step: float, step_hz: float
+                        ) -> dict[str, tuple[float, float]]:
+    """commands.lin_vel_x and ang_vel_yaw of DEFAULT_RULES for a stance, a top half stride d_step (m) and the
+    CPG's step frequency (Hz)."""
+    top = 4.0 * d_step * step_hz
+    vx = (COMMAND_SPEED_SHARE[0] * top, COMMAND_SPEED_SHARE[1] * top)
+    feet = spec.hip_positions[:, :2] + stance_radius * np.stack([np.cos(spec.mount_yaw), np.sin(spec.mount_yaw)], 1)
+    yaw = COMMAND_YAW_FOOT_SPEED * vx[1] / float(np.mean(np.linalg.norm(feet, axis=1)))
+    return {"lin_vel_x": (_round4(vx[0]), _round4(vx[1])), "ang_vel_yaw": (-_round4(yaw), _round4(yaw))}
+
+
+@dataclass(frozen=True)
+class CollisionShape:
+    """A collision shape of a link (after folding) and how far it reaches against how far its link does."""
+
+    link: str
+    written_on: str  # the link the file puts it on
+    label: str
+    kind: str
+    reach: float  # m from the link's origin (a bound)
+    link_span: float  # m: to the link's farthest joint or foot (the base: a hip plus a whole leg)
+
+
+SHAPE_REACH_FACTOR = 1.5  # a collision shape reaching farther than this x its link's span is larger than its link
 
 
 # ------------------------------------------------------------------------------------------ the spec
@@ -139,6 +218,12 @@ class RobotSpec:
     description_path: str | None = None
     gait: GaitDefaults | None = None
     leg_names: tuple[str, ...] = LEGS  # the robot's own names of legs RF..LF (RH for RB, ...)
+    newton_source: str | None = None  # what Newton imports: the file (None: urdf_path) or its rewritten text
+    folded_links: dict[str, str] = field(default_factory=dict)  # fixed-joint link -> the link it was folded into
+    length_capsules: int = 0  # capsules the file sizes with `length` (Newton is given `height`)
+    collision_shapes: tuple[CollisionShape, ...] = ()
+    control: ControlDefaults | None = None  # PD gains and armature from DEFAULT_RULES
+    derive_defaults: bool = False  # the description asks for `control` and the rule-made commands (resolve_gait)
 
     def leg_label(self, leg: int) -> str:
         """"RB" or, where the robot names it otherwise, "RB (RH)"."""
@@ -171,53 +256,6 @@ class RobotSpec:
 
 
 # ------------------------------------------------------------------------------------------ parsing helpers
-class _Problems:
-    """Collects every problem of a robot file, so that the user sees all of them at once."""
-
-    def __init__(self, where: str) -> None:
-        self.where, self.items = where, []
-
-    def add(self, msg: str) -> None:
-        self.items.append(msg)
-
-    def raise_if_any(self) -> None:
-        if len(self.items) == 1:
-            raise RobotFileError(f"{self.where}: {self.items[0]}")
-        if self.items:
-            raise RobotFileError(f"{self.where}: {len(self.items)} problems:\n  - " + "\n  - ".join(self.items))
-
-
-def _floats(text: str | None, n: int, what: str, problems: _Problems) -> tuple[float, ...] | None:
-    try:
-        vals = tuple(float(v) for v in (text or "").split())
-    except ValueError:
-        problems.add(f"{what}: cannot parse numbers from {text!r}")
-        return None
-    if len(vals) != n:
-        problems.add(f"{what}: expected {n} numbers, got {text!r}")
-        return None
-    return vals
-
-
-def _origin(elem: ET.Element, what: str, problems: _Problems) -> np.ndarray:
-    """4x4 transform of a URDF <origin> (xyz, rpy = fixed-axis roll, pitch, yaw)."""
-    o = elem.find("origin")
-    xyz = _floats(o.get("xyz", "0 0 0"), 3, f"{what} origin xyz", problems) if o is not None else None
-    rpy = _floats(o.get("rpy", "0 0 0"), 3, f"{what} origin rpy", problems) if o is not None else None
-    return _transform(xyz or (0.0, 0.0, 0.0), rpy or (0.0, 0.0, 0.0))
-
-
-def _transform(xyz, rpy) -> np.ndarray:
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    t = np.eye(4)
-    t[:3, :3] = [[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                 [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                 [-sp, cp * sr, cp * cr]]
-    t[:3, 3] = xyz
-    return t
-
-
 def _wrap(a: float) -> float:
     return math.atan2(math.sin(a), math.cos(a))
 
@@ -234,6 +272,7 @@ class _Description:
     foot_radius: float | None
     gait: dict[str, Any]
     foot_links: dict[str, str] | None = None  # env leg -> the link the description says carries the foot
+    derive_defaults: bool = False  # PD gains, armature and commands from DEFAULT_RULES
 
 
 def description_beside(urdf: str | Path) -> Path | None:
@@ -242,7 +281,7 @@ def description_beside(urdf: str | Path) -> Path | None:
     return p if p.is_file() else None
 
 
-def _per_leg(value: Any, key: str, problems: _Problems) -> dict[str, Any]:
+def _per_leg(value: Any, key: str, problems: Problems) -> dict[str, Any]:
     """A value for every leg from one value, {"L": .., "R": ..} (sides) or {"RF": .., ...} (legs)."""
     if not isinstance(value, dict):
         return {leg: value for leg in LEGS}
@@ -261,7 +300,7 @@ def _per_leg(value: Any, key: str, problems: _Problems) -> dict[str, Any]:
 
 
 def _read_description(path: Path, urdf: Path | None) -> _Description:
-    problems = _Problems(f"robot description {path}")
+    problems = Problems(f"robot description {path}")
     try:
         data = json.loads(path.read_text())
     except json.JSONDecodeError as e:
@@ -316,15 +355,17 @@ def _read_description(path: Path, urdf: Path | None) -> _Description:
     foot = data.get("foot", {"sphere": True})
     point, radius = None, None
     if not isinstance(foot, dict) or not (foot.get("sphere") is True or "point" in foot):
-        problems.add(f"foot = {foot!r}: must be {{'sphere': true}} (a <sphere> collision on the tibia link) or "
-                     "{'point': [x, y, z], 'radius': r} (the foot centre in the tibia link frame, m)")
+        problems.add(f"foot = {foot!r}: must be {{'sphere': true}} (a <sphere> collision on the tibia link or a "
+                     "link fixed to it) or {'point': [x, y, z], 'radius': r} (the foot centre in the frame of the "
+                     "foot link, m)")
     elif "point" in foot:
         pt, radius = foot.get("point"), foot.get("radius", 0.0)
-        if not (isinstance(pt, list) and len(pt) == 3 and all(isinstance(v, (int, float)) for v in pt)):
+        if not (isinstance(pt, list) and len(pt) == 3 and all(isinstance(v, (int, float)) and math.isfinite(v)
+                                                              for v in pt)):
             problems.add(f"foot.point = {pt!r}: must be [x, y, z] in metres")
         else:
             point = tuple(float(v) for v in pt)
-        if not isinstance(radius, (int, float)) or radius < 0:
+        if not isinstance(radius, (int, float)) or not math.isfinite(radius) or radius < 0:
             problems.add(f"foot.radius = {radius!r}: must be a number >= 0 (m)")
             radius = 0.0
     foot_link = foot.get("link") if isinstance(foot, dict) else None
@@ -338,17 +379,24 @@ def _read_description(path: Path, urdf: Path | None) -> _Description:
         gait = {}
     for k, v in gait.items():
         n = {"d_step_range": 2, "k1_range": 2, "foot_offset_scale": 3}.get(k, 0)
-        good = (isinstance(v, list) and len(v) == n and all(isinstance(x, (int, float)) and x >= 0 for x in v)) if n \
-            else (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0)
+        def number(x: Any, low_ok: bool) -> bool:
+            return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) and \
+                (x >= 0 if low_ok else x > 0)
+
+        good = (isinstance(v, list) and len(v) == n and all(number(x, True) for x in v)) if n else number(v, False)
         if not good:
             problems.add(f"gait.{k} = {v!r}: must be "
                          + (f"a list of {n} numbers >= 0 (m)" if n else "a number > 0 (m)"))
+    derive = data.get("derive_defaults", False)
+    if not isinstance(derive, bool):
+        problems.add(f"derive_defaults = {derive!r}: must be true (PD gains, armature and commands from the robot, "
+                     "robots/README.md) or false")
     problems.raise_if_any()
     gait = {k: tuple(float(x) for x in v) if isinstance(v, list) else float(v) for k, v in gait.items()}
     return _Description(path=path, urdf=urdf, leg_names=dict(legs), joint_names=names, axes=axes,
                         foot_point=point, foot_radius=None if radius is None else float(radius), gait=gait,
                         foot_links=None if foot_link is None else
-                        {leg: foot_link.format(leg=legs[leg]) for leg in LEGS})
+                        {leg: foot_link.format(leg=legs[leg]) for leg in LEGS}, derive_defaults=derive is True)
 
 
 def _packaged_description(urdf: Path) -> _Description:
@@ -386,28 +434,22 @@ def spec_for(robot_cfg: Any) -> RobotSpec:
 
 def _load_urdf(desc: _Description) -> RobotSpec:
     path = desc.urdf
-    if not path.is_file():
-        raise RobotFileError(f"robot file not found: {path}")
-    try:
-        root = ET.parse(path).getroot()
-    except ET.ParseError as e:
-        raise RobotFileError(f"robot file {path} is not valid XML: {e}") from e
-    if root.tag != "robot":
-        raise RobotFileError(f"robot file {path}: root element is <{root.tag}>, expected <robot>")
+    xml = parse_urdf(path)
     where = f"robot file {path}" + (f" (described by {desc.path})" if desc.path else "")
-    problems = _Problems(where)
-    links = {ln.get("name"): ln for ln in root.findall("link")}
-    joint_list = root.findall("joint")
-    joints = {j.get("name"): j for j in joint_list}
-    file_index = {j.get("name"): i for i, j in enumerate(joint_list)}
-    revolute = [n for n, j in joints.items() if j.get("type") in ("revolute", "continuous")]
+    problems = Problems(where)
+    tree = read_tree(path, xml, problems)  # every mass, inertia, shape size, origin and axis checked
+    fold_fixed_joints(tree, problems)
+    check_bodies(tree, problems)
+    links = tree.links
+    joints = {j.name: j for j in tree.joints}
+    revolute = [n for n, j in joints.items() if j.type in ("revolute", "continuous")]
     expected = [n for leg in LEGS for n in desc.joint_names[leg]]
     if len(revolute) != NUM_JOINTS:
         problems.add(f"expected {NUM_JOINTS} revolute joints ({', '.join(expected)}), found {len(revolute)}")
-    others = [n for n, j in joints.items() if j.get("type") not in ("revolute", "continuous")]
+    others = [f"{n} ({j.type})" for n, j in joints.items() if j.type not in ("revolute", "continuous")]
     if others:
-        problems.add(f"joints {others} are not revolute: the env needs exactly 18 revolute joints and no fixed "
-                     "links (put a foot on its tibia link)")
+        problems.add(f"joints {others} are neither revolute nor fixed: the env needs exactly 18 revolute joints "
+                     "(fixed-joint links are folded into their parents)")
     missing = [n for n in expected if n not in joints]
     if missing:
         hint = ("joint names must be LEG_PART with LEG in {} and PART in {}, or name them in a robot description "
@@ -415,15 +457,18 @@ def _load_urdf(desc: _Description) -> RobotSpec:
             f"the description {desc.path} names them; unmatched URDF joints: {sorted(set(revolute) - set(expected))}"
         problems.add(f"missing joints {missing}; {hint}")
     if len(links) != 1 + NUM_JOINTS:
-        problems.add(f"expected {1 + NUM_JOINTS} links (a base and 18 leg links), found {len(links)}")
+        problems.add(f"expected {1 + NUM_JOINTS} links (a base and 18 leg links, fixed-joint links folded into their "
+                     f"parents), found {len(links)}")
 
     hip, yaw, lengths = np.zeros((NUM_LEGS, 3)), np.zeros(NUM_LEGS), np.full((NUM_LEGS, 3), np.nan)
     lower, upper, effort, velocity = (np.zeros(NUM_JOINTS) for _ in range(4))
     sign, offset = np.ones(NUM_JOINTS), np.zeros(NUM_JOINTS)
     foot_point = np.zeros((NUM_LEGS, 3))
+    chains: list[list[Joint] | None] = []  # per leg: its three joints (for the leg inertia), None if unusable
     base_link, foot_links, foot_radius = None, [], desc.foot_radius
     for li, leg in enumerate(LEGS):
         names = desc.joint_names[leg]
+        chains.append(None)
         if any(n not in joints for n in names):
             foot_links.append("")
             continue
@@ -433,8 +478,7 @@ def _load_urdf(desc: _Description) -> RobotSpec:
         for pi, (part, name) in enumerate(zip(PARTS, names)):
             j = joints[name]
             k = 3 * li + pi
-            parent = j.find("parent").get("link") if j.find("parent") is not None else None
-            child = j.find("child").get("link") if j.find("child") is not None else None
+            parent, child = j.parent, j.child
             if child not in links:
                 problems.add(f"joint {name}: child link {child!r} is not defined")
                 ok = False
@@ -447,43 +491,40 @@ def _load_urdf(desc: _Description) -> RobotSpec:
                     base_link = parent
                 elif parent != base_link:
                     problems.add(f"joint {name}: parent {parent!r} differs from the other legs' base {base_link!r}")
-            axis_el = j.find("axis")
-            axis = _floats(axis_el.get("xyz") if axis_el is not None else "1 0 0", 3, f"joint {name} axis", problems)
-            axis = np.asarray(axis if axis is not None else (1.0, 0.0, 0.0))
-            axis = axis / max(np.linalg.norm(axis), 1e-12)
+            if j.axis is None or not j.valid_origin:
+                ok = False  # reported when the file was read
+                axis = np.array([1.0, 0.0, 0.0])
+            else:
+                axis = j.axis
             declared = desc.axes[leg][pi]
-            if not np.allclose(axis, _AXIS_NAMES.get(declared, (0, 0, 0)), atol=1e-6):
+            if j.axis is not None and not np.allclose(j.axis, _AXIS_NAMES.get(declared, (0, 0, 0)), atol=1e-6):
                 src = f"the description {desc.path} declares" if desc.path else "the packaged convention needs"
-                problems.add(f"joint {name}: axis {tuple(float(a) for a in axis)} but {src} {declared} "
+                problems.add(f"joint {name}: axis {tuple(float(a) for a in j.axis)} but {src} {declared} "
                              f"(leg {label} {part})")
-            t = t @ _origin(j, f"joint {name}", problems)
+            t = t @ j.origin
             frames.append(t.copy())
             axes.append(t[:3, :3] @ axis)
-            lim = j.find("limit")
-            if lim is None or lim.get("effort") is None:
-                problems.add(f"joint {name}: needs <limit lower upper effort velocity>")
-            else:
-                try:
-                    lower[k], upper[k] = float(lim.get("lower", -math.pi)), float(lim.get("upper", math.pi))
-                    effort[k], velocity[k] = float(lim.get("effort")), float(lim.get("velocity", "inf"))
-                except ValueError:
-                    problems.add(f"joint {name}: <limit> values must be numbers")
-                if not lower[k] < upper[k] or effort[k] <= 0:
-                    problems.add(f"joint {name}: limits must satisfy lower < upper and effort > 0")
+            _read_limit(j, k, lower, upper, effort, velocity, problems)
             parent_expected = child
         if not ok:
             foot_links.append("")
             continue
         tibia_link = parent_expected
         foot_links.append(tibia_link)
-        if desc.foot_links is not None and desc.foot_links[leg] != tibia_link:
-            problems.add(f"leg {label}: the description puts the foot on link {desc.foot_links[leg]!r}, but the "
-                         f"tibia joint {names[2]}'s child is {tibia_link!r}; the foot must be on the tibia link "
-                         "(give its point in that link's frame: fixed-joint foot links are not supported)")
+        foot_frame, foot_on = np.eye(4), None  # the frame the description's foot point is given in
+        if desc.foot_links is not None:
+            named = desc.foot_links[leg]
+            body, pose = tree.body_of(named)
+            if body != tibia_link or (named not in links and named not in tree.folded):
+                problems.add(f"leg {label}: the description puts the foot on link {named!r}, but the tibia joint "
+                             f"{names[2]}'s child is {tibia_link!r}; the foot must be on the tibia link or on a link "
+                             "fixed to it")
+            else:
+                foot_frame, foot_on = pose, named
         if desc.foot_point is not None:
-            foot_point[li] = desc.foot_point
+            foot_point[li] = foot_frame[:3, :3] @ np.asarray(desc.foot_point) + foot_frame[:3, 3]
         else:
-            sphere = _foot_sphere(links[tibia_link], names[2], problems)
+            sphere = _foot_sphere(links[tibia_link], foot_on, names[2], problems)
             if sphere is None:
                 continue
             foot_point[li], r = sphere
@@ -493,18 +534,15 @@ def _load_urdf(desc: _Description) -> RobotSpec:
             continue
         hip[li], yaw[li], lengths[li], s, o = geo
         sign[3 * li:3 * li + 3], offset[3 * li:3 * li + 3] = s, o
+        chains[li] = [joints[n] for n in names]
+    _check_unnamed_feet(tree, desc, {link for link in foot_links if link}, problems)
     if base_link is not None and base_link not in links:
         problems.add(f"base link {base_link!r} is not defined")
-    if base_link is not None and any(j.find("child") is not None and j.find("child").get("link") == base_link
-                                     for j in joint_list):
+    if base_link is not None and any(j.child == base_link for j in tree.joints):
         problems.add(f"base link {base_link!r} has a parent joint: the base must be the URDF's root link")
-    _check_leg_order(desc, joints, file_index, problems)
     problems.raise_if_any()
 
-    masses = {}
-    for name, ln in links.items():
-        m = ln.find("inertial/mass")
-        masses[name] = float(m.get("value")) if m is not None else 0.0
+    masses = {name: ln.inertial.mass if ln.inertial is not None else 0.0 for name, ln in links.items()}
     spec = RobotSpec(
         urdf_path=str(path), hip_positions=hip, mount_yaw=yaw, coxa_length=lengths[:, 0],
         femur_length=lengths[:, 1], tibia_length=lengths[:, 2], foot_radius=float(foot_radius or 0.0),
@@ -512,20 +550,67 @@ def _load_urdf(desc: _Description) -> RobotSpec:
         link_masses=masses, total_mass=float(sum(masses.values())), base_link=base_link,
         foot_links=tuple(foot_links), joint_names=tuple(expected), joint_sign=sign, joint_offset=offset,
         foot_point=foot_point, description_path=str(desc.path) if desc.path else None,
-        leg_names=tuple(desc.leg_names[leg] for leg in LEGS))
+        leg_names=tuple(desc.leg_names[leg] for leg in LEGS), newton_source=newton_source(tree, expected),
+        folded_links={k: v[0] for k, v in tree.folded.items()}, length_capsules=tree.renamed_capsules,
+        derive_defaults=desc.derive_defaults)
+    spec = dataclasses.replace(spec, collision_shapes=_collision_shapes(tree, spec))
     lo_c, hi_c = spec.canonical_limits
     coxa_limit = float(np.min(np.minimum(-lo_c[0::3], hi_c[0::3])))
     rules = gait_from_rules(spec.coxa_length, spec.femur_length, spec.tibia_length, max(coxa_limit, 0.0))
     gait = {**rules, **desc.gait}
-    gait = _fit_stride(spec, gait, [k for k in _STRIDE_FIELDS if k not in desc.gait])
-    return dataclasses.replace(spec, gait=GaitDefaults(
-        **{k: gait[k] for k in GAIT_FIELDS}, from_rules=tuple(k for k in GAIT_FIELDS if k not in desc.gait)))
+    free = [k for k in _STRIDE_FIELDS if k not in desc.gait]
+    gait, factor, bound = _fit_stride(spec, gait, free)
+    spec = dataclasses.replace(spec, gait=GaitDefaults(
+        **{k: gait[k] for k in GAIT_FIELDS}, from_rules=tuple(k for k in GAIT_FIELDS if k not in desc.gait),
+        stride_factor=factor if free else None, stride_bound=bound))
+    inertia = _leg_inertia(spec, chains, links)
+    return dataclasses.replace(spec, control=control_from_rules(spec, inertia))
 
 
-def _fit_stride(spec: RobotSpec, gait: dict[str, Any], free: list[str]) -> dict[str, Any]:
-    """Shrink the rule-made stride sizes by one factor until the cpg_rl range keeps the margins (GAIT_RULES)."""
-    if not free:
-        return gait
+def _read_limit(j: Joint, k: int, lower: np.ndarray, upper: np.ndarray, effort: np.ndarray, velocity: np.ndarray,
+                problems: Problems) -> None:
+    """Joint k's <limit>: finite lower < upper, effort > 0, velocity > 0 (it may be left out: unlimited)."""
+    lim = j.element.find("limit")
+    if lim is None or lim.get("effort") is None:
+        problems.add(f"joint {j.name}: needs <limit lower upper effort velocity>")
+        return
+    try:
+        lower[k], upper[k] = float(lim.get("lower", -math.pi)), float(lim.get("upper", math.pi))
+        effort[k], velocity[k] = float(lim.get("effort")), float(lim.get("velocity", "inf"))
+    except ValueError:
+        problems.add(f"joint {j.name}: <limit> values must be numbers")
+        return
+    if not (math.isfinite(lower[k]) and math.isfinite(upper[k]) and math.isfinite(effort[k])) \
+            or math.isnan(velocity[k]):
+        problems.add(f"joint {j.name}: <limit> lower, upper and effort must be finite numbers")
+    elif not lower[k] < upper[k] or effort[k] <= 0 or velocity[k] <= 0:
+        problems.add(f"joint {j.name}: limits must satisfy lower < upper, effort > 0 and velocity > 0")
+
+
+def _check_unnamed_feet(tree: UrdfTree, desc: _Description, checked: set[str], problems: Problems) -> None:
+    """Feet of the legs the joint names did not find (`checked`: the tibia links whose feet were looked at): each
+    chain of three moving joints from the root is a leg, whatever its joints are called, and its third link must
+    carry a foot. So a description with wrong names and a file without feet gets both reported at once."""
+    if desc.foot_point is not None:
+        return
+    below: dict[str | None, list[Joint]] = {}
+    for j in tree.joints:
+        below.setdefault(j.parent, []).append(j)
+    for root in tree.root_links():
+        for first in below.get(root, []):
+            chain = [first]
+            while len(chain) < 3 and len(below.get(chain[-1].child, [])) == 1:
+                chain.append(below[chain[-1].child][0])
+            if len(chain) == 3 and chain[-1].child not in checked and chain[-1].child in tree.links:
+                _foot_sphere(tree.links[chain[-1].child], None, chain[-1].name, problems)
+
+
+def _fit_stride(spec: RobotSpec, gait: dict[str, Any], free: list[str]
+                ) -> tuple[dict[str, Any], float, str | None]:
+    """Shrink the rule-made stride sizes by one factor until the cpg_rl range keeps the margins (GAIT_RULES).
+
+    Returns the sizes, the factor and what binds the stride there (the joint and limit, or the leg's reach; None
+    where nothing was shrunk)."""
     from types import SimpleNamespace
 
     from hexwarp.envs.config import ActionCfg  # deferred: the config module does not need the robot
@@ -536,56 +621,114 @@ def _fit_stride(spec: RobotSpec, gait: dict[str, Any], free: list[str]) -> dict[
         return {**gait, **{k: (gait[k][0], gait[k][1] * f) if isinstance(gait[k], tuple) else gait[k] * f
                            for k in free}}
 
-    def ok(f: float) -> bool:
+    def cfg_at(f: float) -> Any:
         g, a = scaled(f), ActionCfg()
-        cfg = SimpleNamespace(
+        return SimpleNamespace(
             robot=SimpleNamespace(stance_radius=g["stance_radius"], stance_height=g["stance_height"]),
             action=SimpleNamespace(mode="cpg_rl", d_step_range=g["d_step_range"], k1_range=g["k1_range"],
                                    phi_range=a.phi_range, k2=a.k2))
-        m = stride_margins(spec, cfg)
-        return bool(m["reach"].min() >= STRIDE_MARGIN_REACH * reach and m["limit"].min() >= STRIDE_MARGIN_LIMIT)
 
-    if ok(1.0) or not ok(0.0):
-        return gait  # fits already, or the stance itself does not: check_stride reports it
+    def fits(f: float) -> tuple[bool, bool]:
+        m = stride_margins(spec, cfg_at(f))
+        return bool(m["reach"].min() >= STRIDE_MARGIN_REACH * reach), bool(m["limit"].min() >= STRIDE_MARGIN_LIMIT)
+
+    if not free or all(fits(1.0)) or not all(fits(0.0)):
+        return gait, 1.0, None  # fits already, or the stance itself does not (check_stride reports it)
     lo, hi = 0.0, 1.0
     for _ in range(20):
         mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
-    return scaled(math.floor(lo * 1e4) / 1e4)
+        lo, hi = (mid, hi) if all(fits(mid)) else (lo, mid)
+    factor = math.floor(lo * 1e4) / 1e4
+    reach_ok, limit_ok = fits(hi)
+    tight = tightest(spec, cfg_at(hi))
+    bound = " and ".join(tight[k] for k, good in (("reach", reach_ok), ("limit", limit_ok)) if not good)
+    return scaled(factor), factor, bound
 
 
-def _check_leg_order(desc: _Description, joints: dict, file_index: dict[str, int], problems: _Problems) -> None:
-    """Newton imports a URDF's legs depth-first in the order their coxa joints appear in the file; the
-    env's joint and body layout is leg order RF, RM, RB, LB, LM, LF, each coxa, femur, tibia."""
-    coxas = [desc.joint_names[leg][0] for leg in LEGS]
-    if any(c not in joints for c in coxas):
-        return
-    order = sorted(range(NUM_LEGS), key=lambda i: file_index[coxas[i]])
-    if order != list(range(NUM_LEGS)):
-        found = ", ".join(desc.leg_names[LEGS[i]] for i in order)
-        wanted = ", ".join(desc.leg_names[leg] for leg in LEGS)
-        problems.add(f"the legs' coxa joints appear in the order {found}, but the env needs {wanted} "
-                     f"(= {', '.join(LEGS)}: right front to back, then left back to front). Fix: reorder the "
-                     "<joint> elements of the URDF so each leg's coxa joint comes in that order (the other "
-                     "joints may stay where they are), or, if the legs are merely named differently, map them "
-                     "in the description's \"legs\" (robots/README.md)")
+def tightest(spec: RobotSpec, cfg: Any) -> dict[str, str]:
+    """Over the action range: the leg nearest its reach and the joint nearest a limit (which limit, how near)."""
+    m = stride_margins(spec, cfg)
+    leg = int(np.argmin(m["reach"]))
+    k = int(np.argmin(m["limit"]))
+    lower = m["limit_lower"][k] <= m["limit_upper"][k]
+    side, value = ("lower", spec.q_lower[k]) if lower else ("upper", spec.q_upper[k])
+    return {"reach": f"leg {spec.leg_label(leg)}'s reach ({m['reach'][leg]:.4f} m inside it)",
+            "limit": f"joint {spec.joint_names[k]} ({PARTS[k % 3]}) at its {side} limit {value:+.3f} rad "
+                     f"({m['limit'][k]:.4f} rad inside it)"}
 
 
-def _foot_sphere(link: ET.Element, joint: str, problems: _Problems) -> tuple[np.ndarray, float] | None:
-    """(centre in the tibia frame, radius) of the round foot: a sphere collision on the tibia link."""
-    for c in link.findall("collision"):
-        s = c.find("geometry/sphere")
-        if s is not None:
-            o = c.find("origin")
-            xyz = _floats(o.get("xyz", "0 0 0") if o is not None else "0 0 0", 3, f"foot of {joint}", problems)
-            return np.asarray(xyz or (0.0, 0.0, 0.0)), float(s.get("radius"))
-    problems.add(f"link {link.get('name')!r} (after joint {joint}) has no foot: add a <sphere> collision at its "
+def _foot_sphere(link: Link, foot_link: str | None, joint: str, problems: Problems) -> tuple[np.ndarray, float] | None:
+    """(centre in the tibia frame, radius) of the round foot: a sphere collision on the tibia link (after
+    folding), the one written on the description's foot link if it names one."""
+    spheres = [s for s in link.collisions if s.kind == "sphere"]
+    mine = [s for s in spheres if s.written_on == foot_link]
+    for s in mine or spheres:
+        radius = s.size.get("radius")
+        return s.origin[:3, 3].copy(), float(radius[0]) if radius else 0.0
+    problems.add(f"link {link.name!r} (after joint {joint}) has no foot: add a <sphere> collision at its "
                  "tip, or give the foot point in a robot description (\"foot\": {\"point\": .., \"radius\": ..})")
     return None
 
 
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """4x4 rotation by `angle` about the unit `axis` (Rodrigues)."""
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    t = np.eye(4)
+    t[:3, :3] = np.eye(3) + math.sin(angle) * k + (1.0 - math.cos(angle)) * (k @ k)
+    return t
+
+
+def _leg_inertia(spec: RobotSpec, chains: list[list[Joint]], links: dict[str, Link]) -> float:
+    """I_leg of DEFAULT_RULES: the femur and tibia links (with what was folded into them) about the femur axis at
+    the nominal stance, mean over the legs, kg m^2 (float64)."""
+    q, _ = spec.ik(spec.nominal_feet(spec.gait.stance_radius, spec.gait.stance_height))
+    values = []
+    for li, chain in enumerate(chains):
+        frames, t = [], np.eye(4)
+        for pi, j in enumerate(chain):
+            t = t @ j.origin @ _rotation(j.axis, float(q[3 * li + pi]))
+            frames.append(t)
+        axis, point = frames[1][:3, :3] @ chain[1].axis, frames[1][:3, 3]
+        total = 0.0
+        for j, frame in zip(chain[1:], frames[1:]):
+            inertial = links[j.child].inertial
+            if inertial is not None:
+                world = Inertial(inertial.mass, frame[:3, :3] @ inertial.com + frame[:3, 3],
+                                 frame[:3, :3] @ inertial.inertia @ frame[:3, :3].T)
+                total += float(axis @ world.about(point) @ axis)
+        values.append(total)
+    return float(np.mean(values))
+
+
+def _collision_shapes(tree: UrdfTree, spec: RobotSpec) -> tuple[CollisionShape, ...]:
+    """Every collision shape of the robot with its reach and its link's span (SHAPE_REACH_FACTOR)."""
+    legs = spec.coxa_length + spec.femur_length + spec.tibia_length
+    spans = {spec.base_link: float(np.max(np.linalg.norm(spec.hip_positions, axis=1) + legs))}
+    for k, name in enumerate(spec.joint_names):
+        leg, part = divmod(k, 3)
+        joint = tree.joint(name)
+        if part < 2:
+            span = float(np.linalg.norm(tree.joint(spec.joint_names[k + 1]).origin[:3, 3]))
+        else:
+            span = float(np.linalg.norm(spec.foot_point[leg])) + spec.foot_radius
+        spans[joint.child] = max(span, 0.25 * float(spec.femur_length[leg] + spec.tibia_length[leg]))
+    return tuple(CollisionShape(name, s.written_on, s.label, s.kind, s.extent(), spans.get(name, 0.0))
+                 for name, link in tree.links.items() for s in link.collisions)
+
+
+def oversized_shapes(spec: RobotSpec) -> list[str]:
+    """One line for each collision shape larger than its link (a size in the file is wrong, e.g. a capsule whose
+    length the simulator does not read)."""
+    def origin(c: CollisionShape) -> str:
+        return "" if c.written_on == c.link else f", from link {c.written_on!r}"
+
+    return [f"link {c.link!r} {c.label} ({c.kind}{origin(c)}) reaches {c.reach:.3f} m from the link's origin, more "
+            f"than {SHAPE_REACH_FACTOR:g} x the link's span of {c.link_span:.3f} m: a size in the file is wrong"
+            for c in spec.collision_shapes if c.reach > SHAPE_REACH_FACTOR * c.link_span]
+
+
 def _planar_leg(frames: list[np.ndarray], axes: list[np.ndarray], foot: np.ndarray, label: str,
-                names: tuple[str, ...], problems: _Problems):
+                names: tuple[str, ...], problems: Problems):
     """The leg's planar model from its zero pose: hip, mount yaw, (Lc, Lf, Lt), joint signs and offsets.
 
     Needs: a vertical coxa axis; femur and tibia axes parallel and horizontal; femur joint, knee and
@@ -649,31 +792,61 @@ def _snap(x):
 
 # ------------------------------------------------------------------------------------------ config defaults + check
 def resolve_gait(cfg: Any, spec: RobotSpec) -> Any:
-    """The env config with the robot's own stance and stride sizes where the config keeps the defaults.
+    """The env config with the robot's own sizes (and, if its description asks, gains and commands) where the
+    config keeps the defaults.
 
     The config's defaults are the packaged robot's numbers; a field still at that default takes this
     robot's value (its description's, else GAIT_RULES), a field set to anything else is kept. On the
     packaged robot nothing changes. A config cannot tell "left at the default" from "set to the default",
     so to run another robot with exactly a packaged number, state it in that robot's description ("gait").
+    With "derive_defaults" in the description, robot.kp, robot.kd, robot.armature, commands.lin_vel_x and
+    commands.ang_vel_yaw follow DEFAULT_RULES the same way (the commands from the resolved stride and the
+    config's CPG).
     """
     if spec.gait is None:
         return cfg
     sections = {"robot": cfg.robot, "action": cfg.action}
     packaged = {"robot": type(cfg.robot)(), "action": type(cfg.action)()}
-    changes: dict[str, dict[str, Any]] = {"robot": {}, "action": {}}
+    changes: dict[str, dict[str, Any]] = {"robot": {}, "action": {}, "commands": {}}
     for name, section in GAIT_FIELDS.items():
         if getattr(sections[section], name) == getattr(packaged[section], name):
             value = getattr(spec.gait, name)
             if value != getattr(sections[section], name):
                 changes[section][name] = value
-    if not changes["robot"] and not changes["action"]:
+    if spec.derive_defaults and spec.control is not None:
+        for name in CONTROL_FIELDS:
+            if getattr(cfg.robot, name) == getattr(packaged["robot"], name):
+                changes["robot"][name] = getattr(spec.control, name)
+        derived = derived_commands(spec, cfg, changes)
+        for name in COMMAND_FIELDS:
+            if getattr(cfg.commands, name) == getattr(type(cfg.commands)(), name):
+                changes["commands"][name] = derived[name]
+    if not any(changes.values()):
         return cfg
     return dataclasses.replace(cfg, robot=dataclasses.replace(cfg.robot, **changes["robot"]),
-                               action=dataclasses.replace(cfg.action, **changes["action"]))
+                               action=dataclasses.replace(cfg.action, **changes["action"]),
+                               commands=dataclasses.replace(cfg.commands, **changes["commands"]))
+
+
+def derived_commands(spec: RobotSpec, cfg: Any, changes: dict[str, dict[str, Any]] | None = None
+                     ) -> dict[str, tuple[float, float]]:
+    """DEFAULT_RULES' commands for a config (with `changes` of resolve_gait applied to its robot and action)."""
+    changes = changes or {}
+    radius = changes.get("robot", {}).get("stance_radius", cfg.robot.stance_radius)
+    d_step = changes.get("action", {}).get("d_step_range", cfg.action.d_step_range)[1]
+    return commands_from_rules(spec, radius, d_step, step_frequency(cfg))
+
+
+def step_frequency(cfg: Any) -> float:
+    """The step frequency (Hz) of a config's CPG once locked (hexwarp.kernels.cpg.locked_step_frequency)."""
+    from hexwarp.kernels.cpg import locked_step_frequency  # deferred: reading a spec needs no Warp
+
+    return locked_step_frequency(cfg.cpg.omega, cfg.cpg.coupling, cfg.cpg.mu, cfg.cpg.phases)
 
 
 def stride_margins(spec: RobotSpec, cfg: Any) -> dict[str, np.ndarray]:
-    """Worst reach margin (m, per leg) and joint-limit margin (rad, per joint) over the action range.
+    """Worst reach margin (m, per leg) and joint-limit margin (rad, per joint; also to each limit apart) over
+    the action range.
 
     What is swept is the action term's `stride_envelope` (cpg_rl: the whole action range over the
     oscillator's cycle; cpg: its fixed parameters; foot_rl: the nominal stance, its offsets are clamped
@@ -694,8 +867,10 @@ def stride_margins(spec: RobotSpec, cfg: Any) -> dict[str, np.ndarray]:
     # joint limits only where the leg can reach at all (an unreachable target has no angles to check)
     reachable = np.repeat((reach <= spec.femur_length + spec.tibia_length)
                           & (reach >= np.abs(spec.femur_length - spec.tibia_length)), 3, axis=-1)
-    limit_margin = np.where(reachable, np.minimum(q - spec.q_lower, spec.q_upper - q), np.inf).min(axis=0)
-    return {"reach": np.minimum(reach_margin, fold_margin), "limit": limit_margin}
+    lower = np.where(reachable, q - spec.q_lower, np.inf).min(axis=0)
+    upper = np.where(reachable, spec.q_upper - q, np.inf).min(axis=0)
+    return {"reach": np.minimum(reach_margin, fold_margin), "limit": np.minimum(lower, upper),
+            "limit_lower": lower, "limit_upper": upper}
 
 
 def check_stride(spec: RobotSpec, cfg: Any) -> None:
@@ -734,7 +909,7 @@ def add_hexapod(builder, spec: RobotSpec, xform, *, armature: float = 0.01, cont
 
     start_joint = builder.joint_count
     start_dof = builder.joint_dof_count
-    builder.add_urdf(spec.urdf_path, xform=xform, floating=True, enable_self_collisions=False)
+    builder.add_urdf(spec.newton_source or spec.urdf_path, xform=xform, floating=True, enable_self_collisions=False)
     labels = [str(lbl).split("/")[-1] for lbl in builder.joint_label[start_joint:]]
     if labels[1:] != list(spec.joint_names):
         raise RobotFileError(f"Newton imported joints in order {labels[1:]}, expected {list(spec.joint_names)}")
@@ -746,16 +921,23 @@ def add_hexapod(builder, spec: RobotSpec, xform, *, armature: float = 0.01, cont
 
 
 # ------------------------------------------------------------------------------------------ report
-def summary(spec: RobotSpec, mode: str = "cpg_rl") -> str:
-    """What hexwarp made of a robot: geometry per leg, joint conventions, sizes (and where they came from),
-    and the stride margins of action mode `mode` with the sizes a default config gets."""
-    from hexwarp.envs.config import EnvCfg, with_overrides  # deferred: the config module does not need the robot
+def summary(spec: RobotSpec, mode: str = "cpg_rl", cfg: Any = None) -> str:
+    """What hexwarp made of a robot: geometry per leg, joint conventions, sizes, gains and commands (and where
+    they came from), and the stride margins of action mode `mode` with what a default config gets (`cfg`: that
+    config, resolved; made here if not given)."""
+    if cfg is None:
+        from hexwarp.envs.config import EnvCfg, with_overrides  # deferred: the config module does not need the robot
 
-    cfg = resolve_gait(with_overrides(EnvCfg(), {"robot.urdf": spec.urdf_path, "action.mode": mode}), spec)
+        cfg = resolve_gait(with_overrides(EnvCfg(), {"robot.urdf": spec.urdf_path, "action.mode": mode}), spec)
     lines = [f"robot {spec.urdf_path}" + (f" (description {spec.description_path})" if spec.description_path else
                                          " (no description: the packaged convention)"),
-             f"mass {spec.total_mass:.3f} kg, base link {spec.base_link!r}, foot radius {spec.foot_radius:.4f} m",
-             "leg        hip x, y, z (m)        yaw (deg)  coxa    femur   tibia   signs     offsets (rad)"]
+             f"mass {spec.total_mass:.3f} kg, base link {spec.base_link!r}, foot radius {spec.foot_radius:.4f} m"]
+    if spec.folded_links:
+        lines.append(f"folded {len(spec.folded_links)} fixed-joint links into their parents: "
+                     + ", ".join(f"{a} -> {b}" for a, b in spec.folded_links.items()))
+    if spec.length_capsules:
+        lines.append(f"{spec.length_capsules} capsules sized with 'length' (given to the simulator as their 'height')")
+    lines.append("leg        hip x, y, z (m)        yaw (deg)  coxa    femur   tibia   signs     offsets (rad)")
 
     def nums(v, digits: int = 4) -> str:
         return ", ".join(f"{x:+.{digits}f}" for x in np.atleast_1d(v))
@@ -771,35 +953,88 @@ def summary(spec: RobotSpec, mode: str = "cpg_rl") -> str:
         source = "rules" if spec.gait and name in spec.gait.from_rules else "description"
         shown = f"({', '.join(f'{x:.4f}' for x in value)})" if isinstance(value, tuple) else f"{value:.4f}"
         lines.append(f"{section}.{name} = {shown} m ({source})")
+    if spec.gait is not None and spec.gait.stride_bound:
+        lines.append(f"the rules' stride sizes x {spec.gait.stride_factor:.4f}, bound by {spec.gait.stride_bound}")
+    lines.extend(_defaults_lines(spec, cfg))
     m = stride_margins(spec, cfg)
+    worst = tightest(spec, cfg)
     lines.append(f"{mode}: the feet stay {m['reach'].min():.4f} m inside the reach and the joints "
-                 f"{m['limit'].min():.4f} rad inside their limits (worst leg and joint)")
+                 f"{m['limit'].min():.4f} rad inside their limits (nearest: {worst['reach']}; {worst['limit']})")
     return "\n".join(lines)
 
 
+def _defaults_lines(spec: RobotSpec, cfg: Any) -> list[str]:
+    """robot.kp, robot.kd, robot.armature and the commands: the value in use, and what DEFAULT_RULES give."""
+    if spec.control is None:
+        return []
+    c = spec.control
+    commands = derived_commands(spec, cfg)
+    units = {"kp": "N m/rad", "kd": "N m s/rad", "armature": "kg m^2", "lin_vel_x": "m/s", "ang_vel_yaw": "rad/s"}
+    why = {"kp": f"effort {c.effort:g} N m / {PD_SATURATION_RAD:g} rad",
+           "kd": f"damping ratio {PD_DAMPING_RATIO:g} on I_leg {c.leg_inertia:.4g} + armature {c.armature:.4g} kg m^2",
+           "armature": f"{ARMATURE_PER_LEG_INERTIA:g} x I_leg {c.leg_inertia:.4g} kg m^2",
+           "lin_vel_x": f"{COMMAND_SPEED_SHARE} x 4 x d_step {cfg.action.d_step_range[1]:.4f} m x "
+                        f"{step_frequency(cfg):.3f} Hz",
+           "ang_vel_yaw": f"{COMMAND_YAW_FOOT_SPEED:g} x the top speed / the nominal feet's radius"}
+    rule = {**{k: getattr(c, k) for k in CONTROL_FIELDS}, **commands}
+    lines = []
+    for section, names in (("robot", CONTROL_FIELDS), ("commands", COMMAND_FIELDS)):
+        for name in names:
+            value = getattr(getattr(cfg, section), name)
+            shown = f"({value[0]:.4g}, {value[1]:.4g})" if isinstance(value, tuple) else f"{value:.4g}"
+            ruled = rule[name]
+            ruled_s = f"({ruled[0]:.4g}, {ruled[1]:.4g})" if isinstance(ruled, tuple) else f"{ruled:.4g}"
+            if not spec.derive_defaults:
+                source = f"packaged; the rules give {ruled_s}: {why[name]}"
+            elif value == ruled:
+                source = f"derived: {why[name]}"
+            else:
+                source = f"set; the rules give {ruled_s}: {why[name]}"
+            lines.append(f"{section}.{name} = {shown} {units[name]} ({source})")
+    if not spec.derive_defaults:
+        lines.append('("derive_defaults": true in the robot\'s description makes the rules\' gains and commands its '
+                     "defaults)")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
-    """`python -m hexwarp.robot [ROBOT]`: load a robot (URDF or description), print what hexwarp made of it."""
+    """`python -m hexwarp.robot [ROBOT]`: load a robot (URDF or description), print what hexwarp made of it, and
+    stand it for a second; exit 2 if anything is wrong with it."""
     import argparse
 
     p = argparse.ArgumentParser(prog="python -m hexwarp.robot", description=main.__doc__)
     p.add_argument("robot", nargs="?", default=str(DEFAULT_URDF), help="a URDF or a robot description .json")
     p.add_argument("--mode", default="cpg_rl", choices=("cpg_rl", "foot_rl", "cpg"), help="action mode to check")
+    p.add_argument("--stand", type=float, default=1.0, metavar="SECONDS",
+                   help="stand the robot this long in plain physics (0: skip)")
     args = p.parse_args(argv)
+    if not (math.isfinite(args.stand) and 0 <= args.stand <= 60):
+        p.error(f"--stand {args.stand}: must be seconds in [0, 60]")
     try:
         spec = load_robot_spec(args.robot)
     except RobotFileError as e:
         print(f"error: {e}")
         return 2
-    print(summary(spec, args.mode))
     from hexwarp.envs.config import EnvCfg, with_overrides
 
+    cfg = resolve_gait(with_overrides(EnvCfg(), {"robot.urdf": spec.urdf_path, "action.mode": args.mode}), spec)
+    print(summary(spec, args.mode, cfg))
+    problems = oversized_shapes(spec)
     try:
-        check_stride(spec, resolve_gait(with_overrides(EnvCfg(), {"robot.urdf": spec.urdf_path,
-                                                                  "action.mode": args.mode}), spec))
+        check_stride(spec, cfg)
     except ValueError as e:
-        print(f"error: {e}")
-        return 2
-    return 0
+        problems.append(str(e))
+    if args.stand > 0:
+        from hexwarp.robot_check import stand  # deferred: it needs the simulator
+
+        r = cfg.robot
+        result = stand(spec, stance_radius=r.stance_radius, stance_height=r.stance_height, kp=r.kp, kd=r.kd,
+                       armature=r.armature, seconds=args.stand)
+        print(result.line())
+        problems += result.problems
+    for problem in problems:
+        print(f"error: {problem}")
+    return 2 if problems else 0
 
 
 if __name__ == "__main__":

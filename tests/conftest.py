@@ -1,3 +1,6 @@
+import json
+from pathlib import Path
+
 import pytest
 import warp as wp
 
@@ -15,3 +18,26 @@ def device(request):
 @pytest.fixture
 def devices():
     return list(DEVICES)
+
+
+@pytest.fixture
+def copy_robot(tmp_path):
+    """copy_robot(urdf, description=None, edit=None, description_edit=None): a copy of a robot's URDF (and its
+    description) in tmp_path, the URDF text passed through edit(text) and the description's dict through
+    description_edit(dict); returns the copied URDF's path."""
+
+    def copy(urdf: Path, description: Path | None = None, edit=None, description_edit=None) -> Path:
+        text = urdf.read_text()
+        if edit is not None:
+            edited = edit(text)
+            assert edited != text, "the test's edit did not apply"
+            text = edited
+        (tmp_path / urdf.name).write_text(text)
+        if description is not None:
+            desc = json.loads(description.read_text())
+            if description_edit is not None:
+                description_edit(desc)
+            (tmp_path / description.name).write_text(json.dumps(desc))
+        return tmp_path / urdf.name
+
+    return copy

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib.util
-import json
 import math
 import re
 import sys
@@ -189,21 +188,6 @@ def test_env_build_fails_early_on_a_bad_robot_file(tmp_path):
 
 
 # ---------------------------------------------------------------- other robots: the description
-def _copy_small(tmp_path: Path, urdf_edit=None, description_edit=None) -> Path:
-    """A copy of the second robot (URDF + description) with optional edits; returns the URDF path."""
-    text = SMALL_URDF.read_text()
-    desc = json.loads(SMALL_DESCRIPTION.read_text())
-    if urdf_edit is not None:
-        edited = urdf_edit(text)
-        assert edited != text, "the test's edit did not apply"
-        text = edited
-    if description_edit is not None:
-        description_edit(desc)
-    (tmp_path / "small_hexapod.urdf").write_text(text)
-    (tmp_path / "small_hexapod.json").write_text(json.dumps(desc))
-    return tmp_path / "small_hexapod.urdf"
-
-
 def test_second_robot_loads_from_its_description_without_editing_the_urdf():
     """Other names (RH/LH, *_joint), shank along -z, negated left pitch axes, no foot sphere."""
     gen = _generator()
@@ -311,9 +295,10 @@ def test_a_field_the_user_sets_is_kept_and_the_others_follow_the_robot():
     assert cfg.robot.stance_radius == spec.gait.stance_radius and cfg.action.d_step_range == spec.gait.d_step_range
 
 
-def test_stride_fits_itself_to_narrow_joint_limits(tmp_path):
+def test_stride_fits_itself_to_narrow_joint_limits(copy_robot):
     """A robot whose thigh turns only +-1.1 rad gets a shorter stride from the rules, one that fits."""
-    path = _copy_small(tmp_path, lambda t: t.replace('lower="-1.5" upper="1.5"', 'lower="-1.1" upper="1.1"'))
+    path = copy_robot(SMALL_URDF, SMALL_DESCRIPTION,
+                      lambda t: t.replace('lower="-1.5" upper="1.5"', 'lower="-1.1" upper="1.1"'))
     narrow, wide = load_robot_spec(path), load_robot_spec(SMALL_URDF)
     assert narrow.gait.d_step_range[1] < 0.9 * wide.gait.d_step_range[1]
     assert narrow.gait.k1_range[1] < 0.9 * wide.gait.k1_range[1]
@@ -339,7 +324,7 @@ def test_stance_out_of_reach_fails_at_build_naming_each_leg_and_the_margin():
     assert "leg RB (RH): foot targets leave the reach by 0." in msg and "robot.stance_radius" in msg
 
 
-def test_every_problem_of_a_robot_file_is_reported_at_once(tmp_path):
+def test_every_problem_of_a_robot_file_is_reported_at_once(copy_robot):
     def edit(t: str) -> str:
         head = ('<joint name="LM_thigh_joint" type="revolute">\n    <parent link="LM_hip"/>\n'
                 '    <child link="LM_thigh"/>\n    <origin xyz="0.04 0 0" rpy="0 0 0"/>\n')
@@ -348,7 +333,7 @@ def test_every_problem_of_a_robot_file_is_reported_at_once(tmp_path):
         return t.replace('<origin xyz="0.1 0 0" rpy="0 0 0"/>', '<origin xyz="0.1 0.02 0" rpy="0 0 0"/>', 1)
 
     with pytest.raises(RobotFileError) as e:
-        load_robot_spec(_copy_small(tmp_path, edit))
+        load_robot_spec(copy_robot(SMALL_URDF, SMALL_DESCRIPTION, edit))
     msg = str(e.value)
     assert "5 problems" in msg  # the three edits and what follows from them, one per line
     assert "joint LM_thigh_joint: axis (1.0, 0.0, 0.0) but the description" in msg and "declares -y" in msg
@@ -358,18 +343,7 @@ def test_every_problem_of_a_robot_file_is_reported_at_once(tmp_path):
     assert "leg RF: the foot lies +0.0200 m off the leg's plane" in msg
 
 
-def test_legs_in_another_order_say_how_to_fix_it(tmp_path):
-    def move_rf_last(t: str) -> str:
-        start = t.index('  <link name="RF_hip">')
-        end = t.index('  <link name="RM_hip">')
-        return t[:start] + t[end:].replace("</robot>", t[start:end] + "</robot>")
-
-    with pytest.raises(RobotFileError, match=r"appear in the order RM, RH, LH, LM, LF, RF, but the env needs "
-                                             r"RF, RM, RH, LH, LM, LF .* Fix: reorder the <joint> elements"):
-        load_robot_spec(_copy_small(tmp_path, move_rf_last))
-
-
-def test_description_mistakes_are_reported_together(tmp_path):
+def test_description_mistakes_are_reported_together(copy_robot):
     def edit(desc: dict) -> None:
         desc["legs"] = {**desc["legs"], "RB": "RB"}  # the URDF calls it RH
         desc["axes"]["coxa"] = "z"
@@ -378,7 +352,7 @@ def test_description_mistakes_are_reported_together(tmp_path):
         desc["gait"] = {"stance_radius": -0.1, "d_step_range": [0.1]}
 
     with pytest.raises(RobotFileError) as e:
-        load_robot_spec(_copy_small(tmp_path, description_edit=edit))
+        load_robot_spec(copy_robot(SMALL_URDF, SMALL_DESCRIPTION, description_edit=edit))
     msg = str(e.value)
     assert "5 problems" in msg and "unknown keys ['color']" in msg and "axes.coxa = 'z'" in msg
     assert "foot.point = [0, 0]" in msg and "gait.stance_radius = -0.1: must be a number > 0 (m)" in msg
@@ -386,19 +360,25 @@ def test_description_mistakes_are_reported_together(tmp_path):
     # the foot must sit on the tibia link
     with pytest.raises(RobotFileError, match=r"leg RB \(RH\): the description puts the foot on link 'RH_foot', but "
                                              r"the tibia joint RH_shank_joint's child is 'RH_shank'"):
-        load_robot_spec(_copy_small(tmp_path, description_edit=lambda d: d["foot"].update(link="{leg}_foot")))
+        load_robot_spec(copy_robot(SMALL_URDF, SMALL_DESCRIPTION,
+                                   description_edit=lambda d: d["foot"].update(link="{leg}_foot")))
     # once the description parses, the joint names it implies are checked against the URDF, all of them
     with pytest.raises(RobotFileError, match=r"missing joints \['RB_hip_joint', 'RB_thigh_joint', 'RB_shank_joint'\]"):
-        load_robot_spec(_copy_small(tmp_path, description_edit=lambda d: d["legs"].update(RB="RB")))
+        load_robot_spec(copy_robot(SMALL_URDF, SMALL_DESCRIPTION,
+                                   description_edit=lambda d: d["legs"].update(RB="RB")))
 
 
 def test_robot_report_command(capsys, tmp_path):
     """`python -m hexwarp.robot ROBOT` prints the measured legs, conventions, sizes and margins; errors exit 2."""
     from hexwarp.robot import main
 
-    assert main([str(SMALL_URDF)]) == 0
+    assert main([str(SMALL_URDF), "--stand", "0"]) == 0  # the stand: tests/test_servo_robot.py
     out = capsys.readouterr().out
     assert "LB (LH)    -0.120, +0.070, +0.000" in out and "+1 -1 -1  +0.000, +0.000, +1.571" in out
     assert "robot.stance_height = 0.0936 m (rules)" in out and "action.k1_range = (0.0000, 0.1500)" not in out
-    assert main([]) == 0 and "robot.stance_radius = 0.2800 m (description)" in capsys.readouterr().out
+    # what binds its stride, and its gains and commands: the packaged ones (its description does not ask)
+    assert ("the rules' stride sizes x 0.9511, bound by joint RF_thigh_joint (femur) at its lower limit -1.500 rad"
+            in out)
+    assert "robot.kp = 100 N m/rad (packaged; the rules give 16.88: effort 4 N m / 0.237 rad)" in out
+    assert main(["--stand", "0"]) == 0 and "robot.stance_radius = 0.2800 m (description)" in capsys.readouterr().out
     assert main([str(tmp_path / "none.urdf")]) == 2 and "error: robot file not found" in capsys.readouterr().out

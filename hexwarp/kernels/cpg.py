@@ -39,6 +39,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import warp as wp
 
 __all__ = [
@@ -52,6 +53,7 @@ __all__ = [
     "hopf_cpg_reset",
     "cpg_step",
     "cpg_reset",
+    "locked_step_frequency",
 ]
 
 NUM_LEGS = 6
@@ -75,6 +77,27 @@ class CPGParams:
     mu: float = 1.0  # chosen: unit amplitude
     omega: float = 3.0 * _PI  # chosen: ~2 Hz once locked with k = 2
     coupling: float = 2.0  # chosen
+
+
+def locked_step_frequency(omega: float, coupling: float, mu: float, phases) -> float:
+    """The step frequency (Hz) of the locked network, in closed form (float64, host).
+
+    On the locked cycle (r = mu, angle_j = angle_i + phi_i - phi_j) the coupling turns oscillator i at
+    omega + (k / mu) sum_j g(angle_j), g(a) = cos a (cos a + sin a), and a cycle lasts the integral of
+    d angle over that rate. It neglects the radius' +-3 % ripple: 0.4997 s against the 0.501 s of the
+    integrated equations for the tripod, 0.4377 s against 0.4355 s for the tetrapod, 1.1 % apart at
+    omega = 2 pi (tests/test_robot_defaults.py). Mean over the legs (equal for the tables in GAIT_PHASES).
+    """
+    angle = np.linspace(0.0, 2.0 * math.pi, 4096, endpoint=False)
+    phi = np.asarray(phases, dtype=np.float64)
+    periods = []
+    for i in range(len(phi)):
+        a = angle[:, None] + phi[i] - np.delete(phi, i)[None, :]
+        rate = omega + coupling / mu * np.sum(np.cos(a) * (np.cos(a) + np.sin(a)), axis=1)
+        if rate.min() <= 0:
+            raise ValueError(f"cpg: omega {omega} and coupling {coupling} do not make a locked forward cycle")
+        periods.append(2.0 * math.pi * float(np.mean(1.0 / rate)))
+    return 1.0 / float(np.mean(periods))
 
 
 _vec6 = wp.types.vector(length=NUM_LEGS, dtype=wp.float32)
