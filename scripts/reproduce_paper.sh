@@ -4,7 +4,7 @@
 #
 #   scripts/reproduce_paper.sh --dry_run                       # the plan (hours from measured rates) and its commands
 #   scripts/reproduce_paper.sh                                 # paper scale: 4 seeds x 1000 flat / 1500 rough
-#   scripts/reproduce_paper.sh --seeds_together 4              # each task's 4 seeds in one process (x1.45, rough, H200)
+#   scripts/reproduce_paper.sh --seeds_together 1              # one seed per process (the default: a task's 4 seeds in one)
 #   scripts/reproduce_paper.sh --seeds 2 --iterations 300      # reduced scale (logs/ and figures/ per scale)
 #   scripts/reproduce_paper.sh --stage figures                 # only the figure commands (runs exist)
 #   scripts/reproduce_paper.sh --max_wall_time 3000            # stop cleanly in time; the same command again resumes

@@ -4,7 +4,7 @@
     python -m hexwarp.experiments.protocol                                 # paper scale, run it
     python -m hexwarp.experiments.protocol --max_wall_time 3000            # a time-limited job: repeat it
     python -m hexwarp.experiments.protocol --seeds 2 --iterations 300      # reduced scale
-    python -m hexwarp.experiments.protocol --seeds_together 4              # 4 seeds per training process
+    python -m hexwarp.experiments.protocol --seeds_together 1              # one seed per training process
 
 Training: every trained method (cpg_rl, foot_rl) x reward set (reward1, reward2) x ground (flat,
 rough) x seed runs ``python -m hexwarp.train --task T --seed k --run_name seed<k>``, K of them at a
@@ -14,7 +14,7 @@ per figure: learning curves for Figs. 4, 6 and 8 (``curves``), the per-terrain s
 Fig. 7 (``success-eval``, once on the training map's seed and once on a held-out terrain seed) and
 the gait quality for Fig. 8 (``gait-eval``).
 
-``--seeds_together G`` (default 1) trains up to G seeds of a task in one process instead, ``python -m
+``--seeds_together G`` (default 4; 1 for the above) trains up to G seeds of a task in one process instead, ``python -m
 hexwarp.train --task T --seeds k1 k2 ...`` on one env of G x N robots (one learner per seed; folders
 ``<stamp>_seed<k>`` as before), which uses a GPU far better than K processes do. A task's unfinished
 seeds go together only when they are at the same progress (their newest checkpoint, or none), by seed
@@ -93,6 +93,10 @@ DEFAULT_MIN_CHILD_TIME_S = 120.0
 """A training is not started with less time left: a start on a GPU (imports, env build, kernel load)
 takes tens of seconds and train.py keeps 10 s of its limit for its exit."""
 EXIT_UNFINISHED = 75
+"""Exit status while trainings or figures are left for a rerun (EX_TEMPFAIL: try again)."""
+DEFAULT_SEEDS_TOGETHER = 4
+"""A task's seeds per training process by default: the paper's four, x1.46 the rate of one seed per process
+on an H100 (docs/performance.md) and how the records in policies/paper were trained."""
 """Exit status while trainings or figures are left for a rerun (EX_TEMPFAIL: try again)."""
 
 
@@ -333,10 +337,11 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--concurrent", type=int, default=None, metavar="K",
                         help="trainings (with --seeds_together: processes) at a time (default: as many as the "
                              "device's memory holds, by the bench's measured memory per env; 1 on a CPU)")
-    parser.add_argument("--seeds_together", type=int, default=1, metavar="G",
+    parser.add_argument("--seeds_together", type=int, default=None, metavar="G",
                         help="train up to G seeds of a task in one process (train.py --seeds, one env of G x N "
                              "robots), seeds of the same progress only; a G above the seed count puts them all in "
-                             "one (default 1: one seed per process)")
+                             f"one (default {DEFAULT_SEEDS_TOGETHER}: the paper's four seeds of a task in one "
+                             "process, as its records were trained; 1: one seed per process)")
     parser.add_argument("--max_wall_time", type=float, default=None, metavar="S",
                         help="every training saves and exits before S seconds from now; run the same command again "
                              "to continue (exit status 75 while work is left)")
@@ -354,6 +359,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                              "unfinished ones resumed from their newest checkpoint")
     parser.add_argument("--dry_run", action="store_true", help="print the plan and the commands, run nothing")
     args = parser.parse_args(argv)
+    args.seeds_together_given = args.seeds_together is not None  # the clamp to the seeds is said only then
+    if args.seeds_together is None:
+        args.seeds_together = DEFAULT_SEEDS_TOGETHER
     for name in ("concurrent", "max_wall_time", "min_child_time"):
         value = getattr(args, name)
         if value is not None and (value <= 0 if name != "min_child_time" else value < 0):
@@ -386,7 +394,7 @@ def main(argv: Sequence[str] | None = None, started: float | None = None) -> int
           f"{scale.flat_iterations} flat / {scale.rough_iterations} rough iterations"
           f"{''.join(', ' + note for note in override_notes(scale))}), "
           f"{len(protocol.figures)} figure commands; logs {protocol.log_root}, figures {protocol.out_dir}")
-    if args.seeds_together > protocol.seeds_together:
+    if args.seeds_together_given and args.seeds_together > protocol.seeds_together:
         n = len(scale.seeds)
         print(f"# --seeds_together {args.seeds_together} > the scale's {n} seed{'s' * (n > 1)}: "
               + (f"{n} together" if n > 1 else "one seed per process"))

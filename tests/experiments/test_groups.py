@@ -226,7 +226,9 @@ def test_seeds_together_below_one_is_a_one_line_error_and_above_the_seeds_is_cla
     out = capsys.readouterr().out
     assert "# --seeds_together 4 > the scale's 1 seed: one seed per process" in out
     assert "--seed 1 --run_name seed1" in out and " --seeds " not in out
-    assert protocol.main(argv) == 0 and "--seeds_together" not in capsys.readouterr().out  # the default: as before
+    assert protocol.main(argv) == 0  # the default: a task's seeds in one process, clamped without a word
+    out = capsys.readouterr().out
+    assert "> the scale's" not in out and "--seeds 1 2 --max_iterations 5" in out
 
 
 # ------------------------------------------------------------------------- running groups (a fake train.py)

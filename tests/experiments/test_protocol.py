@@ -29,7 +29,8 @@ FIGURES = {"fig4_flat_curves", "fig6_rough_curves", "fig8_flat_reward_curves", "
 
 
 def dry_run_commands(capsys: pytest.CaptureFixture[str], *argv: str) -> list[str]:
-    assert protocol.main(["--dry_run", "--concurrent", "1", *argv]) == 0  # K given: no device probe
+    together = [] if "--seeds_together" in argv else ["--seeds_together", "1"]  # one seed per process
+    assert protocol.main(["--dry_run", "--concurrent", "1", *together, *argv]) == 0  # K given: no device probe
     return [line for line in capsys.readouterr().out.splitlines() if line and not line.startswith("#")]
 
 
@@ -106,7 +107,7 @@ def test_env_overrides_reach_every_simulating_command_and_get_their_own_logs(
 
 def test_agent_settings_reach_every_training_and_get_their_own_logs(capsys: pytest.CaptureFixture[str]) -> None:
     pairs = ("matmul_precision=tf32", "learning_rate=0.0003")
-    argv = ["--dry_run", "--concurrent", "1", "--seeds", "1", "--iterations", "5"]
+    argv = ["--dry_run", "--concurrent", "1", "--seeds_together", "1", "--seeds", "1", "--iterations", "5"]
     assert protocol.main([*argv, "--agent", pairs[0], "--agent", pairs[1]]) == 0
     out = capsys.readouterr().out
     commands = [line for line in out.splitlines() if line and not line.startswith("#")]
@@ -242,7 +243,7 @@ def test_dry_run_executes_nothing(monkeypatch: pytest.MonkeyPatch, capsys: pytes
 
 def test_shell_script_dry_run() -> None:
     result = subprocess.run(["bash", str(REPO / "scripts" / "reproduce_paper.sh"), "--dry_run", "--seeds", "2",
-                             "--iterations", "300", "--concurrent", "1"], capture_output=True, text=True, check=True, timeout=120)
+                             "--iterations", "300", "--concurrent", "1", "--seeds_together", "1"], capture_output=True, text=True, check=True, timeout=120)
     lines = [line for line in result.stdout.splitlines() if line and not line.startswith("#")]
     assert len(lines) == 16 + len(FIGURES)
 
@@ -275,7 +276,8 @@ def test_dry_run_plan_is_the_arithmetic_of_the_rates_file(tmp_path: Path, capsys
     stopped = logs / "hexapod_flat" / "2026-01-01_00-00-00_seed2"
     stopped.mkdir(parents=True)
     (stopped / "model_0_interrupted.pt").touch()  # seed 2 has 2 of its 3 iterations left
-    argv = ["--dry_run", "--rates", str(rates), "--card", "test card", "--num_envs", "4", "--iterations", "3",
+    argv = ["--dry_run", "--seeds_together", "1", "--rates", str(rates), "--card", "test card", "--num_envs", "4",
+            "--iterations", "3",
             "--seeds", "2", "--rewards", "reward1", "--grounds", "flat", "--log_root", str(logs)]
     assert protocol.main([*argv, "--concurrent", "2"]) == 0
     out = capsys.readouterr().out
@@ -344,7 +346,8 @@ def test_a_rate_prices_only_trainings_of_its_ppo_settings(tmp_path: Path,
     assert priced_by()[0] == priced_by("fast_update=true")[0] == "bench_explicit_2026-01-04.json"  # the defaults
     assert priced_by("matmul_precision=tf32")[0] == "bench_tf32_2026-01-02.json"
 
-    argv = ["--dry_run", "--concurrent", "1", "--rates", str(rates), "--card", "card", "--num_envs", "4",
+    argv = ["--dry_run", "--concurrent", "1", "--seeds_together", "1", "--rates", str(rates), "--card", "card",
+            "--num_envs", "4",
             "--iterations", "3", "--seeds", "1", "--methods", "cpg_rl", "--rewards", "reward1", "--grounds", "flat",
             "--log_root", str(tmp_path / "logs")]
     assert protocol.main([*argv, "--agent", "matmul_precision=tf32"]) == 0
@@ -371,7 +374,8 @@ def test_concurrency_follows_the_memory() -> None:
 
 
 # ------------------------------------------------------------------------- running trainings (CPU, tiny)
-TINY = ["--device", "cpu", "--num_envs", "4", "--iterations", "2", "--seeds", "2", "--methods", "cpg_rl",
+TINY = ["--device", "cpu", "--num_envs", "4", "--iterations", "2", "--seeds", "2", "--seeds_together", "1",
+        "--methods", "cpg_rl",
         "--rewards", "reward1", "--grounds", "flat", "--stage", "train", "--concurrent", "2"]
 TINY_RUNS = [TrainingRun("cpg_rl", "reward1", "flat", seed, 2) for seed in (1, 2)]
 
