@@ -174,11 +174,16 @@ def describe(tp: Any, spec: Spec = None) -> str:
         return f"a {tp.__name__}"
     if typing.get_origin(tp) is tuple:
         args = typing.get_args(tp)
+        per_position = isinstance(spec, tuple) and all(isinstance(s, Interval) for s in spec)
+        if per_position and len(set(spec)) == 1:
+            spec, per_position = spec[0], False  # the same range at every position
         each = f", each in {spec}" if isinstance(spec, Interval) else ""
+        if per_position:
+            each = ", " + ", ".join(f"[{i}] in {s}" for i, s in enumerate(spec))
         if len(args) == 2 and args[1] is Ellipsis:
-            return f"a tuple of {_plural(args[0])}{each}"
+            return f"a tuple of {_plural(args[0], each)}{each}"
         if len(set(args)) == 1:
-            return f"a tuple of {len(args)} {_plural(args[0])}{each}"
+            return f"a tuple of {len(args)} {_plural(args[0], each)}{each}"
         return f"a ({', '.join(_name(a) for a in args)}) tuple"
     raise TypeError(f"config annotation {tp!r} is not supported by hexwarp.config_check")
 
@@ -189,8 +194,11 @@ def _name(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
-def _plural(tp: Any) -> str:
-    return f"{_name(tp)}s" if typing.get_origin(tp) is not tuple else f"{_name(tp)} tuples"
+def _plural(tp: Any, ranged: str = "") -> str:
+    """'floats' ('finite floats' where a range follows: inf and nan are in none), 'ints', '(str, float) tuples'."""
+    if typing.get_origin(tp) is tuple:
+        return f"{_name(tp)} tuples"
+    return f"finite {_name(tp)}s" if tp is float and ranged else f"{_name(tp)}s"
 
 
 def _optional_of(tp: Any) -> Any:
@@ -202,8 +210,14 @@ def _optional_of(tp: Any) -> Any:
     return None
 
 
+_NOT_JSON_NUMBER = re.compile(r"\b(inf|infinity|nan)\b", re.IGNORECASE)
+
+
 def _fail(key: str, value: Any, tp: Any, spec: Spec) -> ValueError:
-    return ValueError(f"{key} = {value!r}: must be {describe(tp, spec)}")
+    # "[0,0,-inf]" on the command line is no JSON, so it arrives as a string: say why it is not numbers
+    hint = (" (JSON has no inf or nan: give finite numbers)"
+            if isinstance(value, str) and _NOT_JSON_NUMBER.search(value) else "")
+    return ValueError(f"{key} = {value!r}: must be {describe(tp, spec)}{hint}")
 
 
 def _coerce(value: Any, tp: Any, spec: Spec, key: str) -> Any:

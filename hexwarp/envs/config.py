@@ -8,7 +8,7 @@ rejects unknown keys by name, so a typo never silently trains the wrong thing.
 Every field is type- and range-checked when a config is built (`hexwarp.config_check`): the
 annotation gives the type, the `@checked(...)` table above each class gives the valid range, and
 an error names the dotted key, the value and what is valid (`sim.dt = 0.5: must be a float in
-(0, 0.01]`). The ranges are sanity bounds (units mistakes, signs, a JSON `true` read as 1 s), not
+[1e-05, 0.01]`). The ranges are sanity bounds (units mistakes, signs, a JSON `true` read as 1 s), not
 tuning advice; `__post_init__` keeps the checks that relate several fields.
 """
 
@@ -75,8 +75,15 @@ class ContactCfg:
     heightfield_contacts: str = "direct"
 
 
+# s (100 kHz, 10x finer than legged-robot setups use). Below it the physics and the oscillators, which
+# integrate in float32 (7 digits), keep fewer and fewer digits of each step's increment (below ~1e-8 s a
+# joint or an oscillator near 1 stops moving), and the episode's step count (episode_length_s / policy_dt,
+# 3.6e8 at most here) grows out of what torch can draw a start from (1e-300 s: an overflow)
+MIN_DT = 1e-5
+
+
 @dataclass(frozen=True)
-@checked("sim", dt=iv("(0, 0.01]"), substeps=iv("[1, 100]"), episode_length_s=iv("(0, 3600]"), rigid_gap=iv("[0, 1]"),
+@checked("sim", dt=iv(f"[{MIN_DT}, 0.01]"), substeps=iv("[1, 100]"), episode_length_s=iv("(0, 3600]"), rigid_gap=iv("[0, 1]"),
          njmax=iv("[1, 10000]"), nconmax=iv("[1, 10000]"), solver_iterations=iv("[0, 1000]"),
          ls_iterations=iv("[0, 1000]"), solver_tolerance=iv("[0, 1]"), ls_tolerance=iv("[0, 1]"),
          cone=one_of(*FRICTION_CONES), friction=iv("[0, 10]"), gravity=(iv("[-100, 100]"),) * 3,

@@ -33,6 +33,8 @@ BLOCK_PARAMETER_OF_TYPE: dict[str, str] = {
 """What `TerrainMap.block_params[level, col]` means for each type (slope, stairs: negative = pit)."""
 
 _GRID_TOLERANCE = 1e-6
+# MuJoCo counts a heightfield's data and Warp indexes arrays in int32: a map of more vertices cannot be built
+MAX_HEIGHTFIELD_VERTICES = 2**31 - 1
 
 
 def _is_multiple(length: float, step: float) -> bool:
@@ -124,6 +126,15 @@ class TerrainCfg:
                 f"terrain.border_size = {self.border_size}: must be a whole number of horizontal_scale = "
                 f"{self.horizontal_scale}"
             )
+        rows, cols = self.grid_shape
+        if rows * cols > MAX_HEIGHTFIELD_VERTICES:
+            count = f"{rows * cols:,}" if rows * cols < 10**15 else f"about 10^{len(str(rows * cols)) - 1}"
+            raise ValueError(
+                f"terrain.horizontal_scale = {self.horizontal_scale}: the map of {self.num_levels} x {self.num_cols} "
+                f"blocks of {self.block_size} m with {self.border_size} m borders would be {count} vertices, over "
+                f"the {MAX_HEIGHTFIELD_VERTICES:,} a heightfield holds (int32 indices): raise horizontal_scale or "
+                "make the map smaller"
+            )
         if not self.spawn_scatter <= 0.5 * min(self.block_size):
             raise ValueError(f"terrain.spawn_scatter = {self.spawn_scatter}: must be in [0, half the block size = "
                              f"{0.5 * min(self.block_size)}]")
@@ -182,6 +193,14 @@ class TerrainCfg:
                 )
 
     # ----------------------------------------------------------------- derived quantities
+    @property
+    def grid_shape(self) -> tuple[int, int]:
+        """(rows along y, columns along x) of the map's heightfield: the blocks, a border on each side, and
+        the far edge's vertex row."""
+        border = round(self.border_size / self.horizontal_scale)
+        return (2 * border + self.num_cols * round(self.block_size[1] / self.horizontal_scale) + 1,
+                2 * border + self.num_levels * round(self.block_size[0] / self.horizontal_scale) + 1)
+
     def level_parameter(self, level: int) -> float:
         """d = level / (num_levels - 1): 0 at the easiest level, 1 at the hardest."""
         return level / (self.num_levels - 1)

@@ -182,8 +182,7 @@ def generate_terrain(cfg: TerrainCfg) -> TerrainMap:
     """Generate the map. Deterministic: block (level, col) draws from its own stream seeded by (seed, level, col)."""
     bpx, bpy = _block_vertices(cfg)
     border = _border_vertices(cfg)
-    num_x = 2 * border + cfg.num_levels * bpx + 1
-    num_y = 2 * border + cfg.num_cols * bpy + 1
+    num_y, num_x = cfg.grid_shape
     heights = np.zeros((num_y, num_x), dtype=np.float64)
     block_params = np.zeros((cfg.num_levels, cfg.num_cols), dtype=np.float64)
 

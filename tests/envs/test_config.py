@@ -207,9 +207,18 @@ def test_unknown_reward_term_names_the_key() -> None:
 
 
 @pytest.mark.parametrize(("pair", "message"), [
-    ("sim.dt=true", "sim.dt = True: must be a float in (0, 0.01]"),
-    ("sim.dt=0.5", "sim.dt = 0.5: must be a float in (0, 0.01]"),
-    ("sim.dt=abc", "sim.dt = 'abc': must be a float in (0, 0.01]"),
+    ("sim.dt=true", "sim.dt = True: must be a float in [1e-05, 0.01]"),
+    ("sim.dt=0.5", "sim.dt = 0.5: must be a float in [1e-05, 0.01]"),
+    ("sim.dt=abc", "sim.dt = 'abc': must be a float in [1e-05, 0.01]"),
+    ("sim.dt=1e-300", "sim.dt = 1e-300: must be a float in [1e-05, 0.01]"),  # an overflow once in the env
+    ("sim.gravity=[0, 0, -inf]", "sim.gravity = '[0, 0, -inf]': must be a tuple of 3 finite floats, each in "
+                                 "[-100, 100] (JSON has no inf or nan: give finite numbers)"),
+    ("sim.contact.solref=[0.01]", "sim.contact.solref = (0.01,): must be a tuple of 2 finite floats, [0] in (0, 1], "
+                                  "[1] in (0, 10]"),
+    ("terrain.horizontal_scale=1e-300", "terrain.horizontal_scale = 1e-300: the map of 10 x 20 blocks of (8.0, 8.0) m "
+                                        "with 25.0 m borders would be about 10^604 vertices, over the 2,147,483,647 "
+                                        "a heightfield holds (int32 indices): raise horizontal_scale or make the map "
+                                        "smaller"),
     ("sim.substeps=2.5", "sim.substeps = 2.5: must be an int in [1, 100]"),
     ("sim.friction=-2", "sim.friction = -2: must be a float in [0, 10]"),
     ("sim.episode_length_s=1e9", "sim.episode_length_s = 1000000000.0: must be a float in (0, 3600]"),
@@ -218,11 +227,11 @@ def test_unknown_reward_term_names_the_key() -> None:
     ("env_spacing=-3", "env_spacing = -3: must be a float in (0, 100]"),
     ("num_envs=0", "num_envs = 0: must be an int in [1, 1000000]"),
     ("sim=1", "sim = 1: must be a SimCfg; override its fields one by one (sim.dt=VALUE)"),
-    ("cpg.phases=[0, 1]", "cpg.phases = (0, 1): must be a tuple of 6 floats, each in [-6.28319, 6.28319]"),
+    ("cpg.phases=[0, 1]", "cpg.phases = (0, 1): must be a tuple of 6 finite floats, each in [-6.28319, 6.28319]"),
 ])
 def test_command_line_values_fail_at_build_with_the_exact_message(pair: str, message: str) -> None:
     with pytest.raises(ValueError) as info:
-        resolve_task("hexapod_flat", env_overrides=parse_override_pairs([pair]))
+        resolve_task("hexapod_rough", env_overrides=parse_override_pairs([pair]))
     assert str(info.value) == message
 
 
@@ -249,6 +258,7 @@ def test_valid_values_are_normalised() -> None:
 
 def test_range_ends_are_inclusive_or_exclusive_as_written() -> None:
     assert with_overrides(SimCfg(), {"dt": 0.0025}).dt == 0.0025  # the largest dt the default solref allows
+    assert with_overrides(SimCfg(), {"dt": 1e-5}).dt == 1e-5  # the smallest (tests/envs/test_env.py runs it)
     assert with_overrides(SimCfg(), {"substeps": 100, "episode_length_s": 3600}).substeps == 100
     assert with_overrides(TrainCfg(), {"gamma": 1, "lam": 0}).gamma == 1.0
     for key, value in [("sim.dt", 0.0), ("sim.substeps", 101), ("terrain.slope_angle_max_deg", 90.0)]:

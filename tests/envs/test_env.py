@@ -104,6 +104,16 @@ def test_time_out_is_reported_and_resets_only_that_env():
     assert env.v.joint_qd[1].abs().max() == 0
 
 
+def test_the_smallest_time_step_runs_the_longest_episode():
+    """The low end of sim.dt with one substep and an hour-long episode: 3.6e8 policy steps, a start drawn
+    from all of them as training draws it, and a step (sim.dt = 1e-300 was an overflow here)."""
+    env = _env("cpg", n=1, **{"sim.dt": 1e-5, "sim.substeps": 1, "sim.episode_length_s": 3600.0})
+    assert env.max_episode_length == 360_000_000
+    env.episode_length_buf = torch.randint_like(env.episode_length_buf, high=int(env.max_episode_length))
+    obs, rewards, _, _ = env.step(torch.zeros(1, 8))
+    assert torch.isfinite(obs["policy"]).all() and torch.isfinite(rewards).all()
+
+
 def test_base_contact_terminates_and_is_not_a_time_out():
     """With the motors off the robot collapses: its body touches the ground and the episode ends."""
     env = _env("cpg", n=2, **{"robot.kp": 0.0, "robot.kd": 0.0})
