@@ -39,6 +39,7 @@ from typing import Any, Callable
 import torch
 import warp as wp
 
+from hexwarp.checkpoints import atomic_write
 from hexwarp.cli import error_message
 from hexwarp.envs.config import parse_override_pairs, to_dict
 from hexwarp.tasks import TASKS, Task, resolve_task
@@ -573,9 +574,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
 def write_json(path: str, report: dict[str, Any]) -> None:
     """Rewrite a results file (folders made as needed); the bench and the long run call it after each step."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    with open(path, "w") as f:
+    with atomic_write(path) as f:  # a crash mid-write keeps the previous step's file whole
         json.dump(report, f, indent=2, default=str)
 
 

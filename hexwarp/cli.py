@@ -10,14 +10,16 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import errno
 import os
 import subprocess
 import sys
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from hexwarp.checkpoints import CheckpointNotFoundError
+from hexwarp.checkpoints import CheckpointNotFoundError, folder_name_problem, temp_name
 
 
 class CliError(Exception):
@@ -28,17 +30,28 @@ def user_errors() -> tuple[type[BaseException], ...]:
     """The exception types that are the user's to fix (imported late: the runner pulls in torch)."""
     from hexwarp.config_check import BuildCheckError  # a value the robot's geometry or masses rule out
     from hexwarp.robot import RobotFileError  # --env robot.urdf=...: a missing or malformed robot file
-    from hexwarp.runner import CheckpointError
+    from hexwarp.runner import CheckpointError, CheckpointSaveError  # a save that a full disk stopped
 
-    return CliError, CheckpointNotFoundError, CheckpointError, RobotFileError, BuildCheckError
+    return CliError, CheckpointNotFoundError, CheckpointError, CheckpointSaveError, RobotFileError, BuildCheckError
+
+
+# a file system that refuses a file (full, read-only, not ours): the user's to fix, not a bug
+FILE_SYSTEM_FAULTS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EACCES)
 
 
 def run_main(main: Callable[[], Any], prog: str) -> None:
-    """Run ``main``; a user error ends the process with one line on stderr and exit status 2."""
+    """Run ``main``; a user error, or a file the file system refused to take, ends the process with one
+    line on stderr and exit status 2."""
     try:
         main()
     except user_errors() as error:
         print(f"{prog}: error: {error}", file=sys.stderr)
+        raise SystemExit(2) from None
+    except OSError as error:
+        if error.errno not in FILE_SYSTEM_FAULTS:
+            raise
+        where = f"{error.filename}: " if error.filename else ""
+        print(f"{prog}: error: {where}{error.strerror}", file=sys.stderr)
         raise SystemExit(2) from None
 
 
@@ -135,6 +148,60 @@ def experiment_dir(log_root: str, task: Any) -> str:
     """<log_root>/<experiment name>: where a task's runs are written and found (legged_gym's
     ``--experiment_name``; the task's name unless one is given)."""
     return os.path.join(log_root, task.train.experiment_name or task.name)
+
+
+# ------------------------------------------------------------------------------ names and folders
+DEFAULT_NAME_MAX = 255  # bytes of one file or folder name: Linux, macOS and Windows file systems alike
+
+
+def _nearest_existing(path: str) -> str:
+    """``path`` or its nearest ancestor that exists (what a makedirs of ``path`` would start from)."""
+    probe = os.path.abspath(path)
+    while not os.path.lexists(probe) and os.path.dirname(probe) != probe:
+        probe = os.path.dirname(probe)
+    return probe
+
+
+def name_max(folder: str) -> int:
+    """The longest name (bytes) the file system of ``folder`` (or of its nearest existing ancestor) takes."""
+    try:
+        return int(os.pathconf(_nearest_existing(folder), "PC_NAME_MAX"))
+    except (OSError, ValueError, AttributeError):  # no pathconf (Windows), or a name it does not know
+        return DEFAULT_NAME_MAX
+
+
+def check_folder_name(flag: str, value: str, folder: str | None = None, longest: str | None = None) -> None:
+    """``value`` (given with ``flag``) must be one folder name: not empty, no '/', not '..'. With
+    ``folder``: ``longest`` (the longest name it becomes there, e.g. with the run's stamp and seed;
+    ``value`` itself by default) must also fit the file system's limit for one name, checked now and
+    not as an ENAMETOOLONG once the env is built."""
+    problem = folder_name_problem(value)
+    if problem:
+        raise CliError(f"{flag} {value!r}: {problem}")
+    if folder is None:
+        return
+    name = longest or value
+    size, limit = len(os.fsencode(name)), name_max(folder)
+    if size > limit:
+        shown = value if len(value) <= 40 else value[:37] + "..."
+        becomes = f"gives folder names of up to {size} bytes ({name[:30]}...)" if longest else f"is {size} bytes"
+        raise CliError(f"{flag} {shown!r} {becomes}: over the limit of {limit} bytes for one name "
+                       f"on the file system of {_nearest_existing(folder)}")
+
+
+def check_writable_folder(flag: str, path: str, given: str | None = None) -> None:
+    """``path`` (``given`` with ``flag``, or a folder below what was given) is a folder this command can
+    create files in, checked before an env is built: a file in its place, or a read-only or foreign
+    place, is one line naming the path. Probed by creating (and removing) a temp folder, which root's
+    permissions and read-only mounts answer truthfully; nothing is left behind."""
+    where, shown = _nearest_existing(path), given or path
+    if not os.path.isdir(where):
+        what = "a file" if os.path.exists(where) else "a broken link"
+        raise CliError(f"{flag} {shown}: {where} is {what}, not a folder")
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=temp_name(), dir=where))
+    except OSError as error:
+        raise CliError(f"{flag} {shown}: cannot write in {where} ({error.strerror or error})") from None
 
 
 def check_logger(name: str) -> None:
@@ -241,9 +308,10 @@ def check_task(meta: dict, task_name: str, path: str, allow_change: bool) -> Non
                        f"(use --task {meta['task']}, or --allow_config_change)")
 
 
-def checked_resume(path: str, task_name: str, env_cfg: Any, allow_change: bool) -> dict:
+def checked_resume(path: str, task_name: str, env_cfg: Any, allow_change: bool,
+                   remedy: str = "give the same --env/--num_envs/--seed") -> dict:
     """Read a checkpoint for ``--resume`` and check it before any env is built: full (not slim), this
-    task, and the env config requested now (changed keys are an error naming them)."""
+    task, and the env config requested now (changed keys are an error naming them and ``remedy``)."""
     from hexwarp.runner import CheckpointError, checkpoint_meta, is_slim, read_checkpoint
 
     checkpoint = read_checkpoint(path)
@@ -258,7 +326,7 @@ def checked_resume(path: str, task_name: str, env_cfg: Any, allow_change: bool) 
             print(f"[hexwarp] config keys the checkpoint predates or no longer exist: {format_changes(schema)}")
         if changes and not allow_change:
             raise CliError(f"{path} was trained with another env config: {format_changes(changes)} "
-                           f"(give the same --env/--num_envs/--seed, or --allow_config_change)")
+                           f"({remedy}, or --allow_config_change)")
         if changes:
             print(f"[hexwarp] resuming with a changed env config (--allow_config_change): {format_changes(changes)}")
     return checkpoint

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hexwarp.checkpoints import atomic_write
 from hexwarp.envs.energy import THROWN_ENERGY_J_PER_KG, EnergyAudit
 from hexwarp.rollout import Observer, Step, rollout
 
@@ -166,7 +167,8 @@ def main(argv: list[str] | None = None) -> dict:
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:
-        Path(args.out).write_text(text + "\n")
+        with atomic_write(args.out) as f:
+            f.write(text + "\n")
     return result
 
 

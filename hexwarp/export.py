@@ -38,6 +38,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from hexwarp.checkpoints import atomic_path, atomic_write
 from hexwarp.envs.actions import ActionTerm, action_term_class, make_action_term
 from hexwarp.envs.config import EnvCfg, to_dict
 from hexwarp.kernels.cpg import R_EPS
@@ -403,9 +404,10 @@ def export_controller(env_cfg: EnvCfg, policy: nn.Module | None, out_dir: str | 
     for k, v in props.items():
         model.metadata_props.add(key=k, value=v)
     onnx.checker.check_model(model)
-    onnx.save(model, str(path))  # < 2 GB: every weight stays inside the file
+    with atomic_path(path) as tmp:  # a full disk or a crash never leaves a truncated controller.onnx
+        onnx.save(model, tmp)  # < 2 GB: every weight stays inside the file
     json_path = path.with_suffix(".json")
-    with open(json_path, "w") as f:
+    with atomic_write(json_path) as f:
         json.dump(meta, f, indent=2)
     return path, json_path
 
@@ -482,10 +484,12 @@ def parse_args(argv: list[str] | None = None) -> Any:
 
 def main(argv: list[str] | None = None) -> dict[str, str]:
     """Export as the command line says; returns the two paths written."""
-    from hexwarp.cli import CliError, parse_overrides
+    from hexwarp.cli import CliError, check_folder_name, check_writable_folder, parse_overrides
     from hexwarp.play import checkpoint_and_config, export_whole_controller, load_runner, output_folder
 
     args = parse_args(argv)
+    if args.experiment_name is not None:
+        check_folder_name("--experiment_name", args.experiment_name)
     agent = {} if args.experiment_name is None else {"experiment_name": args.experiment_name}
     task, ckpt, slim = checkpoint_and_config(args, 1, None, parse_overrides(args.env), agent)
     reason = unexportable_reason(task.env)
@@ -493,6 +497,7 @@ def main(argv: list[str] | None = None) -> dict[str, str]:
         raise CliError(reason)
     out_dir = args.out or os.path.join(output_folder(args, task.train.experiment_name or task.name, ckpt, slim),
                                        "exported")
+    check_writable_folder("--out" if args.out else "the output folder", out_dir)
     runner = None
     if ckpt is not None:  # rsl_rl builds the actor from an env's observation sizes: one world on the CPU
         from hexwarp.envs.hexapod_env import HexapodEnv

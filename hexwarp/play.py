@@ -19,11 +19,13 @@ The checkpoint is found (the newest run that holds one, unless named) and checke
 built, and the env config it was trained with is restored: its --env overrides need no retyping
 (an --env value that contradicts it is an error unless --allow_config_change).
 
-Prints commanded vs measured forward speed, tracking errors, distance walked and falls, writes
-play_summary.json into the run folder and exports the policy there (exported/policy.pt, .onnx).
-It also records one robot (--record_env) and writes gait_diagram.png, velocity_tracking.png,
-oscillator_phases.png, joint_torques.png and rollout_report.json (duty factors, cost of transport,
-tracking errors) next to it (--no_plots skips them). --video films the rollout headless into an MP4
+Prints commanded vs measured forward speed, tracking errors, distance walked and falls, exports the
+policy into the run folder (exported/policy.pt, .onnx) and writes play_summary.json into a folder of
+this play's own, <run>/play_<stamp>/ (a second play never replaces the first one's; --out DIR writes
+into DIR itself). It also records one robot (--record_env) and writes gait_diagram.png,
+velocity_tracking.png, oscillator_phases.png, joint_torques.png and rollout_report.json (duty factors,
+cost of transport, tracking errors) next to it (--no_plots skips them). Every file is written under a
+temp name and renamed when complete. --video films the rollout headless into an MP4
 (needs the [video] extra); --export writes the whole controller (policy + CPG + mapping + IK) as
 exported/controller.onnx + controller.json (see docs/deploy.md).
 """
@@ -31,15 +33,17 @@ exported/controller.onnx + controller.json (see docs/deploy.md).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import os
 from typing import TYPE_CHECKING
 
-from hexwarp.checkpoints import find_checkpoint
-from hexwarp.cli import (CliError, checkpoint_number, choose_device, configure_cpu_threads, experiment_dir,
-                         holds_tracked_files, nonnegative_int, parse_agent_overrides, parse_overrides, play_config,
-                         positive_float, positive_int, print_config, resolve_task, restore_config, run_main)
+from hexwarp.checkpoints import atomic_write, claim_run_folders, find_checkpoint, run_stamp
+from hexwarp.cli import (CliError, check_folder_name, check_writable_folder, checkpoint_number, choose_device,
+                         configure_cpu_threads, experiment_dir, holds_tracked_files, nonnegative_int,
+                         parse_agent_overrides, parse_overrides, play_config, positive_float, positive_int,
+                         print_config, resolve_task, restore_config, run_main)
 from hexwarp.rollout import PlaySummary, rollout
 from hexwarp.tasks import TASKS
 
@@ -73,8 +77,8 @@ def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Name
     p.add_argument("--device", default=None)
     p.add_argument("--seconds", type=positive_float, default=None,
                    help="how long to play (default: one episode headless, until the window closes in the viewer)")
-    p.add_argument("--out", default=None, help="folder for the summary (default: the run folder; for a kept "
-                                                 "policy, logs/<task>/play/<run>)")
+    p.add_argument("--out", default=None, help="folder for the summary, figures and video (default: "
+                                                 "<run>/play_<stamp>; for a kept policy logs/<task>/play/<run>/play_<stamp>)")
     p.add_argument("--no_export", action="store_true")
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                    help="env config override; a checkpoint's own env config is restored without them")
@@ -159,7 +163,7 @@ def checkpoint_and_config(args: argparse.Namespace, num_envs: int, seed: int | N
     ckpt, slim = None, False
     env_cfg = resolve_task(args.task, num_envs=num_envs, seed=seed, env_overrides=overrides).env
     if task.trainable:
-        from hexwarp.runner import is_slim, read_checkpoint
+        from hexwarp.runner import checkpoint_meta, is_slim, read_checkpoint
 
         ckpt = find_checkpoint(experiment_dir(args.log_root, task), args.load_run, args.checkpoint)
         task = dataclasses.replace(task, train=_run_agent_config(task, ckpt, agent))
@@ -167,6 +171,11 @@ def checkpoint_and_config(args: argparse.Namespace, num_envs: int, seed: int | N
         stored = read_checkpoint(ckpt)
         slim = is_slim(stored)
         env_cfg = play_config(stored, ckpt, task, overrides, args.allow_config_change)
+        trained_on = checkpoint_meta(stored)["task"]
+        if trained_on not in (None, task.name):  # --allow_config_change: the stored task's config is what plays
+            print(f"[hexwarp] playing task {trained_on}, which {os.path.basename(ckpt)} was trained on and whose "
+                  f"config it stores (--task {task.name} with --allow_config_change)")
+            task = dataclasses.replace(task, name=trained_on)
         del stored
     return dataclasses.replace(task, env=env_cfg), ckpt, slim
 
@@ -202,6 +211,7 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> dict:
     overrides = parse_overrides(args.env)
     agent = parse_agent_overrides(args.agent)
     if args.experiment_name is not None:
+        check_folder_name("--experiment_name", args.experiment_name)
         agent["experiment_name"] = args.experiment_name
     task, ckpt, slim = checkpoint_and_config(args, num_envs, args.seed, overrides, agent)
     policy, runner = None, None
@@ -215,6 +225,7 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> dict:
         print_config(task, device=device, checkpoint=ckpt)
         return {}
     out_dir = output_folder(args, task.train.experiment_name or task.name, ckpt, slim)
+    check_writable_folder("--out" if args.out else "the output folder", out_dir)
 
     from hexwarp.envs.hexapod_env import HexapodEnv
 
@@ -225,12 +236,32 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> dict:
             runner.export_policy_to_jit(os.path.join(out_dir, "exported"))
             runner.export_policy_to_onnx(os.path.join(out_dir, "exported"))
         policy = runner.get_inference_policy(device=device)
-    os.makedirs(out_dir, exist_ok=True)
     files: dict[str, str] = {}
     if args.export:
         files.update(export_whole_controller(task, runner, os.path.join(out_dir, "exported"), ckpt))
     steps = int(round((args.seconds or task.env.sim.episode_length_s) / env.policy_dt))
+    play_dir = play_folder(args, out_dir)
+    try:
+        return _play(args, task, env, policy, ckpt, device, steps, play_dir, files)
+    finally:
+        if not args.out:
+            with contextlib.suppress(OSError):  # its own folder, if the play wrote nothing (the viewer closed at once)
+                os.rmdir(play_dir)
 
+
+def play_folder(args: argparse.Namespace, out_dir: str) -> str:
+    """Where this play's summary, report, figures and video go: --out itself, else a folder of its own,
+    ``<out_dir>/play_<stamp>`` (created exclusively: a second play of the run, even in the same
+    second, never replaces the first one's files)."""
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        return args.out
+    return claim_run_folders(out_dir, f"play_{run_stamp()}", [""])[0]
+
+
+def _play(args: argparse.Namespace, task, env: HexapodEnv, policy, ckpt: str | None, device: str, steps: int,
+          out_dir: str, files: dict[str, str]) -> dict:
+    """Roll the policy out (headless or in the viewer) and write the summary and the figures into ``out_dir``."""
     recorder = video = None
     if not args.no_plots:
         from hexwarp.rollout_plots import RolloutRecorder
@@ -269,7 +300,8 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> dict:
         summary["recorded_env"] = {k: report[k] for k in (
             "env_index", "tracking_error", "duty_factor", "duty_factor_mean", "cost_of_transport", "falls")}
     summary["files"] = files
-    with open(os.path.join(out_dir, "play_summary.json"), "w") as f:
+    summary["folder"] = out_dir
+    with atomic_write(os.path.join(out_dir, "play_summary.json")) as f:
         json.dump(summary, f, indent=2)
     print(json.dumps(summary, indent=2))
     return summary

@@ -13,6 +13,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from hexwarp.checkpoints import atomic_write
+
 PACKAGES = ("hexwarp", "warp-lang", "newton", "mujoco", "mujoco-warp", "rsl-rl-lib", "torch")
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
@@ -77,9 +79,10 @@ def write_provenance(folder: str | os.PathLike, device: str) -> dict[str, Any]:
     else:
         diff = git.pop("diff")
         if diff:
-            (folder / "git.diff").write_text(diff)
+            with atomic_write(folder / "git.diff") as f:
+                f.write(diff)
             git["diff_file"] = "git.diff"
         record["git"] = git
-    with open(folder / "provenance.json", "w") as f:
+    with atomic_write(folder / "provenance.json") as f:
         json.dump(record, f, indent=2)
     return record

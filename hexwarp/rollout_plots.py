@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from hexwarp.checkpoints import atomic_write
 from hexwarp.experiments.gait import cost_of_transport, duty_factor, foot_clearance, rms_roll_pitch
 from hexwarp.robot import LEGS, NUM_JOINTS, NUM_LEGS, PARTS
 from hexwarp.rollout import Observer, Step
@@ -202,8 +203,7 @@ def summarize(s: RolloutSeries, settle_s: float = 0.2) -> dict[str, Any]:
 
 def write_report(summary: dict[str, Any], path: str | Path) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w") as f:
+    with atomic_write(path) as f:
         json.dump(summary, f, indent=2)
     return path
 

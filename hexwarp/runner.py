@@ -11,7 +11,10 @@
   the state after iteration <it>, so resuming from it is bit-exact. Only these write one: an
   exception (a config bug) propagates without a checkpoint. A second signal stops at once, unsaved.
 - The run folder is created when there is something to keep (the first iteration's logs), so a start
-  that fails leaves no empty folder behind.
+  that fails leaves no empty folder behind; train.py has it claimed then (``claim_run_folder``), never
+  one that another run has taken.
+- A save that the disk refuses is a :class:`CheckpointSaveError` naming the file, the free space and the
+  last checkpoint saved whole; rsl_rl's policy exports are written whole or not at all too.
 - Checkpoints carry what the policy was trained with (task, env config, observation and action
   sizes) under ``infos["hexwarp_meta"]``; :func:`read_checkpoint` refuses a foreign or corrupt file
   with one clear line.
@@ -28,9 +31,10 @@
 from __future__ import annotations
 
 import dataclasses
+import errno
 import os
+import shutil
 import signal
-import tempfile
 import threading
 import time
 from collections import deque
@@ -43,7 +47,7 @@ from rsl_rl.env import VecEnv
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils import check_nan
 
-from hexwarp.checkpoints import INTERRUPTED_SUFFIX, temp_name
+from hexwarp.checkpoints import INTERRUPTED_SUFFIX, atomic_write, staged_folder
 from hexwarp.envs.config import to_dict
 from hexwarp.envs.episode_stats import EpisodeStats
 from hexwarp.ppo import FastPPO, GroupUpdate
@@ -52,32 +56,53 @@ META_KEY = "hexwarp_meta"
 META_FORMAT = 1
 
 
-def _file_mode() -> int:
-    """0666 less the umask (0644 under the usual 022), as open() gives the logs; mkstemp's is 0600."""
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
+class CheckpointSaveError(OSError):
+    """A checkpoint that could not be written (a full disk, a lost mount): one line naming the file,
+    the free space and the last checkpoint that was saved whole."""
 
 
-def atomic_torch_save(obj: object, path: str) -> None:
-    """torch.save to a temp file in the same folder, fsync, then rename over `path`.
+def _is_write_failure(error: BaseException) -> bool:
+    """An OSError, or the RuntimeError torch's zip writer turns one into (a full disk gave
+    ``[enforce fail at inline_container.cc:672] . unexpected pos``)."""
+    if isinstance(error, OSError):
+        return True
+    text = str(error)
+    return isinstance(error, RuntimeError) and any(
+        mark in text for mark in ("inline_container", "PytorchStreamWriter", "iostream error", "file write failed"))
 
-    The temp file's name carries this process's id, so a later start removes it only once its
-    writer is gone (hexwarp.checkpoints.remove_orphan_temp_files)."""
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=temp_name(), suffix=".pt", dir=folder)
+
+def _size_text(num_bytes: float) -> str:
+    """A byte count as people read it: 0 B, 12.3 MB."""
+    for unit in ("B", "kB", "MB", "GB"):
+        if num_bytes < 1000 or unit == "GB":
+            return f"{num_bytes:.0f} {unit}" if unit == "B" else f"{num_bytes:.1f} {unit}"
+        num_bytes /= 1000
+    raise AssertionError("unreachable")
+
+
+def atomic_torch_save(obj: object, path: str, *, last_good: str | None = None) -> None:
+    """torch.save to a temp file in the same folder, fsync, then rename over `path`
+    (:func:`hexwarp.checkpoints.atomic_write`): a crash mid-save never corrupts a checkpoint.
+
+    A failed write is a :class:`CheckpointSaveError` naming `path`, the free space there and
+    `last_good` (the newest checkpoint that is whole), the temp file removed."""
     try:
-        with os.fdopen(fd, "wb") as f:
+        with atomic_write(path, "wb") as f:
             torch.save(obj, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, _file_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    except (OSError, RuntimeError) as error:
+        if not _is_write_failure(error) or isinstance(error, CheckpointSaveError):
+            raise
+        folder = os.path.dirname(os.path.abspath(path))
+        try:
+            free = f"{_size_text(shutil.disk_usage(folder).free)} free there"
+        except OSError:
+            free = "free space unknown"
+        reason = error.strerror if isinstance(error, OSError) and error.strerror else " ".join(str(error).split())
+        if isinstance(error, OSError) and error.errno in (errno.ENOSPC, errno.EDQUOT):
+            reason = "no space left on the device"
+        kept = (f"the last good checkpoint is {last_good}: free some space, then --resume continues from it"
+                if last_good else "no checkpoint of this run was saved before")
+        raise CheckpointSaveError(f"could not save {path}: {reason} ({free}); {kept}") from None
 
 
 SLIM_MARK = "slim_from"
@@ -277,6 +302,11 @@ class HexwarpRunner(OnPolicyRunner):
         self.loaded_plan: dict | None = None  # the plan stored in the checkpoint last loaded for a resume
         self.stop_reason: str | None = None  # after learn: None (all iterations ran), "SIGTERM", "SIGINT", "wall time"
         self.stopped_checkpoint: str | None = None
+        # the newest checkpoint written whole (or resumed from): what a failed save names as kept
+        self.last_checkpoint: str | None = None
+        # where the run folder comes from when it is opened: log_dir itself (None), or a callable that
+        # creates it exclusively and returns it (train.py: never a folder another run has taken)
+        self.claim_run_folder: Callable[[], str] | None = None
         self._last_save_s = 0.0
 
     def describe(self, task: str, env_cfg: Any) -> None:
@@ -298,9 +328,20 @@ class HexwarpRunner(OnPolicyRunner):
                             "rng": _rng_states(), "logger": self._logger_state(), "plan": self.plan}
         extra[META_KEY] = self.meta()
         saved["infos"] = extra
-        atomic_torch_save(saved, path)
+        atomic_torch_save(saved, path, last_good=self.last_checkpoint)
+        self.last_checkpoint = path
         self.logger.save_model(path, self.current_learning_iteration)
         self._last_save_s = time.monotonic() - started
+
+    def export_policy_to_jit(self, path: str, filename: str = "policy.pt") -> None:
+        """rsl_rl's export, written whole or not at all (:func:`hexwarp.checkpoints.staged_folder`)."""
+        with staged_folder(path) as staging:
+            super().export_policy_to_jit(staging, filename)
+
+    def export_policy_to_onnx(self, path: str, filename: str = "policy.onnx", verbose: bool = False) -> None:
+        """rsl_rl's export (the .onnx and its external .data file), written whole or not at all."""
+        with staged_folder(path) as staging:
+            super().export_policy_to_onnx(staging, filename, verbose)
 
     def check_sizes(self, checkpoint: dict, path: str) -> None:
         """Another task's actor (other observation or action sizes) is refused, naming both."""
@@ -342,6 +383,7 @@ class HexwarpRunner(OnPolicyRunner):
             if "logger" in state:  # checkpoints from before it was saved resume without it
                 self._load_logger_state(state["logger"])
             self.loaded_plan = state.get("plan")
+            self.last_checkpoint = path
         return infos
 
     def _logger_state(self) -> dict:
@@ -365,7 +407,10 @@ class HexwarpRunner(OnPolicyRunner):
         lg.tot_timesteps, lg.tot_time = state["tot_timesteps"], state["tot_time"]
 
     def _open_run_folder(self) -> Any:
-        """Open rsl_rl's writer (this creates the run folder), then let the callbacks fill it."""
+        """Create the run folder (claimed, where train.py asks for that), open rsl_rl's writer there,
+        then let the callbacks fill it."""
+        if self.claim_run_folder is not None:
+            self.logger.log_dir = self.claim_run_folder()
         self.logger.init_logging_writer()
         git_dir = os.path.join(self.logger.log_dir, "git")
         if os.path.isdir(git_dir) and not os.listdir(git_dir):

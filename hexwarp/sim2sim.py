@@ -32,6 +32,7 @@ import contextlib
 import io
 import json
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -40,7 +41,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hexwarp.cli import error_message
+from hexwarp.checkpoints import atomic_write
+from hexwarp.cli import CliError, check_writable_folder, error_message, positive_int, run_main
 from hexwarp.contact_report import THROWN_SPEED
 from hexwarp.envs.config import SIM_BACKENDS, parse_override_pairs
 from hexwarp.envs.energy import THROWN_ENERGY_J_PER_KG, EnergyAudit
@@ -235,13 +237,16 @@ def footer(end_gap_m: list[float]) -> str:
             f"(median; max {gap.max():.3f} m)")
 
 
+PROG = "python -m hexwarp.sim2sim"
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m hexwarp.sim2sim", description=__doc__,
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", required=True, help=f"one of: {', '.join(sorted(TASKS))}")
     p.add_argument("--checkpoint", default=None, help="model_<it>.pt of the task's policy (not for *_cpg tasks)")
-    p.add_argument("--num_envs", type=int, default=16)
-    p.add_argument("--steps", type=int, default=400, help="policy steps (400 = 2 s at 200 Hz)")
+    p.add_argument("--num_envs", type=positive_int, default=16)
+    p.add_argument("--steps", type=positive_int, default=400, help="policy steps (400 = 2 s at 200 Hz)")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--device", default="cpu",
                    help="device of the MuJoCo-Warp run (MuJoCo C always runs on the CPU); on another device "
@@ -252,22 +257,26 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def main(argv: list[str] | None = None) -> dict:
+    """Compare as the command line says; a bad argument is a CliError (one line, exit status 2 from
+    the command line, as every hexwarp command), found before an env is built."""
     args = parse_args(argv)
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING  # per-module load lines would bury the table
+    if args.out:
+        check_writable_folder("--out", os.path.dirname(os.path.abspath(args.out)))
     try:
         report = compare(args.task, args.checkpoint, args.num_envs, args.steps, parse_override_pairs(args.env),
                          args.seed, args.device)
     except (ValueError, KeyError, FileNotFoundError) as error:
-        raise SystemExit(f"sim2sim: {error_message(error)}") from None
+        raise CliError(error_message(error)) from None
     print(format_table(report["rows"], header(report["setup"])))
     print(footer(report["end_gap_m"]))
     if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(report, indent=1))
+        with atomic_write(args.out) as f:
+            f.write(json.dumps(report, indent=1))
     return report
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    run_main(lambda: main(sys.argv[1:]), prog=PROG)

@@ -12,6 +12,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from hexwarp.checkpoints import folder_name_problem
 from hexwarp.config_check import checked, iv, one_of
 from hexwarp.envs.actions import ACTION_TERMS, action_term_class
 from hexwarp.envs.config import REWARD_SETS, ActionCfg, EnvCfg, RewardCfg, with_overrides
@@ -80,6 +81,9 @@ class TrainCfg:
     overlap_updates: bool = True
 
     def __post_init__(self) -> None:
+        problem = folder_name_problem(self.experiment_name) if self.experiment_name else None
+        if problem:  # a folder under the log root: '../x' would write outside it, 'a/b' nest where nothing looks
+            raise ValueError(f"train.experiment_name = {self.experiment_name!r}: {problem}")
         if not self.hidden_dims:  # rsl_rl's MLP needs one hidden layer (an IndexError after the env is built)
             raise ValueError(f"train.hidden_dims = {self.hidden_dims}: must list at least one layer width, "
                              "e.g. [512, 256, 128]")

@@ -11,8 +11,11 @@
 
 Logs go to logs/<experiment_name>/<YYYY-mm-dd_HH-MM-SS>[_<run_name>]/ (the experiment name is the task's
 unless --experiment_name gives one; TensorBoard events, or W&B with --logger wandb, model_<it>.pt,
-params/{env,train,provenance}.json), created with the first logged iteration. Without a GPU it runs
-on the CPU with small defaults that show progress in minutes.
+params/{env,train,provenance}.json), created with the first logged iteration and never one that exists: a
+run started in the same second with the same names gets <stamp>-2[_<run_name>]/. The names and the log
+root are checked before anything is built (one folder name each, within the file system's name limit; a
+folder this command can write in). Without a GPU it runs on the CPU with small defaults that show
+progress in minutes.
 
 SIGTERM or Ctrl-C stops after the iteration in flight and saves model_<it>_interrupted.pt (exit
 status 128 + signal); --max_wall_time S does the same before S seconds have passed (exit status 0).
@@ -35,21 +38,24 @@ _STARTED = time.monotonic()  # --max_wall_time counts from here (python -m), bef
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
-import datetime  # noqa: E402
+import functools  # noqa: E402
 import json  # noqa: E402
 import os  # noqa: E402
 import sys  # noqa: E402
 
 import torch  # noqa: E402
 
+from hexwarp import checkpoints  # noqa: E402
 from hexwarp.checkpoints import (  # noqa: E402
-    INTERRUPTED_SUFFIX, find_checkpoint, find_group_checkpoints, remove_orphan_temp_files)
+    INTERRUPTED_SUFFIX, MAX_FOLDER_CLAIMS, atomic_write, claim_run_folders, find_checkpoint, find_group_checkpoints,
+    remove_orphan_temp_files)
 from hexwarp.cli import (  # noqa: E402
-    CliError, check_logger, checked_resume, checkpoint_number, choose_device, configure_cpu_threads, experiment_dir,
-    holds_tracked_files, parse_agent_overrides, parse_overrides, positive_float, positive_int, print_config,
-    resolve_task, run_main)
-from hexwarp.envs.config import to_dict  # noqa: E402
-from hexwarp.tasks import TASKS  # noqa: E402
+    CliError, check_folder_name, check_logger, check_writable_folder, checked_resume, checkpoint_number, choose_device,
+    configure_cpu_threads, experiment_dir, holds_tracked_files, parse_agent_overrides, parse_overrides, positive_float,
+    positive_int, print_config, resolve_task, run_main)
+from hexwarp.config_check import field_ranges  # noqa: E402
+from hexwarp.envs.config import EnvCfg, to_dict  # noqa: E402
+from hexwarp.tasks import TASKS, Task  # noqa: E402
 
 CPU_DEFAULT_NUM_ENVS = 32
 CPU_DEFAULT_MAX_ITERATIONS = 50
@@ -63,6 +69,29 @@ def exit_reserve_s(max_wall_time: float) -> float:
 
 
 PROG = "python -m hexwarp.train"
+SEEDS = field_ranges(EnvCfg)["seed"]  # the valid seeds (an Interval)
+
+
+class RunFolderClaim:
+    """The run folders of one command (one per seed of --seeds), created together and exclusively
+    (:func:`hexwarp.checkpoints.claim_run_folders`) when the first of them opens: a training started
+    beside it in the same second with the same names gets ``<stamp>-2...``, never a shared folder."""
+
+    def __init__(self, parent: str, stamp: str, suffixes: list[str]) -> None:
+        self.parent, self.stamp, self.suffixes = parent, stamp, suffixes
+        self.folders: list[str] | None = None
+
+    @property
+    def wanted(self) -> list[str]:
+        return [os.path.join(self.parent, self.stamp + suffix) for suffix in self.suffixes]
+
+    def folder(self, member: int) -> str:
+        if self.folders is None:
+            self.folders = claim_run_folders(self.parent, self.stamp, self.suffixes)
+            if self.folders != self.wanted:
+                print(f"[hexwarp] {', '.join(self.wanted)} taken by another run started in the same second: "
+                      f"logging to {', '.join(self.folders)}")
+        return self.folders[member]
 
 
 def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Namespace:
@@ -86,7 +115,7 @@ def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Name
     p.add_argument("--checkpoint", type=checkpoint_number, default=-1, help="iteration to load, -1 for the newest")
     p.add_argument("--allow_config_change", action="store_true",
                    help="resume although the task or env config differs from the checkpoint's")
-    p.add_argument("--run_name", default="")
+    p.add_argument("--run_name", default=None, help="appended to the run folder's name: <stamp>_<run_name>")
     p.add_argument("--experiment_name", default=None,
                    help="log folder under --log_root for this run and for --resume (default: the task's name)")
     p.add_argument("--log_root", default="logs")
@@ -140,11 +169,15 @@ def _iterations(args: argparse.Namespace, default: int, checkpoint: dict | None,
 
 
 def check_seeds(args: argparse.Namespace) -> list[int] | None:
-    """The --seeds list, checked: distinct, and none of the options one process of one seed needs."""
+    """The --seeds list, checked: distinct, in the seed range, and none of the options one process of
+    one seed needs."""
     if args.seeds is None:
         return None
     if len(set(args.seeds)) != len(args.seeds):
         raise CliError(f"--seeds {' '.join(map(str, args.seeds))}: each seed once")
+    outside = [s for s in args.seeds if s not in SEEDS]
+    if outside:
+        raise CliError(f"--seeds {' '.join(map(str, args.seeds))}: {outside[0]} is not a seed (an int in {SEEDS})")
     for flag, given in (("--seed", args.seed is not None), ("--distributed", args.distributed),
                         ("--video", args.video), ("--load_run", args.load_run not in ("-1", ""))):
         if given:
@@ -166,6 +199,9 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
     started = time.monotonic() if started is None else started
     deadline = started + args.max_wall_time - exit_reserve_s(args.max_wall_time) if args.max_wall_time else None
     seeds = check_seeds(args)
+    for flag, name in (("--experiment_name", args.experiment_name), ("--run_name", args.run_name)):
+        if name is not None:
+            check_folder_name(flag, name)
     device = choose_device(args.device)
     rank, world = int(os.getenv("RANK", "0")), int(os.getenv("WORLD_SIZE", "1"))
     if world > 1 and not args.distributed:
@@ -189,16 +225,17 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
 
     check_logger(task.train.logger)
     task_dir = experiment_dir(args.log_root, task)
-    if holds_tracked_files(args.log_root):
-        raise CliError(f"--log_root {args.log_root} holds files kept in git (kept policies?): "
-                       f"train into another folder, e.g. --log_root logs")
+    # one member per seed: its env config (its seed, its share of the robots) and run-folder suffix
+    member_seeds = seeds or [task.env.seed + rank]  # distinct per rank: different commands, spawn and terrain start
+    if member_seeds[0] not in SEEDS:  # rank r trains seed + r
+        raise CliError(f"--seed {task.env.seed} with {world} processes: process {rank}'s seed {member_seeds[0]} is "
+                       f"not in {SEEDS}; give a smaller --seed")
+    suffix = f"_{args.run_name}" if args.run_name else ""
+    members = [(dataclasses.replace(task.env, seed=s), f"{suffix}_seed{s}" if seeds else suffix) for s in member_seeds]
+    _check_folders(args, task, task_dir, [m[1] for m in members])
     if rank == 0:
         for path in remove_orphan_temp_files(task_dir):
             print(f"[hexwarp] removed {path}, left by a save that did not finish")
-    # one member per seed: its env config (its seed, its share of the robots) and run-folder suffix
-    member_seeds = seeds or [task.env.seed + rank]  # distinct per rank: different commands, spawn and terrain start
-    suffix = f"_{args.run_name}" if args.run_name else ""
-    members = [(dataclasses.replace(task.env, seed=s), f"{suffix}_seed{s}" if seeds else suffix) for s in member_seeds]
     resume_paths: list[str | None] = [None] * len(members)
     checkpoint = None
     if args.resume:
@@ -209,7 +246,8 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
         for (cfg, _), path in zip(members, resume_paths):
             print(f"[hexwarp] resuming from run {os.path.basename(os.path.dirname(path))}, "
                   f"checkpoint {os.path.basename(path)}")
-            checkpoint = checked_resume(path, task.name, cfg if seeds else task.env, args.allow_config_change)
+            checkpoint = checked_resume(path, task.name, cfg if seeds else task.env, args.allow_config_change,
+                                        remedy=_resume_remedy(path, seeds))
     iterations, requested = _iterations(args, task.train.max_iterations, checkpoint, resume_paths[0])
     del checkpoint  # the runner reads it again onto its device
 
@@ -217,18 +255,20 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
     from hexwarp.runner import EnvGroupView, HexwarpRunner, learn_together
 
     torch.manual_seed(member_seeds[0])
-    stamp = datetime.datetime.now().strftime("%Y-%m-%d_%H-%M-%S")
+    claim = RunFolderClaim(task_dir, checkpoints.run_stamp(), [m[1] for m in members])
     wide_cfg = dataclasses.replace(members[0][0], num_envs=members[0][0].num_envs * len(members))
     env = HexapodEnv(wide_cfg, device=device, num_groups=len(members))
     train_cfg = task.train.rsl_rl_dict()
-    train_cfg["run_name"] = args.run_name
+    train_cfg["run_name"] = args.run_name or ""
     runners, log_dirs = [], []
-    for group, ((cfg, folder_suffix), resume_path) in enumerate(zip(members, resume_paths)):
-        log_dir = os.path.join(task_dir, stamp + folder_suffix)
+    for group, ((cfg, _), resume_path) in enumerate(zip(members, resume_paths)):
+        log_dir = claim.wanted[group]
         if seeds:
             torch.manual_seed(cfg.seed)  # each seed's own initial weights
         view = EnvGroupView(env, group, cfg) if seeds else env
         runner = HexwarpRunner(view, dict(train_cfg), log_dir=log_dir if rank == 0 else None, device=device)
+        if rank == 0:
+            runner.claim_run_folder = functools.partial(claim.folder, group)
         # rank 0's config: every rank resumes from rank 0's checkpoints
         runner.describe(task.name, cfg if seeds else task.env)
         runner.requested_iterations = requested
@@ -251,7 +291,36 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
                               seconds=args.video_length, title=task.name)
     learn_together(runners, env, iterations, init_at_random_ep_len=not resume_paths[0], deadline=deadline)
     _report_stop(runners[0], args, started)
-    return runners, log_dirs
+    return runners, claim.folders or log_dirs
+
+
+def _check_folders(args: argparse.Namespace, task: Task, task_dir: str, suffixes: list[str]) -> None:
+    """Before an env is built: the experiment and run folder names fit the file system (with the
+    stamp, a same-second tag and the seed suffix), and the log root is a folder this command can write in."""
+    check_folder_name("--experiment_name", task.train.experiment_name or task.name, args.log_root)
+    if args.run_name:
+        longest = max((f"{checkpoints.run_stamp()}-{MAX_FOLDER_CLAIMS}{suffix}" for suffix in suffixes), key=len)
+        check_folder_name("--run_name", args.run_name, task_dir, longest=longest)
+    if holds_tracked_files(args.log_root):
+        raise CliError(f"--log_root {args.log_root} holds files kept in git (kept policies?): "
+                       f"train into another folder, e.g. --log_root logs")
+    check_writable_folder("--log_root", task_dir, given=args.log_root)
+
+
+def _resume_remedy(path: str, seeds: list[int] | None) -> str:
+    """What to give to resume ``path`` as trained: a run of several seeds trained together (its
+    params/train.json lists them) resumes with --seeds naming all of them, not with --seed."""
+    if not seeds:
+        try:
+            with open(os.path.join(os.path.dirname(path), "params", "train.json")) as f:
+                together = json.load(f).get("seeds_together")
+        except (OSError, ValueError, AttributeError):
+            together = None
+        if together:
+            listed = " ".join(map(str, together))
+            return (f"it is one of seeds {listed} trained together: resume them with --seeds {listed} and the "
+                    f"same --env/--num_envs")
+    return "give the same --env/--num_envs/--seed" if not seeds else "give the same --env/--num_envs"
 
 
 def _params_writer(task, env_cfg, device: str, world: int, train_cfg: dict, resume_path: str | None,
@@ -261,11 +330,10 @@ def _params_writer(task, env_cfg, device: str, world: int, train_cfg: dict, resu
         from hexwarp.provenance import write_provenance
 
         params = os.path.join(folder, "params")
-        os.makedirs(params, exist_ok=True)
-        with open(os.path.join(params, "env.json"), "w") as f:
+        with atomic_write(os.path.join(params, "env.json")) as f:
             json.dump(to_dict(env_cfg), f, indent=2)
         together = {"seeds_together": seeds} if seeds else {}
-        with open(os.path.join(params, "train.json"), "w") as f:
+        with atomic_write(os.path.join(params, "train.json")) as f:
             json.dump({"task": task.name, "device": device, "world_size": world,
                        "total_envs": env_cfg.num_envs * world * (len(seeds) if seeds else 1), **together,
                        "agent": to_dict(task.train), "rsl_rl": train_cfg, "resumed_from": resume_path,

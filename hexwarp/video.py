@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from hexwarp.checkpoints import commit_temp_file, new_temp_file
 from hexwarp.rollout import Observer, Step, rollout
 
 __all__ = [
@@ -256,10 +257,10 @@ class VideoRecorder(Observer):
         self.fps = 1.0 / (self.every * env.policy_dt)
         self.max_frames = None if seconds is None else max(1, int(round(seconds * self.fps)))
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._partial = new_temp_file(self.path)  # renamed to self.path by close(): never a truncated MP4 there
         w, h = self.renderer.viewer.renderer._screen_width, self.renderer.viewer.renderer._screen_height
         self.size = (w, h)
-        self._writer = imageio.get_writer(str(self.path), format="FFMPEG", fps=self.fps, codec="libx264",
+        self._writer = imageio.get_writer(self._partial, format="FFMPEG", fps=self.fps, codec="libx264",
                                           pixelformat="yuv420p", quality=7, macro_block_size=8,
                                           ffmpeg_log_level="error")
         self.frames = 0
@@ -316,9 +317,10 @@ class VideoRecorder(Observer):
             self.renderer.close()
         if speed_in_name:
             cmd, meas = self.mean_speeds
-            new = self.path.with_name(f"{self.path.stem}_cmd{cmd:.2f}ms_meas{meas:.2f}ms{self.path.suffix}")
-            os.replace(self.path, new)
-            self.path = new
+            self.path = self.path.with_name(f"{self.path.stem}_cmd{cmd:.2f}ms_meas{meas:.2f}ms{self.path.suffix}")
+        if self._partial is not None:
+            commit_temp_file(self._partial, self.path)
+            self._partial = None
         return self.path
 
 
@@ -391,6 +393,8 @@ def attach_training_video(runner, env_cfg, log_dir: str | os.PathLike, interval:
     def log_and_film(*args, **kwargs):
         out = log(*args, **kwargs)
         it = kwargs.get("it", args[0] if args else None)
+        if runner.logger.log_dir:  # the folder the run got (train.py claims it at the first log)
+            video.folder = Path(runner.logger.log_dir) / "videos"
         if it is not None and it % video.interval == 0:
             try:
                 path = video.record(runner, int(it))

@@ -4,6 +4,7 @@ with; nothing is written into folders kept in git; a run records where it came f
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -268,3 +269,110 @@ def test_play_export_of_a_scan_policy_is_refused_before_an_env_is_built(tmp_path
     assert not no_env
     with pytest.raises(EnvBuilt):  # a critic-only scan leaves the actor's input as exported
         play.main(base[:-1] + ['height_scan.target="critic"', "--export"])
+
+
+def _one_line_error(main, argv: list[str], capsys) -> str:
+    """``main(argv)`` as the command line runs it: exit status 2 and one ``prog: error: ...`` line."""
+    with pytest.raises(SystemExit) as stop:
+        run_main(lambda: main(argv, prog="prog"), prog="prog")
+    err = capsys.readouterr().err.strip()
+    assert stop.value.code == 2 and err.startswith("prog: error: ") and "\n" not in err, err
+    return err[len("prog: error: "):]
+
+
+STAMPED_RUN = len("2026-01-01_00-00-00-1000_")  # a run folder's name before the run name: stamp, same-second tag
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--run_name", "../../../../x"], "--run_name '../../../../x': must be one folder name, without '/'"),
+    (["--run_name", "a/b"], "--run_name 'a/b': must be one folder name, without '/'"),
+    (["--run_name", ".."], "--run_name '..': must name a folder of its own, not '..'"),
+    (["--run_name", ""], "--run_name '': must not be empty"),
+    (["--experiment_name", "../../x"], "--experiment_name '../../x': must be one folder name, without '/'"),
+    (["--experiment_name", ""], "--experiment_name '': must not be empty"),
+    (["--agent", "experiment_name=../x"], "train.experiment_name = '../x': must be one folder name, without '/'"),
+    (["--experiment_name", "e" * 300], "--experiment_name 'eeeeeeeeeeeeeeeeeeeeeeeeeeeeeeeeeeeee...' is 300 bytes: "
+                                       "over the limit of 255 bytes for one name"),
+    (["--run_name", "r" * (256 - STAMPED_RUN)], "gives folder names of up to 256 bytes"),
+    (["--seeds", "1", "2", "--run_name", "r" * (256 - STAMPED_RUN - len("_seed1"))], "up to 256 bytes"),
+])
+def test_bad_run_and_experiment_names_are_one_line_errors_before_anything_is_made(argv, message, tmp_path, no_env,
+                                                                                 capsys):
+    """Names become folders under the log root: one that would leave it ('..'), nest ('a/b'), be empty or
+    exceed the file system's name limit (with the run's stamp and seed) is refused up front."""
+    err = _one_line_error(train.main, ["--device", "cpu", "--log_root", str(tmp_path), *argv], capsys)
+    assert message in err, err
+    assert not no_env and not list(tmp_path.iterdir())
+
+
+def test_names_at_the_file_systems_limit_pass(tmp_path, no_env):
+    longest = "r" * (255 - STAMPED_RUN - len("_seed2"))  # <stamp>-1000_<run_name>_seed2: 255 bytes
+    with pytest.raises(EnvBuilt):
+        train.main(["--device", "cpu", "--log_root", str(tmp_path), "--run_name", longest, "--seeds", "1", "2"])
+    with pytest.raises(EnvBuilt):
+        train.main(["--device", "cpu", "--log_root", str(tmp_path), "--experiment_name", "e" * 255])
+    with pytest.raises(CliError, match=r"--experiment_name '\.\./x': must be one folder name"):
+        play.main(["--device", "cpu", "--log_root", str(tmp_path), "--experiment_name", "../x"])
+
+
+def test_file_system_faults_are_one_line_naming_the_path_before_an_env_is_built(tmp_path, no_env, monkeypatch,
+                                                                              capsys):
+    import errno
+    import tempfile
+
+    from hexwarp import export
+
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("")
+    base = ["--device", "cpu"]
+    for log_root in (a_file, a_file / "logs"):  # the root itself, or a folder above it, is a file
+        err = _one_line_error(train.main, [*base, "--log_root", str(log_root)], capsys)
+        assert err == f"--log_root {log_root}: {a_file} is a file, not a folder", err
+    read_only = tmp_path / "mounted"
+    read_only.mkdir()
+    real_mkdtemp = tempfile.mkdtemp
+
+    def refuse_under_read_only(*args, dir=None, **kwargs):  # root ignores permission bits: the mount says no
+        if dir is not None and str(dir).startswith(str(read_only)):
+            raise OSError(errno.EROFS, "Read-only file system", dir)
+        return real_mkdtemp(*args, dir=dir, **kwargs)
+
+    monkeypatch.setattr(tempfile, "mkdtemp", refuse_under_read_only)
+    err = _one_line_error(train.main, [*base, "--log_root", str(read_only / "logs")], capsys)
+    assert err == f"--log_root {read_only / 'logs'}: cannot write in {read_only} (Read-only file system)", err
+    cpg = [*base, "--task", "hexapod_flat_cpg", "--num_envs", "1"]
+    err = _one_line_error(play.main, [*cpg, "--out", str(read_only / "play")], capsys)
+    assert err == f"--out {read_only / 'play'}: cannot write in {read_only} (Read-only file system)", err
+    err = _one_line_error(lambda argv, prog: export.main(argv), ["--task", "hexapod_flat_cpg", "--out",
+                                                                 str(a_file / "exported")], capsys)
+    assert err == f"--out {a_file / 'exported'}: {a_file} is a file, not a folder", err
+    assert not no_env and sorted(p.name for p in tmp_path.iterdir()) == ["mounted", "notes.txt"]
+    assert not list(read_only.iterdir())
+
+
+def test_a_seed_of_a_group_resumed_alone_is_told_to_name_every_seed(checkpoint, tmp_path, no_env):
+    """A run of --seeds 1 2 3 4 resumed without --seeds: the advice is --seeds 1 2 3 4, not --seed."""
+    run = tmp_path / "hexapod_flat" / "2026-01-01_00-00-00_seed1"
+    (run / "params").mkdir(parents=True)
+    shutil.copy(checkpoint, run / "model_3.pt")
+    (run / "params" / "train.json").write_text('{"seeds_together": [1, 2, 3, 4]}')
+    with pytest.raises(CliError, match=r"another env config: .* \(it is one of seeds 1 2 3 4 trained together: "
+                                       r"resume them with --seeds 1 2 3 4 and the same --env/--num_envs, or "
+                                       r"--allow_config_change\)$"):
+        train.main(["--device", "cpu", "--num_envs", "2", "--log_root", str(tmp_path), "--resume"])
+    assert not no_env
+
+
+def test_a_checkpoint_played_as_another_task_is_labelled_with_the_task_it_plays(checkpoint, tmp_path, no_env, capsys):
+    """--allow_config_change replays the checkpoint's stored task and config: the summary names that task."""
+    moved = Path(tmp_path, "hexapod_flat_reward2", "2026-01-01_00-00-00", "model_3.pt")  # filed under another task
+    moved.parent.mkdir(parents=True)
+    shutil.copy(checkpoint, moved)
+    argv = ["--device", "cpu", "--num_envs", "2", "--log_root", str(tmp_path), "--task", "hexapod_flat_reward2",
+            "--allow_config_change"]
+    play.main([*argv, "--print_config"])
+    printed = capsys.readouterr().out
+    assert json.loads(printed[printed.index("{\n"):])["task"] == "hexapod_flat"
+    with pytest.raises(EnvBuilt):
+        play.main(argv)
+    assert no_env[-1].rewards == resolve_task("hexapod_flat").env.rewards  # what plays is the stored task's

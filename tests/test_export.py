@@ -9,6 +9,7 @@ from the task's config (no training needed), exported through rsl_rl's own ``as_
 from __future__ import annotations
 
 import dataclasses
+import errno
 import json
 import math
 from types import SimpleNamespace
@@ -268,5 +269,20 @@ def test_cli_plain_cpg_needs_no_checkpoint_and_a_scan_policy_is_refused(tmp_path
     meta = load_metadata(files["controller_onnx"])
     assert meta["checkpoint"] is None and meta["mode"] == "cpg" and meta["rates"]["substeps"] == 1
     assert "obs" not in OnnxController(files["controller_onnx"]).input_names
+    written = {name: (tmp_path / name).read_bytes() for name in ("controller.onnx", "controller.json")}
+
+    def full_disk(model, path, *args, **kwargs):  # half of the file reaches the disk, then it is full
+        with open(path, "wb") as f:
+            f.write(model.SerializeToString()[:1000])
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    with pytest.MonkeyPatch.context() as patch:
+        exported = SimpleNamespace(model_proto=onnx.load(str(tmp_path / "controller.onnx")))
+        patch.setattr(torch.onnx, "export", lambda *args, **kwargs: exported)  # the same graph, without the wait
+        patch.setattr(onnx, "save", full_disk)
+        with pytest.raises(OSError, match="No space left"):
+            main(["--task", "hexapod_flat_cpg", "--out", str(tmp_path)])
+    assert {name: (tmp_path / name).read_bytes() for name in written} == written  # the last export, whole
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["controller.json", "controller.onnx"]
     with pytest.raises(CliError, match="height_scan.target"):
         main(["--task", "hexapod_flat_cpg", "--env", "height_scan.target=actor", "--out", str(tmp_path)])

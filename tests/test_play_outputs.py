@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,17 +19,33 @@ SUMMARY_KEYS = ("num_envs", "steps", "seconds", "mean_forward_speed", "mean_comm
 
 @pytest.fixture(scope="module")
 def played(tmp_path_factory):
-    out = tmp_path_factory.mktemp("play")
+    """One play of the plain CPG into its default folder: <log_root>/<task>/play/play_<stamp>."""
+    root = tmp_path_factory.mktemp("logs")
     summary = play.main(["--task", "hexapod_flat_cpg", "--num_envs", "2", "--seconds", "1.5", "--seed", "2",
-                         "--out", str(out), "--export"])
+                         "--log_root", str(root), "--export"])
+    out = Path(summary["folder"])
+    assert out.parent == root / "hexapod_flat_cpg" / "play" and out.name.startswith("play_")
     return out, summary
+
+
+def test_a_second_play_writes_a_folder_of_its_own(played):
+    """Even in the same second: the first play's summary and figures stay as they were."""
+    out, summary = played
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    again = play.main(["--task", "hexapod_flat_cpg", "--num_envs", "1", "--seconds", "0.05", "--no_plots",
+                       "--log_root", str(out.parents[2])])
+    assert Path(again["folder"]).parent == out.parent and again["folder"] != summary["folder"]
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert json.loads((Path(again["folder"]) / "play_summary.json").read_text())["steps"] == 10
+    assert not [p for p in out.parent.rglob(".tmp_*")]
 
 
 def test_files_written(played):
     out, summary = played
     for name in PNGS + ("rollout_report.json", "play_summary.json"):
         assert (out / name).stat().st_size > 1000, name
-    assert (out / "exported" / "controller.onnx").exists() and (out / "exported" / "controller.json").exists()
+    exported = out.parent / "exported"  # exports belong to the run (the plain CPG's: its play folder), not to one play
+    assert (exported / "controller.onnx").exists() and (exported / "controller.json").exists()
     for name in PNGS:  # real figures, not empty canvases
         from matplotlib.image import imread
 

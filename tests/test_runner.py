@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import errno
 import os
+import re
 
 import pytest
 import torch
@@ -11,22 +13,60 @@ from hexwarp import runner
 from hexwarp.envs.config import to_dict
 
 
-def test_crash_mid_save_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
+@pytest.mark.parametrize("failure", [OSError(errno.ENOSPC, "No space left on device"),  # what a file object gives
+                                     RuntimeError("[enforce fail at inline_container.cc:672] . unexpected pos 704 "
+                                                  "vs 598")],  # what torch's zip writer gave on a full disk
+                         ids=["ENOSPC", "torch"])
+def test_crash_mid_save_keeps_the_previous_checkpoint(tmp_path, monkeypatch, failure):
     path = str(tmp_path / "model_10.pt")
     runner.atomic_torch_save({"iter": 10, "w": torch.arange(4)}, path)
     real_save = torch.save
 
     def crashing_save(obj, f, *args, **kwargs):
-        real_save({"partial": True}, f)  # some bytes reach the temp file, then the process "dies"
-        raise OSError("disk full")
+        real_save({"partial": True}, f)  # some bytes reach the temp file, then the disk is full
+        raise failure
 
     monkeypatch.setattr(torch, "save", crashing_save)
-    with pytest.raises(OSError, match="disk full"):
-        runner.atomic_torch_save({"iter": 11}, path)
+    with pytest.raises(runner.CheckpointSaveError) as info:
+        runner.atomic_torch_save({"iter": 11}, str(tmp_path / "model_11.pt"), last_good=path)
     monkeypatch.setattr(torch, "save", real_save)
+    assert re.fullmatch(rf"could not save {re.escape(str(tmp_path / 'model_11.pt'))}: .+ \([\d.]+ [kMG]?B free there\); "
+                        rf"the last good checkpoint is {re.escape(path)}: free some space, then --resume continues "
+                        rf"from it", str(info.value)), str(info.value)
     loaded = torch.load(path, weights_only=False)
     assert loaded["iter"] == 10 and torch.equal(loaded["w"], torch.arange(4))
     assert os.listdir(tmp_path) == ["model_10.pt"], "the temp file must be cleaned up"
+
+
+def test_a_full_disk_at_a_training_save_is_one_line_naming_the_last_good_checkpoint(tmp_path, monkeypatch, capsys):
+    """The second save of a run meets a full disk: the command ends in one line naming the file, the free
+    space and the checkpoint it keeps (the first one, whole); no traceback, no temp file."""
+    from hexwarp import train
+    from hexwarp.cli import run_main
+
+    real_save, saves = torch.save, []
+
+    def full_after_the_first(obj, f, *args, **kwargs):
+        saves.append(obj["iter"])
+        if len(saves) > 1:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real_save(obj, f, *args, **kwargs)
+
+    monkeypatch.setattr(torch, "save", full_after_the_first)
+    argv = ["--task", "hexapod_flat", "--num_envs", "2", "--max_iterations", "2", "--device", "cpu", "--log_root",
+            str(tmp_path), "--agent", "num_steps_per_env=4", "--agent", "hidden_dims=[16]"]
+    with pytest.raises(SystemExit) as stop:
+        run_main(lambda: train.main(argv, prog="train.py"), prog="train.py")
+    monkeypatch.setattr(torch, "save", real_save)
+    (run,) = (tmp_path / "hexapod_flat").iterdir()
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert stop.value.code == 2 and saves == [0, 1] and len(lines) == 1, lines
+    assert re.fullmatch(rf"train.py: error: could not save {re.escape(str(run / 'model_1.pt'))}: no space left on the "
+                        rf"device \([\d.]+ [kMG]?B free there\); the last good checkpoint is "
+                        rf"{re.escape(str(run / 'model_0.pt'))}: free some space, then --resume continues from it",
+                        lines[0]), lines[0]
+    assert torch.load(run / "model_0.pt", weights_only=False)["iter"] == 0
+    assert not [p for p in run.rglob("*") if p.name.startswith(".tmp_")]
 
 
 def test_device_episode_book_logs_the_same_numbers_as_rsl_rl(tmp_path, monkeypatch):
@@ -153,6 +193,11 @@ def test_checkpoints_are_written_0644_and_orphan_temp_files_are_removed(tmp_path
         (run / name).write_bytes(b"x")
     long_ago = (run / files["old_unnamed"]).stat().st_mtime - 2 * ORPHAN_AGE_S
     os.utime(run / files["old_unnamed"], (long_ago, long_ago))
+    (run / "exported").mkdir()  # and below the run folder: a killed export's file and staging folder
+    (run / "exported" / f".tmp_{int(gone.stdout)}_e5.onnx").write_bytes(b"x")
+    (run / "exported" / f".tmp_{int(gone.stdout)}_f6").mkdir()
     removed = remove_orphan_temp_files(tmp_path / "task")
-    assert sorted(os.path.basename(p) for p in removed) == sorted([files["killed"], files["old_unnamed"]])
-    assert sorted(os.listdir(run)) == sorted([files["live"], files["new_unnamed"], files["checkpoint"]])
+    assert sorted(os.path.basename(p) for p in removed) == sorted(
+        [files["killed"], files["old_unnamed"], f".tmp_{int(gone.stdout)}_e5.onnx", f".tmp_{int(gone.stdout)}_f6"])
+    assert sorted(os.listdir(run)) == sorted([files["live"], files["new_unnamed"], files["checkpoint"], "exported"])
+    assert os.listdir(run / "exported") == []

@@ -19,7 +19,7 @@ import torch
 
 from hexwarp.envs.config import SimCfg
 from hexwarp.envs.hexapod_env import HexapodEnv
-from hexwarp.sim2sim import METRICS, main, rollout
+from hexwarp.sim2sim import METRICS, PROG, main, rollout
 from hexwarp.tasks import resolve_task
 
 SPEED_TOLERANCE = 0.02  # m/s, see the module docstring
@@ -47,12 +47,20 @@ def test_backend_is_validated():
     (["--task", "hexapod_flat_cpg", "--checkpoint", ROUGH_POLICY], "takes no --checkpoint"),
     (["--task", "hexapod_flat_cpg", "--env", "sim.backend=mujoco_c"], "sets sim.backend itself"),
     (["--task", "hexapod_flat", "--checkpoint", "no/such/model_1.pt"], "no such file"),
-    (["--task", "hexapod_flat_cpg", "--steps", "0"], "must be >= 1"),
+    (["--task", "hexapod_flat_cpg", "--steps", "0"], "argument --steps: expected an integer >= 1, got 0"),
     (["--task", "hexapod_flatt"], "unknown task 'hexapod_flatt'"),
+    (["--task", "hexapod_flat_cpg", "--out", str(Path(__file__)) + "/x.json"], "is a file, not a folder"),
 ])
-def test_cli_errors_are_early_and_named(argv, message):
-    with pytest.raises(SystemExit, match=message):
-        main(argv)
+def test_cli_errors_are_early_one_line_and_exit_2(argv, message, monkeypatch, capsys):
+    """As every hexwarp command: ``PROG: error: ...`` and exit status 2 (argparse's), before an env is built."""
+    from hexwarp.cli import run_main
+
+    monkeypatch.setattr(HexapodEnv, "__init__", lambda *a, **k: pytest.fail("an env was built"))
+    with pytest.raises(SystemExit) as stop:
+        run_main(lambda: main(argv), prog=PROG)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert stop.value.code == 2 and lines[-1].startswith(f"{PROG}: error: ") and message in lines[-1], lines
+    assert len(lines) == 1 or lines[0].startswith("usage: ")  # argparse's own errors come with the usage
 
 
 def test_one_world_layout_and_robots_pass_through_each_other():

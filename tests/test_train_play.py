@@ -2,19 +2,25 @@
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from hexwarp import play, train
+from hexwarp import checkpoints, play, train
 from hexwarp.checkpoints import CheckpointNotFoundError
 from hexwarp.cli import CliError
 
 torch.set_num_threads(1)
 ARGS = ["--task", "hexapod_flat", "--num_envs", "4", "--device", "cpu"]
+REPO = Path(__file__).resolve().parents[1]
+STAMP = "2026-01-01_00-00-00"  # the second the side-by-side trainings all start in
 
 
 def _train(root: Path, *extra: str) -> Path:
@@ -57,10 +63,51 @@ def test_resume_continues_bit_exactly(tmp_path):
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
-def test_same_seed_same_run_different_seed_different_run(tmp_path):
-    r1 = _train(tmp_path / "s1", "--max_iterations", "1", "--seed", "7")
-    r2 = _train(tmp_path / "s2", "--max_iterations", "1", "--seed", "7")
-    r3 = _train(tmp_path / "s3", "--max_iterations", "1", "--seed", "8")
+@pytest.fixture(scope="module", autouse=True)
+def seeds_beside(tmp_path_factory):
+    """A --seeds 7 8 training in a process of its own, started with this module so that its imports (most
+    of its time) overlap the tests before the one that needs it; it trains once that test creates `go`."""
+    folder = tmp_path_factory.mktemp("beside")
+    beside = SimpleNamespace(root=folder / "logs", go=folder / "go", output=folder / "output.txt")
+    code = ("import pathlib, time\n"
+            "from hexwarp import checkpoints, train\n"
+            "import hexwarp.envs.hexapod_env, hexwarp.runner  # the slow imports, before the wait\n"
+            f"go, waited = pathlib.Path({str(beside.go)!r}), 0.0\n"
+            "while not go.exists() and waited < 900:\n"
+            "    time.sleep(0.05)\n"
+            "    waited += 0.05\n"
+            f"checkpoints.run_stamp = lambda: {STAMP!r}\n"
+            "train.cli()\n")
+    argv = [*ARGS, "--log_root", str(beside.root), "--max_iterations", "1", "--seeds", "7", "8"]
+    with open(beside.output, "w") as output:
+        beside.process = subprocess.Popen([sys.executable, "-c", code, *argv], cwd=REPO, stdout=output,
+                                          stderr=subprocess.STDOUT)
+    yield beside
+    if beside.process.poll() is None:  # the test that lets it train did not run
+        beside.process.kill()
+        beside.process.wait()
+
+
+def test_trainings_side_by_side_keep_their_own_folders_and_same_seed_same_run(seeds_beside, tmp_path, monkeypatch):
+    """Trainings started in one second under one experiment never share a run folder: a --seeds 7 8 process
+    and, beside it, two of --seed 7 --run_name seed7 (the protocol's naming, so every one wants
+    <stamp>_seed7) each get folders of their own, the group's two under one stamp; none overwrote
+    another's checkpoints. The two of seed 7 alone train the same policy; seed 8 alone another."""
+    monkeypatch.setattr(checkpoints, "run_stamp", lambda: STAMP)  # every command's clock reads the same second
+    root = seeds_beside.root
+    seeds_beside.go.touch()  # the other process trains from now on, beside these
+    r1 = _train(root, "--max_iterations", "1", "--seed", "7", "--run_name", "seed7")
+    r2 = _train(root, "--max_iterations", "1", "--seed", "7", "--run_name", "seed7")
+    r3 = _train(tmp_path / "other", "--max_iterations", "1", "--seed", "8")
+    assert seeds_beside.process.wait(timeout=600) == 0, seeds_beside.output.read_text()[-3000:]
+    runs = sorted((root / "hexapod_flat").iterdir())
+    assert len(runs) == 4 and {r1, r2} < set(runs) and all(r.name.startswith(STAMP) for r in runs)
+    (seed8,) = [r for r in runs if r.name.endswith("_seed8")]
+    seed7 = seed8.with_name(seed8.name.replace("_seed8", "_seed7"))  # the group's seeds keep one stamp
+    assert set(runs) == {r1, r2, seed7, seed8}
+    for run, seed in ((r1, 7), (r2, 7), (seed7, 7), (seed8, 8)):
+        assert torch.load(run / "model_0.pt", weights_only=False)["infos"]["hexwarp_meta"]["env_cfg"]["seed"] == seed
+    assert json.loads((seed7 / "params" / "train.json").read_text())["seeds_together"] == [7, 8]
     a, b, c = (_actor(r / "model_0.pt") for r in (r1, r2, r3))
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert not all(torch.equal(a[k], c[k]) for k in a)

@@ -122,6 +122,7 @@ def test_group_resume_goes_back_to_the_iteration_every_seed_saved(tmp_path):
     (["--seeds", "1", "1"], "each seed once"),
     (["--seeds", "1", "2", "--seed", "3"], "--seeds with --seed: not supported"),
     (["--seeds", "1", "2", "--load_run", "x"], "--seeds with --load_run: not supported"),
+    (["--seeds", "1", "-2"], r"--seeds 1 -2: -2 is not a seed \(an int in \[0, 4294967295\]\)"),
 ])
 def test_bad_seed_lists_are_one_line_errors(extra, message, tmp_path):
     with pytest.raises(CliError, match=message):

@@ -54,8 +54,10 @@ def test_ten_frames_to_mp4(env, tmp_path):
     # the render copy shows exactly the sim's bodies (copied from body_q each frame)
     sim_q = env.body_poses()[rec.renderer.env_ids]
     np.testing.assert_array_equal(rec.renderer._render_body_q.numpy(), sim_q.numpy())
+    assert [p.name for p in tmp_path.iterdir() if not p.name.startswith(".tmp_")] == []  # nothing half-written
     path = rec.close(speed_in_name=True)
     assert path.exists() and path.name.startswith("clip_cmd") and path.stat().st_size > 2000
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # the finished clip, renamed into place
     frames = _frames(path)
     assert len(frames) == 10
     assert frames[0].shape == (SIZE[1], SIZE[0], 3)

@@ -18,6 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from hexwarp.checkpoints import atomic_write
 from hexwarp.experiments.curves import AggregatedCurve
 from hexwarp.experiments.gait import (
     BASE_SPEED,
@@ -83,7 +84,8 @@ def save_png(figure: Figure, path: str | Path, dpi: int = 120) -> Path:
     buffer.seek(0)
     with Image.open(buffer) as image:
         palette = image.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
-    palette.save(path, format="PNG", optimize=True)
+    with atomic_write(path, "wb") as handle:  # never a truncated figure under its name
+        palette.save(handle, format="PNG", optimize=True)
     return path
 
 

@@ -25,6 +25,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from hexwarp.checkpoints import atomic_write
 from hexwarp.envs.energy import THROWN_ENERGY_J_PER_KG
 
 TERRAIN_TYPES: tuple[str, ...] = ("waves", "slopes", "random_uniform")
@@ -170,12 +171,17 @@ def open_csv(path: str | Path, mode: str = "r") -> Iterator[TextIO]:
     path = Path(path)
     if mode not in ("r", "w"):
         raise ValueError(f"mode must be 'r' or 'w', got {mode!r}")
+
+    def opened(file_mode: str, **kwargs: Any):
+        """A written table goes through a temp file renamed when complete: never half a table under its name."""
+        return atomic_write(path, file_mode, **kwargs) if mode == "w" else path.open(file_mode, **kwargs)
+
     if path.suffix != ".gz":
-        with path.open(mode, newline="") as handle:
+        with opened(mode, newline="") as handle:
             yield handle
         return
     # GzipFile leaves a file object it was given open, so each layer is closed here, the text first
-    with (path.open(mode + "b") as raw,
+    with (opened(mode + "b") as raw,
           gzip.GzipFile(filename="", fileobj=raw, mode=mode + "b", mtime=0) as packed,
           io.TextIOWrapper(packed, encoding="utf-8", newline="") as text):
         yield text
