@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hexwarp.checkpoints import atomic_path, atomic_write
 from hexwarp.experiments.curves import (DEFAULT_TAGS, EVENT_FILE_GLOB, TAG_MEAN_EPISODE_LENGTH, TAG_MEAN_REWARD,
                                         TAG_TERRAIN_LEVEL,
                                         AggregatedCurve, Scalars, chain_resumed_runs, episode_tag, load_scalars,
@@ -162,16 +163,17 @@ def write_record(record: SeedRecord, records_root: str | Path) -> Path:
         raise RecordError(f"{target} exists and holds another training: record into another folder or remove it")
     (target / "params").mkdir(parents=True)
     if is_slim(read_checkpoint(str(record.checkpoint))):
-        shutil.copyfile(record.checkpoint, actor)
+        _copy(record.checkpoint, actor)
     else:
         slim_checkpoint(str(record.checkpoint), str(actor))
     for name in ("env.json", "provenance.json"):
         source = record.chain[-1] / "params" / name
         if source.is_file():
-            shutil.copyfile(source, target / "params" / name)
+            _copy(source, target / "params" / name)
     train = record.params("train.json")
     if train:
-        (target / "params" / "train.json").write_text(json.dumps(portable_params(train), indent=2) + "\n")
+        with atomic_write(target / "params" / "train.json") as handle:
+            handle.write(json.dumps(portable_params(train), indent=2) + "\n")
     return target
 
 
@@ -187,10 +189,14 @@ def update_digests(records_root: str | Path, actors: Sequence[Path]) -> Path:
             lines[name] = digest
     for actor in actors:
         lines["./" + actor.relative_to(root).as_posix()] = hashlib.sha256(actor.read_bytes()).hexdigest()
-    temp = path.with_name(f".{path.name}.tmp")
-    temp.write_text("".join(f"{lines[name]}  {name}\n" for name in sorted(lines)))
-    temp.replace(path)
+    with atomic_write(path) as handle:
+        handle.write("".join(f"{lines[name]}  {name}\n" for name in sorted(lines)))
     return path
+
+
+def _copy(source: Path, target: Path) -> None:
+    with atomic_path(target) as tmp:
+        shutil.copyfile(source, tmp)
 
 
 def _same_actor(recorded: Path, source: Path) -> bool:
@@ -274,7 +280,7 @@ def runs_csv_row(record: SeedRecord, records_root: str | Path, figure: str = "")
 
 def update_runs_csv(path: str | Path, rows: Sequence[dict[str, str]]) -> Path:
     """Add ``rows`` to a runs table (a row of the same run and seed is replaced); a table of fewer columns
-    gets the new ones, empty in its old rows. Written to a temporary name and renamed."""
+    gets the new ones, empty in its old rows. Written whole or not at all."""
     path = Path(path)
     old: list[dict[str, str]] = []
     columns = list(RUNS_CSV_COLUMNS)
@@ -285,13 +291,11 @@ def update_runs_csv(path: str | Path, rows: Sequence[dict[str, str]]) -> Path:
             old = list(reader)
     keys = {(row["run"], row["seed"]) for row in rows}
     kept = [row for row in old if (row.get("run"), row.get("seed")) not in keys]
-    temp = path.with_name(f".{path.name}.tmp")
     path.parent.mkdir(parents=True, exist_ok=True)
-    with temp.open("w", newline="") as handle:
+    with atomic_write(path, newline="") as handle:
         writer = csv.DictWriter(handle, columns, restval="", lineterminator="\n")
         writer.writeheader()
         writer.writerows([*kept, *rows])
-    temp.replace(path)
     return path
 
 
