@@ -24,7 +24,7 @@ from tensordict import TensorDict
 
 from hexwarp.envs.actions import make_action_term
 from hexwarp.export import METADATA_KEY, OnnxController, export_controller, load_metadata
-from hexwarp.kernels import LegGeometry, cpg_step, foot_mapping, inverse_kinematics
+from hexwarp.kernels import LegGeometry, cpg_step, foot_mapping, inverse_kinematics, phase_table
 from hexwarp.kernels.cpg import CPGParams
 from hexwarp.robot import DEFAULT_URDF, JOINT_NAMES, NUM_JOINTS, load_robot_spec
 from hexwarp.tasks import get_task
@@ -72,7 +72,7 @@ def _warp_reference(env_cfg, actions: torch.Tensor | None, x0: np.ndarray, y0: n
     q_upper = wp.array(spec.q_upper.astype(np.float32), dtype=wp.float32, device=d)
     c = env_cfg.cpg
     params = CPGParams(alpha=c.alpha, beta=c.beta, mu=c.mu, omega=c.omega, coupling=c.coupling)
-    phases = wp.array(np.asarray(c.phases, np.float32), dtype=wp.float32, device=d)
+    phases = phase_table(c.phases, n, d)
     x = wp.array(x0, dtype=wp.float32, device=d)
     y = wp.array(y0, dtype=wp.float32, device=d)
     k1 = wp.zeros((n, 6), dtype=wp.float32, device=d)

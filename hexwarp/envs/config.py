@@ -175,7 +175,7 @@ GAIT_PHASES: dict[str, tuple[float, float, float, float, float, float]] = {
 
 @dataclass(frozen=True)
 @checked("cpg", alpha=iv("(0, 1000]"), beta=iv("(0, 1000]"), mu=iv("(0, 100]"), omega=iv("[0, 100]"),
-         coupling=iv("[0, 100]"), gait=one_of(*GAIT_PHASES), phases=PHASE)
+         coupling=iv("[0, 100]"), gait=one_of(*GAIT_PHASES), phases=PHASE, gait_transition_s=iv("[0, 60]"))
 class CPGCfg:
     """Hopf oscillator network (paper eqs. 2-3); phases are data: tripod (the paper's gait) by default.
 
@@ -198,10 +198,35 @@ class CPGCfg:
     # RF RM RB LB LM LF
     phases: tuple[float, float, float, float, float, float] = GAIT_PHASES["tripod"]
     random_initial_phase: bool = True
+    # s: a gait change at run time (HexapodEnv.set_gait) moves the coupling's phase table to the new one
+    # at a constant rate over this time; 0 switches the table at once (robots/README.md, "Gait changes")
+    gait_transition_s: float = 0.5
 
     def __post_init__(self) -> None:
         if self.phases in GAIT_PHASES.values() and self.phases != GAIT_PHASES[self.gait]:
             object.__setattr__(self, "phases", GAIT_PHASES[self.gait])
+
+
+def gait_table(gait: str | tuple[float, ...] | list[float], key: str = "gait") -> tuple[float, ...]:
+    """The phase table of a gait: a `GAIT_PHASES` name, or 6 lags (rad, legs RF RM RB LB LM LF) of one's own.
+
+    For run-time gait changes (`HexapodEnv.set_gait`), checked as `cpg.gait` and `cpg.phases` are: a bad
+    value is a one-line error naming ``key``, the value and the valid gaits.
+    """
+    if isinstance(gait, str):
+        if gait in GAIT_PHASES:
+            return GAIT_PHASES[gait]
+        table = None
+    else:
+        try:
+            table = tuple(float(v) for v in gait if not isinstance(v, bool))
+            table = table if len(table) == len(gait) == 6 and all(v in PHASE for v in table) else None
+        except (TypeError, ValueError):
+            table = None
+    if table is None:
+        raise ValueError(f"{key} = {gait!r}: must be one of {', '.join(GAIT_PHASES)} or 6 phase lags, "
+                         f"each in {PHASE} rad")
+    return table
 
 
 @dataclass(frozen=True)

@@ -15,14 +15,15 @@ resumable state (``state_dict(group=g)``). The physics, the map and the random s
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import torch
 import warp as wp
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from hexwarp.envs.actions import validate_actions
-from hexwarp.envs.config import EnvCfg, to_dict
+from hexwarp.envs.actions import ACTION_TERMS, validate_actions
+from hexwarp.envs.config import EnvCfg, gait_table, to_dict
 from hexwarp.envs.episode_stats import EpisodeStats
 from hexwarp.envs.randomization import Randomizer
 from hexwarp.envs.perception import Perception
@@ -37,6 +38,26 @@ from hexwarp.robot import NUM_JOINTS, NUM_LEGS
 JOINT_SET_INDEX = {"all": list(range(NUM_JOINTS)), "coxa": list(range(0, NUM_JOINTS, 3)),
                    "femur": list(range(1, NUM_JOINTS, 3)), "tibia": list(range(2, NUM_JOINTS, 3))}
 MAX_JOINT_SPEED = 1.0e3  # rad/s; beyond this a world is treated as diverged
+
+
+def gait_blend_ends(phases: torch.Tensor, table: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The two ends of a blend from each robot's phase table ``phases`` (N, 6) to ``table`` (6,): (from, to),
+    each row the same pattern as before / as ``table`` (only the lags' differences mean anything).
+
+    Both are shifted whole so that the largest move a leg makes is the smallest there is: each leg's
+    move is measured from the middle of the shortest arc that holds every leg's move (mod 2 pi), so
+    no move exceeds half that arc. ``from`` is ``phases`` wrapped to [-pi, pi), so that repeated changes
+    keep the values bounded.
+    """
+    two_pi = 2 * math.pi
+    start = torch.remainder(phases + math.pi, two_pi) - math.pi
+    d = torch.remainder(table - start, two_pi)  # (N, 6) in [0, 2 pi)
+    srt = torch.sort(d, dim=1).values
+    gaps = torch.diff(torch.cat([srt, srt[:, :1] + two_pi], dim=1), dim=1)  # after each sorted move
+    k = torch.argmax(gaps, dim=1, keepdim=True)  # the largest gap: the shortest arc holding all moves lies opposite
+    first = srt.gather(1, torch.remainder(k + 1, srt.shape[1]))
+    centre = first + 0.5 * (two_pi - gaps.gather(1, k))
+    return start, start + torch.remainder(d - centre + math.pi, two_pi) - math.pi
 
 
 class HexapodEnv(VecEnv):
@@ -371,6 +392,40 @@ class HexapodEnv(VecEnv):
         self.obs = self._observations()
         return self.obs
 
+    def set_gait(self, gait: str | Sequence[float], env_ids: torch.Tensor | Sequence[int] | None = None) -> None:
+        """Switch the CPG of robots ``env_ids`` (all by default) to another gait: a `GAIT_PHASES` name
+        (``cfg.cpg.gait``'s choices) or 6 phase lags of one's own (rad, legs RF RM RB LB LM LF).
+
+        Only the phase table the coupling reads changes, moved to the new one over
+        ``cfg.cpg.gait_transition_s`` (at once for 0), with the smallest largest move of a lag
+        (``gait_blend_ends``); the oscillators are not written, so their state stays continuous and
+        the coupling pulls them into the new pattern. The robots keep the gait through resets: a reset
+        ends the blend and starts the oscillators locked in the new table. The tables are device arrays
+        the recorded step reads, so this works between steps of a captured graph (no recapture, no host
+        sync); the observation does not change (no policy observes the gait).
+        """
+        if not self.action_term.uses_cpg:
+            with_cpg = ", ".join(m for m, t in ACTION_TERMS.items() if t.uses_cpg)
+            raise ValueError(f"set_gait: action.mode = {self.cfg.action.mode!r} runs no CPG (a gait is the CPG's "
+                             f"phase table); modes with one: {with_cpg}")
+        table = torch.tensor(gait_table(gait, key="set_gait: gait"), dtype=torch.float32, device=self.device)
+        mask = self._env_mask(env_ids, "set_gait")[:, None]
+        v = self.v
+        start, to = gait_blend_ends(v.phases, table)
+        v.phase_from.copy_(torch.where(mask, start, v.phase_from))
+        v.phase_to.copy_(torch.where(mask, to, v.phase_to))
+        v.gait_progress.copy_(torch.where(mask[:, 0], torch.zeros_like(v.gait_progress), v.gait_progress))
+
+    def _env_mask(self, env_ids: torch.Tensor | Sequence[int] | None, caller: str) -> torch.Tensor:
+        """A bool mask (N,) of robot indices (all robots for None); an index out of range is an error."""
+        n = self.num_envs
+        if env_ids is None:
+            return torch.ones(n, dtype=torch.bool, device=self.device)
+        ids = torch.as_tensor(env_ids, device=self.device).long().reshape(-1)
+        if ids.numel() and bool(((ids < 0) | (ids >= n)).any()):
+            raise ValueError(f"{caller}: env_ids must lie in [0, {n - 1}], got {ids.tolist()}")
+        return torch.zeros(n, dtype=torch.bool, device=self.device).index_fill_(0, ids, True)
+
     @property
     def step_is_captured(self) -> bool:
         """Whether env.step now replays a recorded CUDA graph (sim.capture_env_step, after its first steps)."""
@@ -428,7 +483,8 @@ class HexapodEnv(VecEnv):
             self.curriculum.levels.copy_(torch.where(dones, self.curriculum.levels, before))
 
     def _reset(self, mask: torch.Tensor, inline: bool = False) -> None:
-        """Masked reset: robot pose and joints, FK, solver buffers, CPG, command, histories."""
+        """Masked reset: robot pose and joints, FK, solver buffers, CPG (locked in the robot's gait, which a
+        reset keeps: set_gait), command, histories."""
         n, dev, g = self.num_envs, self.device, self.generator
         yaw = (torch.rand(n, generator=g, device=dev) * 2 - 1) * math.pi if self.cfg.commands.random_heading \
             else torch.zeros(n, device=dev)
@@ -522,6 +578,8 @@ class HexapodEnv(VecEnv):
         mj = self.sim.solver.mjw_data
         return {
             "joint_q": self.v.joint_q, "joint_qd": self.v.joint_qd, "cpg_x": self.v.cpg_x, "cpg_y": self.v.cpg_y,
+            "phases": self.v.phases, "phase_from": self.v.phase_from, "phase_to": self.v.phase_to,
+            "gait_progress": self.v.gait_progress,
             "k1": self.v.k1, "d_step": self.v.d_step, "phi": self.v.phi, "foot_targets": self.v.foot_targets,
             "qacc_warmstart": wp.to_torch(mj.qacc_warmstart), "actions": self.actions,
             "last_actions": self.last_actions, "last_joint_vel": self.last_joint_vel, "commands": self.commands,

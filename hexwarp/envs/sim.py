@@ -1,6 +1,6 @@
 """The simulated world: Newton model of N hexapods, the 1 kHz controller loop, and its graph.
 
-One policy step is `substeps` × (CPG → foot mapping → IK → PD → MuJoCo step), then one contact
+One policy step is `substeps` × (gait blend → CPG → foot mapping → IK → PD → MuJoCo step), then one contact
 sensor update. That loop is Warp launches only, so it is recorded once and replayed as a
 graph (CUDA graph on GPU, Warp's APIC replay on CPU). The state is stepped in place
 (SolverMuJoCo accepts state_in is state_out), so torch views of it never go stale.
@@ -22,7 +22,8 @@ from newton._src.solvers.mujoco.constants import SOLREF_MODE_RAW
 
 from hexwarp.envs.actions import ActionTerm, make_action_term
 from hexwarp.envs.config import ContactCfg, EnvCfg
-from hexwarp.kernels import cpg_reset, cpg_step, foot_mapping, inverse_kinematics, pd_torque
+from hexwarp.kernels import (cpg_reset, cpg_step, foot_mapping, gait_blend, gait_settle, inverse_kinematics,
+                             pd_torque, phase_table)
 from hexwarp.kernels.cpg import CPGParams
 from hexwarp.kernels.contacts import accumulate_overflow
 from hexwarp.kernels.energy import accumulate_joint_work, mechanical_energy
@@ -51,6 +52,10 @@ class TorchViews:
     foot_targets: torch.Tensor  # (N, 6, 3) hip frame
     cpg_x: torch.Tensor  # (N, 6)
     cpg_y: torch.Tensor
+    phases: torch.Tensor  # (N, 6) the phase table the CPG's coupling reads now, rad (hexwarp.kernels.cpg)
+    phase_from: torch.Tensor  # (N, 6) a gait change blends the table from this one ...
+    phase_to: torch.Tensor  # (N, 6) ... to this one (the robot's gait; equal to phases once the blend is done)
+    gait_progress: torch.Tensor  # (N,) fraction of the blend done, 1 = in the gait of phase_to
     k1: torch.Tensor  # (N, 6)
     d_step: torch.Tensor  # (N,)
     phi: torch.Tensor  # (N,)
@@ -255,7 +260,14 @@ class HexapodSim:
         spec, rc = self.spec, self.cfg.robot
         self.cpg_params = CPGParams(alpha=self.cfg.cpg.alpha, beta=self.cfg.cpg.beta, mu=self.cfg.cpg.mu,
                                     omega=self.cfg.cpg.omega, coupling=self.cfg.cpg.coupling)
-        self.phases = wp.array(np.asarray(self.cfg.cpg.phases, np.float32), dtype=f32, device=d)
+        # per robot, so that a gait change is a write into device arrays the captured step reads (set_gait)
+        self.phases = phase_table(self.cfg.cpg.phases, n, d)
+        self.phase_from = phase_table(self.cfg.cpg.phases, n, d)
+        self.phase_to = phase_table(self.cfg.cpg.phases, n, d)
+        self.gait_progress = wp.ones(n, dtype=f32, device=d)
+        # the share of a gait change one physics step covers (1: the new table at once)
+        t = self.cfg.cpg.gait_transition_s
+        self.gait_rate = min(1.0, self.cfg.sim.dt / t) if t > 0 else 1.0
         self.nominal_feet = spec.nominal_feet(rc.stance_radius, rc.stance_height)
         self.nominal = wp.array(self.nominal_feet.astype(np.float32), dtype=wp.vec3, device=d)
         self.geometry = LegGeometry(tuple(spec.mount_yaw), tuple(spec.coxa_length), tuple(spec.femur_length),
@@ -293,7 +305,9 @@ class HexapodSim:
             contact_force=wp.to_torch(self.sensor.total_force).view(n, BODIES_PER_WORLD, 3),
             torque=wp.to_torch(self.torque), q_target=wp.to_torch(self.q_target),
             foot_targets=wp.to_torch(self.foot_targets).view(n, NUM_LEGS, 3),
-            cpg_x=wp.to_torch(self.cpg_x), cpg_y=wp.to_torch(self.cpg_y), k1=wp.to_torch(self.k1),
+            cpg_x=wp.to_torch(self.cpg_x), cpg_y=wp.to_torch(self.cpg_y), phases=wp.to_torch(self.phases),
+            phase_from=wp.to_torch(self.phase_from), phase_to=wp.to_torch(self.phase_to),
+            gait_progress=wp.to_torch(self.gait_progress), k1=wp.to_torch(self.k1),
             d_step=wp.to_torch(self.d_step), phi=wp.to_torch(self.phi),
             omega_scale=wp.to_torch(self.omega_scale), overflow=wp.to_torch(self.overflow),
             ik_clamped=wp.to_torch(self.ik_clamped), gain_scale=wp.to_torch(self.gain_scale),
@@ -316,6 +330,7 @@ class HexapodSim:
         for i in range(self.cfg.sim.substeps):
             observables = self.observables if i == last else self.overflow_observables
             if self.action_term.uses_cpg:
+                gait_blend(self.phase_from, self.phase_to, self.gait_progress, self.gait_rate, self.phases)
                 cpg_step(self.cpg_x, self.cpg_y, self.phases, self.cpg_params, dt,
                          self.omega_scale if self.action_term.modulates_frequency else None)
                 foot_mapping(self.cpg_x, self.cpg_y, self.k1, self.d_step, self.phi, self.cfg.action.k2,
@@ -374,7 +389,8 @@ class HexapodSim:
                 buffer.reshape(self.num_envs, DOFS_PER_WORLD)[rows] = 0.0
         else:
             self.solver.reset(self.state, world_mask=self.world_mask, flags=newton.StateFlags.NONE)
-        if self.action_term.uses_cpg:
+        if self.action_term.uses_cpg:  # a reset robot keeps its gait, its blend done: it starts locked in it
+            gait_settle(self.reset_mask_i32, self.phase_from, self.phase_to, self.gait_progress, self.phases)
             cpg_reset(self.cpg_x, self.cpg_y, self.reset_mask_i32, self.phase0, self.phases, self.cfg.cpg.mu)
 
     # ---------------------------------------------------------------- diagnostics

@@ -7,8 +7,14 @@ One oscillator per leg, leg order RF, RM, RB, LB, LM, LF (index 0..5). Per env a
     D_ij,x = -sin(theta_ij) (x_j + y_j) / r_j,   D_ij,y = cos(theta_ij) (x_j + y_j) / r_j
     theta_ij = phi_i - phi_j,   r_j = max(sqrt(x_j^2 + y_j^2), R_EPS)
 
-integrated with explicit Euler at ``dt`` (1 kHz in the env). The phase table ``phi`` is data
-(a ``wp.array`` of 6 floats), so switching gait is a config change, not a code change.
+integrated with explicit Euler at ``dt`` (1 kHz in the env). The phase table ``phi`` is data, one
+row of 6 floats per env (a ``wp.array2d`` (N, 6)), so a gait is a config value and a gait change at run
+time is a write into that array: the captured step graph reads it at every replay.
+
+Gait changes (``gait_blend`` / ``gait_settle``): the oscillator state is never written by a switch, so
+x, y stay continuous; the coupling term pulls the phases towards the new table. ``gait_blend`` moves
+each env's table from ``phase_from`` to ``phase_to`` at a constant rate over ``cpg.gait_transition_s``
+(one full step when that is 0: a raw switch), and ``gait_settle`` ends a blend at once (resets).
 
 Constants: the equations, alpha = beta = 100, the tripod table and the 1 kHz rate are the paper's;
 mu = 1, omega = 3 pi and k = 2 are chosen here, not taken from the paper, for a ~2 Hz
@@ -32,6 +38,8 @@ dt = 1e-3, tripod table; float64 NumPy and this float32 kernel agree):
   pattern: measured from zero-crossing times, the tetrapod and wave tables settle at
   exactly -(phi_i - phi_LF). ``cpg_reset`` therefore puts the angle at phase0 - phi_i, the
   locked pattern itself, so a reset never has to re-lock, whatever the table.
+* Gait changes while walking (plain CPG, flat ground; robots/README.md, "Gait changes"): with the
+  table blended over 0.5 s, tripod -> tetrapod -> wave -> tripod settle within 1.02, 1.04 and 1.23 s.
 """
 
 from __future__ import annotations
@@ -39,6 +47,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 import warp as wp
 
 __all__ = [
@@ -50,8 +59,13 @@ __all__ = [
     "hopf_cpg_step",
     "hopf_cpg_step_scaled",
     "hopf_cpg_reset",
+    "hopf_gait_blend",
+    "hopf_gait_settle",
     "cpg_step",
     "cpg_reset",
+    "gait_blend",
+    "gait_settle",
+    "phase_table",
 ]
 
 NUM_LEGS = 6
@@ -84,7 +98,7 @@ _vec6 = wp.types.vector(length=NUM_LEGS, dtype=wp.float32)
 def _hopf_env_step(
     x: wp.array2d(dtype=wp.float32),
     y: wp.array2d(dtype=wp.float32),
-    phases: wp.array(dtype=wp.float32),
+    phases: wp.array2d(dtype=wp.float32),
     e: int,
     alpha: wp.float32,
     beta: wp.float32,
@@ -97,21 +111,23 @@ def _hopf_env_step(
     # Pass 1: the coupling only sees (x_j + y_j) / r_j, so cache that for all legs
     # before anything is written. Each leg's update then needs just its own x_i, y_i.
     s = _vec6()
+    ph = _vec6()  # env e's phase table
     for j in range(NUM_LEGS):
         xj = x[e, j]
         yj = y[e, j]
         rj = wp.max(wp.sqrt(xj * xj + yj * yj), wp.float32(R_EPS))
         s[j] = (xj + yj) / rj
+        ph[j] = phases[e, j]
     mu2 = mu * mu
     for i in range(NUM_LEGS):
         xi = x[e, i]
         yi = y[e, i]
-        phi_i = phases[i]
+        phi_i = ph[i]
         cx = wp.float32(0.0)
         cy = wp.float32(0.0)
         for j in range(NUM_LEGS):
             if j != i:
-                th = phi_i - phases[j]
+                th = phi_i - ph[j]
                 cx = cx - wp.sin(th) * s[j]
                 cy = cy + wp.cos(th) * s[j]
         g = mu2 - (xi * xi + yi * yi)
@@ -125,7 +141,7 @@ def _hopf_env_step(
 def hopf_cpg_step(
     x: wp.array2d(dtype=wp.float32),
     y: wp.array2d(dtype=wp.float32),
-    phases: wp.array(dtype=wp.float32),
+    phases: wp.array2d(dtype=wp.float32),
     alpha: wp.float32,
     beta: wp.float32,
     mu: wp.float32,
@@ -142,7 +158,7 @@ def hopf_cpg_step(
 def hopf_cpg_step_scaled(
     x: wp.array2d(dtype=wp.float32),
     y: wp.array2d(dtype=wp.float32),
-    phases: wp.array(dtype=wp.float32),
+    phases: wp.array2d(dtype=wp.float32),
     omega_scale: wp.array(dtype=wp.float32),
     alpha: wp.float32,
     beta: wp.float32,
@@ -157,18 +173,54 @@ def hopf_cpg_step_scaled(
 
 
 @wp.kernel
+def hopf_gait_blend(
+    phase_from: wp.array2d(dtype=wp.float32),
+    phase_to: wp.array2d(dtype=wp.float32),
+    progress: wp.array(dtype=wp.float32),
+    rate: wp.float32,
+    phases: wp.array2d(dtype=wp.float32),
+):
+    """Advance env e's gait blend by ``rate`` (dt / transition time) and write the table the coupling
+    reads: phases = from + s (to - from), s = min(progress + rate, 1). Idempotent once s = 1."""
+    e = wp.tid()
+    s = wp.min(progress[e] + rate, wp.float32(1.0))
+    progress[e] = s
+    for i in range(NUM_LEGS):
+        a = phase_from[e, i]
+        phases[e, i] = a + s * (phase_to[e, i] - a)
+
+
+@wp.kernel
+def hopf_gait_settle(
+    reset_mask: wp.array(dtype=wp.int32),
+    phase_from: wp.array2d(dtype=wp.float32),
+    phase_to: wp.array2d(dtype=wp.float32),
+    progress: wp.array(dtype=wp.float32),
+    phases: wp.array2d(dtype=wp.float32),
+):
+    """End the masked envs' blends at once: their table becomes phase_to (a reset starts in the new gait)."""
+    e = wp.tid()
+    if reset_mask[e] != 0:
+        progress[e] = wp.float32(1.0)
+        for i in range(NUM_LEGS):
+            b = phase_to[e, i]
+            phase_from[e, i] = b
+            phases[e, i] = b
+
+
+@wp.kernel
 def hopf_cpg_reset(
     x: wp.array2d(dtype=wp.float32),
     y: wp.array2d(dtype=wp.float32),
     reset_mask: wp.array(dtype=wp.int32),
     phase0: wp.array(dtype=wp.float32),
-    phases: wp.array(dtype=wp.float32),
+    phases: wp.array2d(dtype=wp.float32),
     mu: wp.float32,
 ):
-    """Put masked envs on the limit circle at angle phase0[e] - phi_i (phi is a lag); others untouched."""
+    """Put masked envs on the limit circle at angle phase0[e] - phi_ei (phi is a lag); others untouched."""
     e, i = wp.tid()
     if reset_mask[e] != 0:
-        a = phase0[e] - phases[i]
+        a = phase0[e] - phases[e, i]
         x[e, i] = mu * wp.cos(a)
         y[e, i] = mu * wp.sin(a)
 
@@ -176,7 +228,7 @@ def hopf_cpg_reset(
 def cpg_step(
     x: wp.array2d,
     y: wp.array2d,
-    phases: wp.array,
+    phases: wp.array2d,
     params: CPGParams,
     dt: float,
     omega_scale: wp.array | None = None,
@@ -184,7 +236,8 @@ def cpg_step(
     """Advance every env's CPG by one Euler step of ``dt``, in place.
 
     In place, with no allocation and no host sync, so the launch can sit inside a captured
-    CUDA/CPU graph. ``params`` and ``dt`` are baked in at capture time; ``omega_scale`` (float32, N),
+    CUDA/CPU graph. ``phases`` (float32, (N, 6)) is env e's table in row e, read at every replay;
+    ``params`` and ``dt`` are baked in at capture time; ``omega_scale`` (float32, N),
     when given, is read at every replay: env e runs at omega * omega_scale[e]. Without it the
     kernel is the plain one, so the fixed-frequency tasks compute exactly what they always did.
     """
@@ -203,7 +256,7 @@ def cpg_reset(
     y: wp.array2d,
     reset_mask: wp.array,
     phase0: wp.array,
-    phases: wp.array,
+    phases: wp.array2d,
     mu: float,
 ) -> None:
     """Reset the envs where ``reset_mask`` (int32, N) is nonzero to the phase pattern ``phases``.
@@ -218,3 +271,27 @@ def cpg_reset(
         inputs=[x, y, reset_mask, phase0, phases, mu],
         device=x.device,
     )
+
+
+def gait_blend(phase_from: wp.array2d, phase_to: wp.array2d, progress: wp.array, rate: float,
+               phases: wp.array2d) -> None:
+    """One blend step of every env's phase table (``hopf_gait_blend``), in place, graph friendly.
+
+    ``rate`` is the fraction of the transition one step covers (dt / cpg.gait_transition_s; >= 1 for a
+    raw switch). It is baked in at capture time; the tables and ``progress`` are read at every replay.
+    """
+    wp.launch(hopf_gait_blend, dim=phases.shape[0], inputs=[phase_from, phase_to, progress, rate, phases],
+              device=phases.device)
+
+
+def gait_settle(reset_mask: wp.array, phase_from: wp.array2d, phase_to: wp.array2d, progress: wp.array,
+                phases: wp.array2d) -> None:
+    """Finish the blends of the envs where ``reset_mask`` (int32, N) is nonzero (``hopf_gait_settle``)."""
+    wp.launch(hopf_gait_settle, dim=phases.shape[0], inputs=[reset_mask, phase_from, phase_to, progress, phases],
+              device=phases.device)
+
+
+def phase_table(table, n: int, device) -> wp.array2d:
+    """A float32 (n, 6) per-env phase table with every row ``table`` (6 lags, rad)."""
+    row = np.asarray(table, np.float32).reshape(NUM_LEGS)
+    return wp.array(np.tile(row, (n, 1)), dtype=wp.float32, device=device)

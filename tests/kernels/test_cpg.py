@@ -1,4 +1,5 @@
-"""Hopf CPG kernels vs a float64 NumPy reference, plus tripod phase locking."""
+"""Hopf CPG kernels vs a float64 NumPy reference, plus tripod phase locking. The kernels read one phase
+table per env (a (N, 6) array); ``phase_table`` repeats one table for every env."""
 
 import math
 
@@ -14,6 +15,9 @@ from hexwarp.kernels.cpg import (
     CPGParams,
     cpg_reset,
     cpg_step,
+    gait_blend,
+    gait_settle,
+    phase_table,
 )
 
 N = 64
@@ -21,19 +25,19 @@ DT = 1.0e-3
 
 
 def ref_step(x, y, phases, p: CPGParams, dt, omega_scale=None):
-    """float64 Euler step of the paper's eqs. (2)-(3); x, y: (N, 6); omega_scale (N,): env e's omega factor."""
+    """float64 Euler step of the paper's eqs. (2)-(3); x, y: (N, 6); phases: one table (6,) or one per env
+    (N, 6); omega_scale (N,): env e's omega factor."""
     x = np.asarray(x, np.float64)
     y = np.asarray(y, np.float64)
-    ph = np.asarray(phases, np.float64)
+    ph = np.broadcast_to(np.asarray(phases, np.float64), x.shape)
     r = np.maximum(np.sqrt(x * x + y * y), R_EPS)
     s = (x + y) / r  # (N, j)
-    th = ph[:, None] - ph[None, :]  # theta_ij = phi_i - phi_j
-    S = np.sin(th)
-    C = np.cos(th)
-    np.fill_diagonal(S, 0.0)
-    np.fill_diagonal(C, 0.0)
-    sum_dx = -(s @ S.T)  # sum_j -sin(theta_ij) s_j
-    sum_dy = s @ C.T  # sum_j  cos(theta_ij) s_j
+    th = ph[:, :, None] - ph[:, None, :]  # theta_ij = phi_i - phi_j, per env
+    off = 1.0 - np.eye(6)  # no self-coupling
+    S = np.sin(th) * off
+    C = np.cos(th) * off
+    sum_dx = -np.einsum("nij,nj->ni", S, s)  # sum_j -sin(theta_ij) s_j
+    sum_dy = np.einsum("nij,nj->ni", C, s)  # sum_j  cos(theta_ij) s_j
     g = p.mu**2 - (x * x + y * y)
     omega = p.omega if omega_scale is None else p.omega * np.asarray(omega_scale, np.float64)[:, None]
     dx = p.alpha * g * x - omega * y - p.coupling * sum_dx
@@ -56,13 +60,29 @@ def test_step_matches_reference(device, table):
     for p in (CPGParams(), params):
         x = wp.array(x0, dtype=wp.float32, device=device)
         y = wp.array(y0, dtype=wp.float32, device=device)
-        phases = wp.array(np.asarray(table, np.float32), dtype=wp.float32, device=device)
+        phases = phase_table(table, N, device)
         cpg_step(x, y, phases, p, DT)
         xr, yr = ref_step(x0, y0, np.asarray(table, np.float32), p, DT)
         xs, ys = x.numpy(), y.numpy()
         assert np.isfinite(xs).all() and np.isfinite(ys).all()
         np.testing.assert_allclose(xs, xr, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(ys, yr, rtol=1e-5, atol=1e-6)
+
+
+def test_step_reads_each_envs_own_table(device):
+    """Env e's coupling uses row e of the phase table (random tables, one per env, float64 reference)."""
+    rng = np.random.default_rng(2)
+    x0 = rng.uniform(-1.5, 1.5, (N, 6)).astype(np.float32)
+    y0 = rng.uniform(-1.5, 1.5, (N, 6)).astype(np.float32)
+    tables = rng.uniform(-2 * math.pi, 2 * math.pi, (N, 6)).astype(np.float32)
+    x = wp.array(x0, dtype=wp.float32, device=device)
+    y = wp.array(y0, dtype=wp.float32, device=device)
+    cpg_step(x, y, wp.array(tables, dtype=wp.float32, device=device), CPGParams(), DT)
+    xr, yr = ref_step(x0, y0, tables, CPGParams(), DT)
+    np.testing.assert_allclose(x.numpy(), xr, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(y.numpy(), yr, rtol=1e-5, atol=1e-6)
+    xs, _ = ref_step(x0, y0, tables[0], CPGParams(), DT)  # and not env 0's table for everyone
+    assert np.abs(x.numpy()[1:] - xs[1:]).max() > 1e-3
 
 
 def test_reset_masked_only(device):
@@ -77,7 +97,8 @@ def test_reset_masked_only(device):
     x0[m] = np.nan  # masked envs must be fully overwritten
     y0[m] = np.inf
     mu = 0.9
-    phases = np.asarray(WAVE_PHASES, np.float32)
+    phases = np.tile(np.asarray(WAVE_PHASES, np.float32), (N, 1))
+    phases[::2] = np.asarray(TETRAPOD_PHASES, np.float32)  # each env's own table
     x = wp.array(x0, dtype=wp.float32, device=device)
     y = wp.array(y0, dtype=wp.float32, device=device)
     cpg_reset(
@@ -89,7 +110,7 @@ def test_reset_masked_only(device):
         mu,
     )
     xs, ys = x.numpy(), y.numpy()
-    ang = phase0[:, None].astype(np.float64) - phases[None, :].astype(np.float64)
+    ang = phase0[:, None].astype(np.float64) - phases.astype(np.float64)
     np.testing.assert_allclose(xs[m], (mu * np.cos(ang))[m], atol=1e-6)
     np.testing.assert_allclose(ys[m], (mu * np.sin(ang))[m], atol=1e-6)
     # no cross-talk: unmasked envs are bit-for-bit unchanged
@@ -112,7 +133,7 @@ def test_tripod_locks_from_random_states(device, seed):
     table = np.asarray(TRIPOD_PHASES, np.float64)
     x = wp.array(x0, dtype=wp.float32, device=device)
     y = wp.array(y0, dtype=wp.float32, device=device)
-    phases = wp.array(table.astype(np.float32), dtype=wp.float32, device=device)
+    phases = phase_table(table, N, device)
     for _ in range(3000):
         cpg_step(x, y, phases, p, DT)
     xs, ys = x.numpy().astype(np.float64), y.numpy().astype(np.float64)
@@ -165,7 +186,7 @@ def test_asymmetric_table_locks_to_mirrored_pattern(device, table):
     rng = np.random.default_rng(5)
     x = wp.array(rng.uniform(-1, 1, (n, 6)).astype(np.float32), dtype=wp.float32, device=device)
     y = wp.array(rng.uniform(-1, 1, (n, 6)).astype(np.float32), dtype=wp.float32, device=device)
-    phases = wp.array(np.asarray(table, np.float32), dtype=wp.float32, device=device)
+    phases = phase_table(table, n, device)
     p = CPGParams()
     for _ in range(4000):
         cpg_step(x, y, phases, p, DT)
@@ -193,7 +214,7 @@ def test_reset_state_is_already_locked(device, table):
     n = 4
     x = wp.zeros((n, 6), dtype=wp.float32, device=device)
     y = wp.zeros((n, 6), dtype=wp.float32, device=device)
-    phases = wp.array(np.asarray(table, np.float32), dtype=wp.float32, device=device)
+    phases = phase_table(table, n, device)
     phase0 = np.linspace(0.0, 3.0, n).astype(np.float32)
     cpg_reset(x, y, wp.array(np.ones(n, np.int32), dtype=wp.int32, device=device),
               wp.array(phase0, dtype=wp.float32, device=device), phases, 1.0)
@@ -216,7 +237,7 @@ def test_scaled_step_matches_reference(device, table):
     p = CPGParams(alpha=90.0, beta=110.0, mu=0.8, omega=2.5 * math.pi, coupling=1.5)
     x = wp.array(x0, dtype=wp.float32, device=device)
     y = wp.array(y0, dtype=wp.float32, device=device)
-    phases = wp.array(np.asarray(table, np.float32), dtype=wp.float32, device=device)
+    phases = phase_table(table, N, device)
     cpg_step(x, y, phases, p, DT, wp.array(scale, dtype=wp.float32, device=device))
     xr, yr = ref_step(x0, y0, np.asarray(table, np.float32), p, DT, omega_scale=scale)
     np.testing.assert_allclose(x.numpy(), xr, rtol=1e-5, atol=1e-6)
@@ -231,7 +252,7 @@ def test_unit_scale_is_the_plain_kernel_bit_for_bit(device):
     rng = np.random.default_rng(4)
     x0 = rng.uniform(-1.2, 1.2, (N, 6)).astype(np.float32)
     y0 = rng.uniform(-1.2, 1.2, (N, 6)).astype(np.float32)
-    phases = wp.array(np.asarray(TRIPOD_PHASES, np.float32), dtype=wp.float32, device=device)
+    phases = phase_table(TRIPOD_PHASES, N, device)
     out = []
     for scale in (None, wp.ones(N, dtype=wp.float32, device=device)):
         x = wp.array(x0, dtype=wp.float32, device=device)
@@ -255,7 +276,7 @@ def test_locked_frequency_follows_the_scale(device):
     x = wp.array(rng.uniform(-1, 1, (n, 6)).astype(np.float32), dtype=wp.float32, device=device)
     y = wp.array(rng.uniform(-1, 1, (n, 6)).astype(np.float32), dtype=wp.float32, device=device)
     table = np.asarray(TRIPOD_PHASES, np.float64)
-    phases = wp.array(table.astype(np.float32), dtype=wp.float32, device=device)
+    phases = phase_table(table, n, device)
     scale = wp.array(scales, dtype=wp.float32, device=device)
     for _ in range(4000):
         cpg_step(x, y, phases, CPGParams(), DT, scale)
@@ -272,3 +293,55 @@ def test_locked_frequency_follows_the_scale(device):
         tz = (up + (-c[up]) / (c[up + 1] - c[up])) * DT
         hz.append(1.0 / np.diff(tz).mean())
     np.testing.assert_allclose(hz, expected_hz, atol=0.01)
+
+
+# ----------------------------------------------------------------- gait changes (HexapodEnv.set_gait)
+def ref_gait_blend(phase_from, phase_to, progress, rate):
+    """float64: progress += rate (at most 1), table = from + progress (to - from)."""
+    s = np.minimum(np.asarray(progress, np.float64) + rate, 1.0)
+    a = np.asarray(phase_from, np.float64)
+    return s, a + s[:, None] * (np.asarray(phase_to, np.float64) - a)
+
+
+@pytest.mark.parametrize("rate", [0.002, 0.3, 1.0, 7.0], ids=["slow", "fast", "raw", "beyond"])
+def test_gait_blend_matches_reference(device, rate):
+    """hopf_gait_blend over several steps (progress clamps at 1, where the table stays at phase_to)."""
+    rng = np.random.default_rng(12)
+    frm = rng.uniform(-math.pi, math.pi, (N, 6)).astype(np.float32)
+    to = (frm + rng.uniform(-math.pi, math.pi, (N, 6))).astype(np.float32)
+    prog = rng.uniform(0.0, 1.0, N).astype(np.float32)
+    prog[:4] = (0.0, 1.0, 0.999, 0.5)
+    w_from, w_to = (wp.array(a, dtype=wp.float32, device=device) for a in (frm, to))
+    w_prog = wp.array(prog, dtype=wp.float32, device=device)
+    phases = wp.zeros((N, 6), dtype=wp.float32, device=device)
+    s = prog.astype(np.float64)
+    for _ in range(3):
+        gait_blend(w_from, w_to, w_prog, rate, phases)
+        s, table = ref_gait_blend(frm, to, s, rate)
+        np.testing.assert_allclose(w_prog.numpy(), s, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(phases.numpy(), table, rtol=1e-6, atol=2e-6)
+    np.testing.assert_array_equal(w_from.numpy(), frm)  # the ends are read only
+    np.testing.assert_array_equal(w_to.numpy(), to)
+    done = w_prog.numpy() == 1.0
+    assert np.allclose(phases.numpy()[done], to[done], atol=2e-6) and (done.all() or rate < 1.0)
+    # from == to (no gait change): the table is phase_to bit for bit, whatever the progress
+    gait_blend(w_to, w_to, w_prog, rate, phases)
+    assert np.array_equal(phases.numpy().view(np.uint32), to.view(np.uint32))
+
+
+def test_gait_settle_masked_only(device):
+    """hopf_gait_settle ends the masked envs' blends (table = from = to, progress 1); the others are untouched."""
+    rng = np.random.default_rng(13)
+    mask = (rng.random(N) < 0.5).astype(np.int32)
+    mask[0], mask[1], mask[2] = 1, 0, 3
+    frm, to, table = (rng.uniform(-6, 6, (N, 6)).astype(np.float32) for _ in range(3))
+    prog = rng.uniform(0, 1, N).astype(np.float32)
+    w = {k: wp.array(a, dtype=wp.float32, device=device) for k, a in
+         (("from", frm), ("to", to), ("prog", prog), ("table", table))}
+    gait_settle(wp.array(mask, dtype=wp.int32, device=device), w["from"], w["to"], w["prog"], w["table"])
+    m = mask != 0
+    for key, expect in (("from", frm), ("table", table)):
+        np.testing.assert_array_equal(w[key].numpy()[m], to[m])
+        np.testing.assert_array_equal(w[key].numpy()[~m], expect[~m])
+    np.testing.assert_array_equal(w["prog"].numpy(), np.where(m, 1.0, prog).astype(np.float32))
+    np.testing.assert_array_equal(w["to"].numpy(), to)

@@ -11,7 +11,7 @@ import torch
 import warp as wp
 
 from hexwarp.envs.config import GAIT_PHASES, CPGCfg, EnvCfg, with_overrides
-from hexwarp.kernels.cpg import TETRAPOD_PHASES, TRIPOD_PHASES, WAVE_PHASES, CPGParams, cpg_step
+from hexwarp.kernels.cpg import TETRAPOD_PHASES, TRIPOD_PHASES, WAVE_PHASES, CPGParams, cpg_step, phase_table
 
 DT = 1.0e-3
 OWN_TABLE = (0.0, 0.5, 1.0, 1.5, 2.0, 2.5)  # a pattern that is no named gait's
@@ -93,7 +93,7 @@ def test_oscillators_lock_into_the_table(gait):
     rng = np.random.default_rng(11)
     x = wp.array(rng.uniform(-1, 1, (n, 6)).astype(np.float32), dtype=wp.float32, device="cpu")
     y = wp.array(rng.uniform(-1, 1, (n, 6)).astype(np.float32), dtype=wp.float32, device="cpu")
-    phases = wp.array(table.astype(np.float32), dtype=wp.float32, device="cpu")
+    phases = phase_table(table, n, "cpu")
     params = CPGParams(alpha=cfg.alpha, beta=cfg.beta, mu=cfg.mu, omega=cfg.omega, coupling=cfg.coupling)
     for _ in range(4000):
         cpg_step(x, y, phases, params, DT)
@@ -123,7 +123,7 @@ def test_plain_cpg_walks_forward(gait):
 
     task = resolve_task("hexapod_flat_cpg", num_envs=2, seed=0, env_overrides={"cpg.gait": gait})
     env = HexapodEnv(task.env, device="cpu")
-    assert tuple(env.sim.phases.numpy()) == tuple(np.float32(GAIT_PHASES[gait]))
+    assert (env.sim.phases.numpy() == np.float32(GAIT_PHASES[gait])).all()
     steps, warm = int(round(2.5 / env.policy_dt)), int(round(0.5 / env.policy_dt))
     speeds, falls = [], 0
     with torch.inference_mode():

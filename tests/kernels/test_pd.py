@@ -79,6 +79,7 @@ def test_chain_is_graph_capturable(device):
         cpg_step,
         foot_mapping,
         inverse_kinematics,
+        phase_table,
     )
 
     n = 8
@@ -95,7 +96,7 @@ def test_chain_is_graph_capturable(device):
     def make():
         f32 = lambda a: wp.array(np.asarray(a, np.float32), dtype=wp.float32, device=device)  # noqa: E731
         b = dict(
-            x=f32(x0), y=f32(y0), phases=f32(TRIPOD_PHASES),
+            x=f32(x0), y=f32(y0), phases=phase_table(TRIPOD_PHASES, n, device),
             k1=f32(np.full((n, 6), 0.06)), d_step=f32(np.full(n, 0.05)), phi=f32(np.full(n, 0.3)),
             nominal=wp.array(nominal, dtype=wp.vec3, device=device),
             targets=wp.zeros((n, 6), dtype=wp.vec3, device=device),
