@@ -11,9 +11,10 @@
 Where a display exists it opens an interactive viewer (Newton's ViewerGL, hexwarp/viewer.py) and plays
 in real time until the window closes (or --seconds), with keyboard velocity commands for every robot:
 I/K forward, J/L lateral, U/O yaw rate (within the task's command ranges, shown in the window and
-printed), P back to the middle of the ranges, C follow / free camera, R reset; W/A/S/D, arrows and Q/E
-move the camera, space pauses. It stays headless with --headless or --video, without a display, when
-stdin is not a terminal (a script or a job) or without pyglet, and says why in one line.
+printed), P back to the middle of the ranges, C follow / free camera, R reset, G the CPG's next gait
+(tripod, tetrapod, ripple, wave; printed); W/A/S/D, arrows and Q/E move the camera, space pauses. It stays
+headless with --headless or --video, without a display, when stdin is not a terminal (a script or a job) or
+without pyglet, and says why in one line.
 
 The checkpoint is found (the newest run that holds one, unless named) and checked before the env is
 built, and the env config it was trained with is restored: its --env overrides need no retyping

@@ -6,6 +6,7 @@ camera; space pauses and "." steps once while paused, H hides the panel, ESC clo
     I / K   forward speed up / down          J / L   lateral speed left / right
     U / O   yaw rate left / right            P       back to the middle of the command ranges
     C       camera: follow the robot / free  R       reset every robot (the summary starts over)
+    G       next gait of the CPG (tripod, tetrapod, ripple, wave, then tripod again), every robot
 
 A held key moves its command across the task's whole range (``cfg.commands``) in ``ramp_s`` seconds;
 the command stays when the key is let go and never leaves the range. Every robot gets it (through
@@ -42,8 +43,8 @@ if TYPE_CHECKING:
 AXES = ("lin_vel_x", "lin_vel_y", "ang_vel_yaw")  # the command's components, in env.commands' order
 TELEOP_KEYS: dict[str, tuple[int, float]] = {  # key -> (command axis, direction)
     "i": (0, +1.0), "k": (0, -1.0), "j": (1, +1.0), "l": (1, -1.0), "u": (2, +1.0), "o": (2, -1.0)}
-CENTRE_KEY, CAMERA_KEY, RESET_KEY = "p", "c", "r"
-KEY_HELP = ("I/K forward, J/L lateral, U/O yaw rate, P centre, C camera, R reset; "
+CENTRE_KEY, CAMERA_KEY, RESET_KEY, GAIT_KEY = "p", "c", "r", "g"
+KEY_HELP = ("I/K forward, J/L lateral, U/O yaw rate, P centre, C camera, R reset, G next gait; "
             "WASD/arrows/QE move the free camera, space pauses, ESC closes")
 
 
@@ -112,6 +113,26 @@ class Teleop:
                 f"yaw rate {wz:+.2f} rad/s [{lw:g}, {hw:g}]")
 
 
+class GaitCycle:
+    """The G key's gaits: every named gait of ``GAIT_PHASES`` in its order, from the one the env starts in."""
+
+    def __init__(self, env: HexapodEnv) -> None:
+        from hexwarp.envs.config import GAIT_PHASES
+
+        self.env, self.names = env, tuple(GAIT_PHASES)
+        self.name = env.cfg.cpg.gait if env.cfg.cpg.phases == GAIT_PHASES[env.cfg.cpg.gait] else "own table"
+
+    def next(self) -> str:
+        """Switch every robot to the next gait; returns the line to print."""
+        if not self.env.action_term.uses_cpg:
+            return f"[hexwarp] gait: action.mode {self.env.cfg.action.mode!r} runs no CPG, G changes nothing"
+        k = self.names.index(self.name) + 1 if self.name in self.names else 0
+        self.name = self.names[k % len(self.names)]
+        self.env.set_gait(self.name)
+        t = self.env.cfg.cpg.gait_transition_s
+        return f"[hexwarp] gait: {self.name} (" + (f"blended over {t:g} s)" if t > 0 else "switched at once)")
+
+
 def viewer_unavailable_reason(headless: bool = False, video: bool = False,
                               environ: dict[str, str] | None = None, platform: str | None = None,
                               stdin_isatty: bool | None = None) -> str | None:
@@ -159,6 +180,7 @@ class InteractiveViewer:
 
         self.env, self.print = env, print_fn
         self.teleop = Teleop(TeleopCfg.from_commands(env.cfg.commands, ramp_s=ramp_s))
+        self.gaits = GaitCycle(env)
         self.env_ids = _nearest_envs(env, follow_env, min(max_robots, env.num_envs))
         self.every = max(1, int(round(1.0 / (fps * env.policy_dt))))  # policy steps per drawn frame
         cfg = dataclasses.replace(env.cfg, num_envs=len(self.env_ids))
@@ -183,6 +205,7 @@ class InteractiveViewer:
     def _panel(self, ui: Any) -> None:
         vx, vy, wz = self._measured
         ui.text(self.teleop.describe().replace("  ", "\n"))
+        ui.text(f"gait {self.gaits.name}")
         ui.text(f"robot {self.env_ids[0]} measured: vx {vx:+.2f} m/s  vy {vy:+.2f} m/s  yaw rate {wz:+.2f} rad/s")
         ui.text(KEY_HELP.replace("; ", "\n"))
 
@@ -219,7 +242,7 @@ class InteractiveViewer:
     def run(self, policy: Policy | None, steps: int | None = None, observers: Sequence[Any] = ()) -> int:
         """Play in real time until the window closes (or ``steps`` steps): :func:`teleop_rollout`."""
         return teleop_rollout(self.env, policy, self.viewer, self.teleop, steps=steps, observers=observers,
-                              every=self.every, draw=self._frame, print_fn=self.print)
+                              every=self.every, draw=self._frame, print_fn=self.print, gaits=self.gaits)
 
     def _frame(self, steps_done: int, pressed: set[str]) -> None:
         if CAMERA_KEY in pressed:
@@ -248,9 +271,10 @@ class Window(Protocol):
 def teleop_rollout(env: HexapodEnv, policy: Policy | None, window: Window, teleop: Teleop, *,
                    steps: int | None = None, observers: Sequence[Any] = (), every: int = 1,
                    draw: Callable[[int, set[str]], None] | None = None, real_time: bool = True,
-                   print_fn: Callable[[str], None] = print) -> int:
+                   print_fn: Callable[[str], None] = print, gaits: GaitCycle | None = None) -> int:
     """The viewer's loop, one frame per pass while ``window.is_running()``: read the keys, move the
-    teleop command (P centres it, R resets every robot and restarts the observers), and unless paused
+    teleop command (P centres it, R resets every robot and restarts the observers, G switches every
+    robot to the next gait of ``gaits``, by default a :class:`GaitCycle` of the env), and unless paused
     run ``every`` policy steps, each with the command set on every robot first (``env.set_commands``,
     so the policy's observation carries it even right after a reset drew another), then
     ``draw(steps_done, keys_pressed)``. The observers see each step as :func:`hexwarp.rollout.rollout`'s
@@ -259,7 +283,8 @@ def teleop_rollout(env: HexapodEnv, policy: Policy | None, window: Window, teleo
     if every < 1:
         raise ValueError(f"every = {every}: must be >= 1 policy step per frame")
     done_steps, frame_s = 0, every * env.policy_dt
-    keys = (*TELEOP_KEYS, CENTRE_KEY, CAMERA_KEY, RESET_KEY)
+    keys = (*TELEOP_KEYS, CENTRE_KEY, CAMERA_KEY, RESET_KEY, GAIT_KEY)
+    gaits = GaitCycle(env) if gaits is None else gaits
     prev_down: set[str] = set()
     printed, last_print = teleop.value, 0.0
     with torch.inference_mode():
@@ -277,6 +302,8 @@ def teleop_rollout(env: HexapodEnv, policy: Policy | None, window: Window, teleo
                 env.reset()
                 start_observers(env, observers)
                 print_fn("[hexwarp] reset every robot; the summary starts over")
+            if GAIT_KEY in pressed:
+                print_fn(gaits.next())
             if teleop.value != printed and now - last_print > 0.25:
                 printed, last_print = teleop.value, now
                 print_fn(f"[hexwarp] {teleop.describe()}")

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from hexwarp.envs.config import GAIT_PHASES
 from hexwarp.tasks import TASKS, make_env
 from hexwarp.viewer import Teleop, TeleopCfg, teleop_rollout, viewer_unavailable_reason
 
@@ -128,10 +129,11 @@ def test_the_teleop_loop_drives_the_command_the_policy_sees() -> None:
 
     teleop = Teleop(TeleopCfg.from_commands(env.cfg.commands))
     lo, hi = env.cfg.commands.lin_vel_x
-    frames = [set(), {"i"}, {"i"}, {"i"}, {"u"}, set(), {"p"}, set()]
+    frames = [set(), {"i", "g"}, {"i", "g"}, {"i"}, {"u", "g"}, set(), {"p"}, set()]  # G held twice: one change
     drawn: list[int] = []
+    printed: list[str] = []
     ran = teleop_rollout(env, policy, ScriptedWindow(frames, paused={5}), teleop, every=2, real_time=False,
-                         draw=lambda steps, pressed: drawn.append(steps), print_fn=lambda line: None)
+                         draw=lambda steps, pressed: drawn.append(steps), print_fn=printed.append)
     assert ran == 2 * (len(frames) - 1) and len(seen) == ran and drawn == [2, 4, 6, 8, 10, 10, 12, 14]
     per_frame = (hi - lo) * 2 * env.policy_dt  # a held key moves the range once per second of frames
     vx = [float(s[0, 0]) for s in seen[::2]]  # the command each frame's first step saw, every world the same
@@ -140,3 +142,8 @@ def test_the_teleop_loop_drives_the_command_the_policy_sees() -> None:
     assert float(seen[8][0, 2]) > 0.0  # U: the yaw rate went up
     assert vx[-1] == pytest.approx(0.5 * (lo + hi)) and float(seen[-1][0, 2]) == pytest.approx(0.0)  # P centred
     assert env.commands[0].tolist() == pytest.approx(list(teleop.value))
+    # G: every robot to the next named gait, printed; the env's table is moving to the last one chosen
+    assert [line for line in printed if "gait" in line] == [
+        "[hexwarp] gait: tetrapod (blended over 0.5 s)", "[hexwarp] gait: ripple (blended over 0.5 s)"]
+    pattern = env.v.phase_to - torch.tensor(GAIT_PHASES["ripple"])
+    assert torch.allclose(torch.cos(pattern - pattern[:, :1]), torch.ones(2, 6), atol=1e-6)
