@@ -4,10 +4,10 @@ What this package exports imports no simulator, so it runs on any machine that h
 recorded CSVs. Plotting lives in :mod:`hexwarp.experiments.plots` (imported on demand, it pulls
 in matplotlib); the CLI is ``python -m hexwarp.experiments``. The simulating evaluations, by job:
 :mod:`maps` (which block each robot walks, maps that hold an episode), :mod:`methods` (method
-specs, checkpoints, policies), :mod:`success_eval` (Fig. 7), :mod:`gait_eval` (Fig. 8),
-:mod:`reports` (their CSVs and messages) and :mod:`eval_cli` (their commands). The paper's protocol:
-:mod:`paper` (its trainings and figure commands, as data), :mod:`groups` (seeds trained together),
-:mod:`plan` (measured rates and the expected wall time) and :mod:`protocol` (the command that runs it).
+specs, checkpoints, policies), :mod:`success_eval` (Fig. 7), :mod:`gait_eval` (Fig. 8), :mod:`gait_switch`
+(gait changes at run time), :mod:`reports` (their CSVs and messages) and :mod:`eval_cli` (their commands).
+The paper's protocol: :mod:`paper` (its trainings and figure commands, as data), :mod:`groups` (seeds trained
+together), :mod:`plan` (measured rates and the expected wall time) and :mod:`protocol` (the command that runs it).
 """
 
 from hexwarp.experiments.curves import (

@@ -5,6 +5,7 @@ Commands
   success       re-plot success rates from a per-episode records CSV → PREFIX.png + PREFIX.csv
   success-eval  simulate: success per terrain type and level (Fig. 7) → PREFIX_records.csv, PREFIX.csv, PREFIX.png
   gait-eval     simulate: duty factor, foot clearance, roll/pitch RMS, command following (Fig. 8) → PREFIX.csv, PREFIX.png
+  gait-switch   simulate: gait changes at run time (convergence, joint speeds, walking before and after) → PREFIX.csv
 
 Examples
   python -m hexwarp.experiments curves \\
@@ -14,6 +15,8 @@ Examples
       --methods cpg=hexapod_rough_cpg cpg_rl=hexapod_rough:-1:-1 foot_rl=hexapod_rough_foot_rl:-1:-1
   python -m hexwarp.experiments gait-eval --out figures/fig8_gait \\
       --methods cpg=hexapod_flat_cpg cpg_rl=hexapod_flat foot_rl=hexapod_flat_foot_rl
+  python -m hexwarp.experiments gait-switch --out gait_switch --gaits tripod tetrapod wave \\
+      --methods cpg=hexapod_flat_cpg
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from pathlib import Path
 
 from hexwarp.experiments.curves import (DEFAULT_TAGS, TABLE_SUFFIXES, AggregatedCurve, MissingTagError, Scalars,
                                         aggregate_seeds, has_event_files, load_runs, table_run, write_curves_csv)
-from hexwarp.experiments.eval_cli import add_gait_eval_command, add_success_eval_command
+from hexwarp.experiments.eval_cli import add_gait_eval_command, add_gait_switch_command, add_success_eval_command
 from hexwarp.experiments.methods import EvalCliError
 from hexwarp.experiments.stats import SuccessRecord
 
@@ -296,6 +299,7 @@ COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     add_stress_command,
     add_success_eval_command,
     add_gait_eval_command,
+    add_gait_switch_command,
 )
 
 

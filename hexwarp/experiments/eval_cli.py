@@ -1,4 +1,5 @@
-"""The simulating commands of ``python -m hexwarp.experiments``: success-eval (Fig. 7) and gait-eval (Fig. 8).
+"""The simulating commands of ``python -m hexwarp.experiments``: success-eval (Fig. 7), gait-eval (Fig. 8) and
+gait-switch (gait changes at run time).
 
 Argument parsing needs no simulator; the handlers import it when they run.
 """
@@ -160,6 +161,47 @@ def run_gait_eval(args: argparse.Namespace) -> None:
     print(f"wrote {png} and {csv_path}")
 
 
+def run_gait_switch(args: argparse.Namespace) -> None:
+    """CLI handler: walk every spec through the gait schedule, write PREFIX.csv (one row per gait and method)."""
+    from hexwarp.envs.config import GAIT_PHASES
+    from hexwarp.experiments.gait_switch import rollout_gait_switch, segment_rows
+    from hexwarp.experiments.reports import device_name
+    from hexwarp.experiments.stats import write_csv
+
+    unknown = [g for g in args.gaits if g not in GAIT_PHASES]
+    if unknown or len(args.gaits) < 2:
+        raise EvalCliError(f"--gaits {' '.join(args.gaits)}: give >= 2 of {', '.join(GAIT_PHASES)}")
+    if args.every < 2 * args.window:
+        raise EvalCliError(f"--every {args.every:g}: must hold the switch and the steady window, >= 2 x --window "
+                           f"= {2 * args.window:g} s")
+    specs = [parse_method_spec(entry) for entry in args.methods]
+    overrides = parse_env_overrides(args.env)
+    device = setup_device(args.device)
+    sources = [policy_source(spec, args.log_root) for spec in specs]
+    rows: list[dict[str, Any]] = []
+    for spec, source in zip(specs, sources, strict=True):
+        print(f"[gait-switch] {source.where}", flush=True)
+        try:
+            record = rollout_gait_switch(spec.task, spec.method, args.gaits, every_s=args.every,
+                                         num_envs=args.num_envs, make_policy=source.make_policy, device=device,
+                                         seed=args.seed, env_overrides=source.env_overrides(overrides))
+        except (ValueError, KeyError) as error:
+            raise EvalCliError(f"{spec.method}: {error}") from None
+        rows += segment_rows(record, window_s=args.window)
+    columns = list(dict.fromkeys(k for row in rows for k in row))
+    path = write_csv(Path(args.out).with_name(Path(args.out).name + ".csv"), columns,
+                     ([row.get(k, "") for k in columns] for row in rows))
+    for row in rows:
+        switch = (f"settle {row['settle_s_median']:.2f} / {row['settle_s_max']:.2f} s, joint speed "
+                  f"{row['switch_joint_speed']:.2f} rad/s, slip {row['switch_slip']:.3f} m/s, speed "
+                  f"{row['switch_forward_speed']:.2f} m/s; " if "settle_s_max" in row else "")
+        print(f"{row['method']:>8} {row['from'] or 'start':>8} -> {row['gait']:<8} {switch}steady: joint speed "
+              f"{row['steady_joint_speed']:.2f} rad/s, slip {row['steady_slip']:.3f} m/s, speed "
+              f"{row['forward_speed']:.2f} m/s (command {row['command_speed']:.2f}), |v - command| "
+              f"{row['lin_vel_error']:.3f} m/s, yaw-rate error {row['yaw_rate_error']:.3f} rad/s, falls {row['falls']}")
+    print(f"wrote {path} ({args.num_envs} robots per method, {args.every:g} s per gait; device: {device_name(device)})")
+
+
 def _add_common(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--methods", nargs="+", required=True, metavar="NAME=TASK[:RUN[:CKPT]]",
                         help="one entry per method; RUN: folder, -1 (newest), glob, or a path with a / to a run "
@@ -218,3 +260,20 @@ def add_gait_eval_command(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="recorded time after the warm-up")
     parser.add_argument("--warmup", type=float, default=2.0, help="seconds not recorded (gait start-up)")
     parser.set_defaults(handler=run_gait_eval)
+
+
+def add_gait_switch_command(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "gait-switch", help="gait changes at run time: convergence time, joint speeds and walking across each switch "
+                            "(simulates)",
+        description="Each method's robots start in the first of --gaits and switch (env.set_gait, blended over "
+                    "cpg.gait_transition_s) to the next one every --every seconds. Writes PREFIX.csv: per gait, the "
+                    "switch into it (the first --window seconds: settle time of the oscillators' phase lags, largest "
+                    "joint speed, stance-foot slip, speed) and steady walking in it (the last --window seconds: the "
+                    "same and the tracking errors and falls).")
+    _add_common(parser)
+    parser.add_argument("--gaits", nargs="+", default=["tripod", "tetrapod", "wave"], help="the schedule, in order")
+    parser.add_argument("--every", type=float, default=5.0, help="seconds per gait (default 5)")
+    parser.add_argument("--window", type=float, default=2.0, help="seconds of the switch and of steady walking")
+    parser.add_argument("--num_envs", type=int, default=8)
+    parser.set_defaults(handler=run_gait_switch)
