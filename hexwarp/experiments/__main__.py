@@ -7,6 +7,7 @@ Commands
   gait-eval     simulate: duty factor, foot clearance, roll/pitch RMS, command following (Fig. 8) → PREFIX.csv, PREFIX.png
   stress        success rate vs the scale of the terrain ranges, from success-eval records per scale → PREFIX.png, .csv
   record        keep finished trainings in the repository (slim actors, params, curve tables, runs.csv rows)
+  gait-switch   simulate: gait changes at run time (convergence, joint speeds, walking before and after) → PREFIX.csv
 
 Examples
   python -m hexwarp.experiments curves \\
@@ -18,6 +19,8 @@ Examples
       --methods cpg=hexapod_flat_cpg cpg_rl=hexapod_flat foot_rl=hexapod_flat_foot_rl
   python -m hexwarp.experiments record --runs 'logs/paper/hexapod_rough/*_seed*' --iterations 1500 \\
       --out policies/paper --runs_csv docs/runs.csv
+  python -m hexwarp.experiments gait-switch --out gait_switch --gaits tripod tetrapod wave \\
+      --methods cpg=hexapod_flat_cpg
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ from pathlib import Path
 from hexwarp.experiments.curves import (DEFAULT_TAGS, TABLE_SUFFIXES, AggregatedCurve, MissingTagError, Scalars,
                                         aggregate_seeds, has_event_files, load_runs, read_table_source, table_run,
                                         write_curves_csv)
-from hexwarp.experiments.eval_cli import add_gait_eval_command, add_success_eval_command
+from hexwarp.experiments.eval_cli import add_gait_eval_command, add_gait_switch_command, add_success_eval_command
 from hexwarp.experiments.methods import EvalCliError
 from hexwarp.experiments.stats import SuccessRecord
 
@@ -354,6 +357,7 @@ COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
     add_success_eval_command,
     add_gait_eval_command,
     add_record_command,
+    add_gait_switch_command,
 )
 
 
