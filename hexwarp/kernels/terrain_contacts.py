@@ -28,6 +28,15 @@ map) runs for the box alone. A sphere is its centre; a capsule is its axis sampl
 sample is measured against the surface as above; a sphere gets one contact row, a capsule the two ends of its
 touching span (lying on a face it stands on both ends, as on a plane) and its deepest sample where that is
 deeper (a ridge under its middle): as its own row, or moved onto an end it lies within a radius of.
+
+A nearest point is one face's, so in a concave crease (wave troughs, random cells, pyramid bases) its row alone
+pushes the geom into the next face, and a foot there never settles (a 2 cm sphere in a 30 deg V: up to 9 mm/s to
+and fro), where MuJoCo C, with a contact per prism, holds it still. So each row's sample gets a row on every
+other face it presses across a concave fold from its nearest point too: that face's normal and its depth below
+the face's plane, up to MAX_FACE_ROWS rows a sample (a corner of four faces). Pressing, not within the gap: only
+a face the geom reaches into carries force. The nearest-point search counts the faces it meets that the sample
+presses, so only a sample near a crease searches its cells again (other_faces); on a planar face or a ridge
+nothing changes. tests/envs/test_contacts.py checks crease and corner against MuJoCo C.
 """
 
 from __future__ import annotations
@@ -44,6 +53,11 @@ MAX_SEARCH_CELLS = 4  # the nearest-point search looks at most this many cells e
 AXIS_SAMPLE_SPACING = 0.5  # radii between a capsule's axis samples (direct contacts)
 MAX_AXIS_SAMPLES = 64
 DEPTH_TIE = 1.0e-3  # radii: depths closer than this are equal (a capsule lying on a plane touches evenly)
+# A sample pressed into a concave crease (or a cell corner) gets a row per face it presses, as MuJoCo C gets one per
+# prism: one row on the nearest face alone pushes it into the other face, and it never settles
+MAX_FACE_ROWS = 4  # rows of one sample at most: its nearest point's and three more faces' (other_faces keeps three)
+FACE_SAME = 0.9999  # cosine: triangles whose normals are closer than 0.8 deg are one face (a plane split in cells)
+FACE_TOL = 1.0e-4  # m: a projection this close to a triangle lies in it (float32 field coordinates, up to ~100 m)
 
 
 @wp.func
@@ -108,19 +122,47 @@ def hfield_vertex(data: wp.array(dtype=float), adr: int, ncol: int, size: wp.vec
 
 
 @wp.func
-def nearest_surface_point(data: wp.array(dtype=float), adr: int, nrow: int, ncol: int, size: wp.vec4,
-                          p: wp.vec3, reach: float) -> wp.vec3:
-    """The point of the surface nearest p among the cells within ``reach`` of it (in the field's frame)."""
+def search_window(nrow: int, ncol: int, size: wp.vec4, p: wp.vec3, reach: float) -> wp.vec4i:
+    """The cells (first and last column, first and last row) within ``reach`` of p's cell, at least one either
+    side and at most MAX_SEARCH_CELLS; beyond the field, its border cells."""
     dx = 2.0 * size[0] / float(ncol - 1)
     dy = 2.0 * size[1] / float(nrow - 1)
-    c0 = wp.clamp(int(wp.floor((p[0] + size[0]) / dx)), 0, ncol - 2)  # beyond the field: its border cells
+    c0 = wp.clamp(int(wp.floor((p[0] + size[0]) / dx)), 0, ncol - 2)
     r0 = wp.clamp(int(wp.floor((p[1] + size[1]) / dy)), 0, nrow - 2)
     kc = wp.min(int(reach / dx) + 1, MAX_SEARCH_CELLS)
     kr = wp.min(int(reach / dy) + 1, MAX_SEARCH_CELLS)
+    return wp.vec4i(wp.max(c0 - kc, 0), wp.min(c0 + kc, ncol - 2), wp.max(r0 - kr, 0), wp.min(r0 + kr, nrow - 2))
+
+
+@wp.func
+def pressed_face(p: wp.vec3, q: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3, press: float) -> wp.vec4:
+    """(upward unit normal, height of p above its plane) of triangle abc where p lies above that plane by less
+    than ``press`` and q, p's nearest point of the triangle, is p's projection onto it: a minimum of p's distance
+    from the surface on that face. Height -1 for any other triangle."""
+    n = wp.normalize(wp.cross(b - a, c - a))
+    n = wp.where(n[2] < 0.0, -n, n)
+    s = wp.dot(p - a, n)
+    if s <= 0.0 or s >= press or wp.length_sq(p - q - s * n) > FACE_TOL * FACE_TOL:
+        s = -1.0
+    return wp.vec4(n[0], n[1], n[2], s)
+
+
+@wp.func
+def nearest_surface_point(data: wp.array(dtype=float), adr: int, nrow: int, ncol: int, size: wp.vec4,
+                          p: wp.vec3, reach: float, press: float):
+    """The point of the surface nearest p among the cells within ``reach`` of it (in the field's frame); and,
+    for the faces p presses (pressed_face), the first one's normal and how many differ (0, 1, or 2: more than
+    one), so that only a sample near a crease pays for other_faces. press 0: no faces looked at."""
+    dx = 2.0 * size[0] / float(ncol - 1)
+    dy = 2.0 * size[1] / float(nrow - 1)
+    window = search_window(nrow, ncol, size, p, reach)
     best = wp.vec3(0.0)
     best_d2 = float(1.0e30)
-    for r in range(wp.max(r0 - kr, 0), wp.min(r0 + kr, nrow - 2) + 1):
-        for c in range(wp.max(c0 - kc, 0), wp.min(c0 + kc, ncol - 2) + 1):
+    press2 = press * press
+    first_face = wp.vec3(0.0)
+    faces = int(0)
+    for r in range(window[2], window[3] + 1):
+        for c in range(window[0], window[1] + 1):
             v00 = hfield_vertex(data, adr, ncol, size, dx, dy, c, r)
             v11 = hfield_vertex(data, adr, ncol, size, dx, dy, c + 1, r + 1)
             for t in range(2):  # the cell's triangles: corner (c + 1, r), then (c, r + 1)
@@ -130,7 +172,57 @@ def nearest_surface_point(data: wp.array(dtype=float), adr: int, nrow: int, ncol
                 if d2 < best_d2:
                     best_d2 = d2
                     best = q
-    return best
+                if d2 < press2 and faces < 2:
+                    face = pressed_face(p, q, v00, corner, v11, press)
+                    n = wp.vec3(face[0], face[1], face[2])
+                    if face[3] >= 0.0:
+                        if faces == 0:
+                            first_face = n
+                            faces = 1
+                        elif wp.dot(n, first_face) < FACE_SAME:
+                            faces = 2
+    return best, first_face, faces
+
+
+@wp.func
+def other_faces(data: wp.array(dtype=float), adr: int, nrow: int, ncol: int, size: wp.vec4, p: wp.vec3,
+                reach: float, press: float, n_main: wp.vec3, q_main: wp.vec3):
+    """Up to MAX_FACE_ROWS - 1 faces p presses (pressed_face) besides the one of its nearest surface point q_main
+    (normal n_main), each across a concave fold from it (q_main lies above the face's plane: at a convex ridge
+    the nearest point is the one contact): (normal, height of p above the face) of each, and how many."""
+    dx = 2.0 * size[0] / float(ncol - 1)
+    dy = 2.0 * size[1] / float(nrow - 1)
+    window = search_window(nrow, ncol, size, p, reach)
+    press2 = press * press
+    found = wp.vec4(0.0)
+    found2 = wp.vec4(0.0)
+    found3 = wp.vec4(0.0)
+    count = int(0)
+    for r in range(window[2], window[3] + 1):
+        for c in range(window[0], window[1] + 1):
+            v00 = hfield_vertex(data, adr, ncol, size, dx, dy, c, r)
+            v11 = hfield_vertex(data, adr, ncol, size, dx, dy, c + 1, r + 1)
+            for t in range(2):
+                corner = hfield_vertex(data, adr, ncol, size, dx, dy, c + 1 - t, r + t)
+                q = closest_point_on_triangle(p, v00, corner, v11)
+                if wp.length_sq(p - q) >= press2 or count == MAX_FACE_ROWS - 1:
+                    continue
+                face = pressed_face(p, q, v00, corner, v11, press)
+                n = wp.vec3(face[0], face[1], face[2])
+                new = face[3] >= 0.0 and wp.dot(n, n_main) < FACE_SAME and wp.dot(q_main - v00, n) > FACE_TOL
+                if count > 0:
+                    new = new and wp.dot(n, wp.vec3(found[0], found[1], found[2])) < FACE_SAME
+                if count > 1:
+                    new = new and wp.dot(n, wp.vec3(found2[0], found2[1], found2[2])) < FACE_SAME
+                if new:
+                    if count == 0:
+                        found = face
+                    elif count == 1:
+                        found2 = face
+                    else:
+                        found3 = face
+                    count += 1
+    return found, found2, found3, count
 
 
 @wp.func
@@ -144,18 +236,22 @@ def frame_from_normal(n: wp.vec3) -> wp.mat33:
 
 @wp.func
 def surface_offset(data: wp.array(dtype=float), adr: int, nrow: int, ncol: int, size: wp.vec4,
-                   p: wp.vec3, reach: float):
+                   p: wp.vec3, reach: float, press: float):
     """(unit normal from the surface towards p, signed distance of p from the surface; < 0 below it) and the
-    surface point nearest p, all in the field's frame."""
+    surface point nearest p, all in the field's frame; and 1 where p, above the surface, presses a face other
+    than its nearest point's (other_faces finds them; press as there, 0: never), else 0."""
     surface = hfield_surface(data, adr, nrow, ncol, size, p[0], p[1])
     below = p[2] < surface[3]
-    q = nearest_surface_point(data, adr, nrow, ncol, size, p, reach)
+    q, first_face, faces = nearest_surface_point(data, adr, nrow, ncol, size, p, reach, press)
     offset = p - q
     length = wp.length(offset)
     n = wp.vec3(surface[0], surface[1], surface[2])  # p on the surface itself
     if length > 1.0e-6:
         n = wp.where(below, -offset / length, offset / length)
-    return wp.vec4(n[0], n[1], n[2], wp.where(below, -length, length)), q
+    concave = int(0)
+    if not below and (faces == 2 or (faces == 1 and wp.dot(n, first_face) < FACE_SAME)):
+        concave = 1
+    return wp.vec4(n[0], n[1], n[2], wp.where(below, -length, length)), q, concave
 
 
 @wp.kernel
@@ -216,7 +312,7 @@ def surface_hfield_contacts_kernel(
     else:
         axis = wp.vec3(axes[0, 2], axes[1, 2], axes[2, 2])
         axis_point = centre + wp.clamp(wp.dot(point - centre, axis), -half[1], half[1]) * axis
-    offset, q = surface_offset(hfield_data, adr, nrow, ncol, size, axis_point, 2.0 * radius)
+    offset, q, _concave = surface_offset(hfield_data, adr, nrow, ncol, size, axis_point, 2.0 * radius, 0.0)
     n = wp.vec3(offset[0], offset[1], offset[2])
     dist = offset[3] - radius
     contact_dist[i] = dist
@@ -330,12 +426,16 @@ def direct_hfield_contacts_kernel(
     samples = 1
     if half > 0.0:
         samples = wp.min(int(wp.ceil(2.0 * half / (AXIS_SAMPLE_SPACING * radius))) + 1, MAX_AXIS_SAMPLES)
+    press = radius + margin  # a face a sample is closer to than this pushes it (other_faces)
     deepest = wp.vec4(0.0, 0.0, 1.0, 1.0e30)
     deepest_j = int(0)
+    deepest_c = int(0)  # the sample presses more faces than its nearest point's (surface_offset)
     first = wp.vec4(0.0)
     first_j = int(-1)
+    first_c = int(0)
     last = wp.vec4(0.0)
     last_j = int(-1)
+    last_c = int(0)
     step = float(0.0)
     if samples > 1:
         step = 2.0 * half / float(samples - 1)
@@ -343,65 +443,97 @@ def direct_hfield_contacts_kernel(
         p = centre + (float(j) * step - half) * axis
         if p[2] - radius - within >= top:
             continue
-        offset, _surface_point = surface_offset(hfield_data, adr, nrow, ncol, size, p, 2.0 * radius)
+        offset, _surface_point, concave = surface_offset(hfield_data, adr, nrow, ncol, size, p, 2.0 * radius, press)
         if offset[3] - radius >= within:
             continue
         if first_j < 0:
             first = offset
             first_j = j
+            first_c = concave
         last = offset
         last_j = j
+        last_c = concave
         if offset[3] < deepest[3]:
             deepest = offset
             deepest_j = j
+            deepest_c = concave
     if first_j < 0:
         return
     condim, friction, solref, solreffriction, solimp, adhesion = contact_material_params(
         geom_condim, geom_priority, geom_solmix, geom_solref, geom_solimp, geom_friction, geom_adhesion, pair_dim,
         pair_solref, pair_solreffriction, pair_solimp, pair_adhesion, pair_friction, geoms, -1, w)
     # rows: the touching span's two ends (a capsule on a face stands on both), one of them moved to the deepest
-    # sample where that lies within a radius of it and is deeper, or the deepest as a third row between them
+    # sample where that lies within a radius of it and is deeper, or the deepest as a third row between them;
+    # each followed by a row for every other face its sample presses across a concave fold (other_faces)
     apart = samples  # samples a radius apart: a sphere, or a span shorter than that, is one row, the deepest
     if step > 0.0:
         apart = int(wp.ceil(radius / step - 1.0e-3))
     tie = DEPTH_TIE * radius
     a = first
     a_j = first_j
+    a_c = first_c
     b = last
     b_j = last_j
+    b_c = last_c
     rows = 2
     if b_j - a_j < apart:
         a = deepest
         a_j = deepest_j
+        a_c = deepest_c
         rows = 1
     elif deepest_j - a_j < apart:
         if deepest[3] < a[3] - tie:
             a = deepest
             a_j = deepest_j
+            a_c = deepest_c
     elif b_j - deepest_j < apart:
         if deepest[3] < b[3] - tie:
             b = deepest
             b_j = deepest_j
+            b_c = deepest_c
     elif deepest[3] < wp.min(a[3], b[3]) - tie:
         rows = 3
+    written = int(0)
     for row in range(rows):
         offset = a
         j = a_j
+        concave = a_c
         if row == 1:
             offset = b
             j = b_j
+            concave = b_c
         elif row == 2:
             offset = deepest
             j = deepest_j
-        n = wp.vec3(offset[0], offset[1], offset[2])
-        dist = offset[3] - radius
-        q = centre + (float(j) * step - half) * axis - offset[3] * n  # the surface point under the sample
-        write_contact(naconmax, row, dist, origin + rot * (q + 0.5 * dist * n), make_frame(rot * n), margin, gap,
-                      condim, friction, solref, solreffriction, solimp, adhesion, geoms, wp.vec2i(-1, -1), w,
-                      contact_dist, contact_pos, contact_frame, contact_includemargin, contact_friction,
-                      contact_solref, contact_solreffriction, contact_solimp, contact_dim, contact_geom,
-                      contact_efc_address, contact_worldid, contact_type, contact_geomcollisionid, contact_adhesion,
-                      nacon)
+            concave = deepest_c
+        p = centre + (float(j) * step - half) * axis
+        n_main = wp.vec3(offset[0], offset[1], offset[2])
+        faces = int(1)
+        face1 = wp.vec4(0.0)
+        face2 = wp.vec4(0.0)
+        face3 = wp.vec4(0.0)
+        if concave != 0:
+            face1, face2, face3, more = other_faces(hfield_data, adr, nrow, ncol, size, p, 2.0 * radius, press,
+                                                    n_main, p - offset[3] * n_main)
+            faces += more
+        for k in range(faces):
+            face = offset
+            if k == 1:
+                face = face1
+            elif k == 2:
+                face = face2
+            elif k == 3:
+                face = face3
+            n = wp.vec3(face[0], face[1], face[2])
+            dist = face[3] - radius
+            q = p - face[3] * n  # the surface point under the sample
+            write_contact(naconmax, written, dist, origin + rot * (q + 0.5 * dist * n), make_frame(rot * n), margin,
+                          gap, condim, friction, solref, solreffriction, solimp, adhesion, geoms, wp.vec2i(-1, -1), w,
+                          contact_dist, contact_pos, contact_frame, contact_includemargin, contact_friction,
+                          contact_solref, contact_solreffriction, contact_solimp, contact_dim, contact_geom,
+                          contact_efc_address, contact_worldid, contact_type, contact_geomcollisionid,
+                          contact_adhesion, nacon)
+            written += 1
 
 
 class DirectHfieldContacts:

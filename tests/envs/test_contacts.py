@@ -5,7 +5,8 @@ The failure these guard against: with MuJoCo's default contact time constant (so
 deep meets the prisms' sides (tilted or downward normals) and at 300 N sinks through the terrain
 entirely, while a plane holds it. robots/README.md ("Contacts") has the measurements. What is left of MuJoCo's
 prism collision (`heightfield_contacts="prism"`): on a steep face a lying capsule gets contacts off the face's
-normal, which hexwarp's default surface contacts replace with the face's (the last tests).
+normal, which hexwarp's default surface contacts replace with the face's (the last tests). In a concave crease and
+a corner where four faces meet, the direct contacts hold a foot still as MuJoCo C's prisms do (the very last).
 """
 
 from __future__ import annotations
@@ -415,3 +416,112 @@ def test_the_surface_splits_each_cell_as_mujocos_prisms_do():
         ours = _warp_contacts(solver, qpos)["dist"]
         assert len(ours) == 1
         np.testing.assert_allclose(ours, np.asarray(data.contact.dist)[: data.ncon].min(), atol=2e-5)
+
+
+CREASE_DEG = 30.0  # each face rises 30 deg from its crease
+CREASE_X, PIT_X = -0.5, 0.5  # a V crease along y at x = -0.5, a pit of four faces at (0.5, 0): on 10 cm grid lines
+CREASE_T = math.tan(math.radians(CREASE_DEG))
+SETTLED = 5e-4  # m/s
+
+
+def _crease_rest_heights() -> tuple[float, float, float]:
+    """Heights above the crease (or corner) at which the V sphere, the capsule along the V and the pit sphere rest
+    touching every face: r / cos of the angle between a face's normal and the vertical."""
+    pit_cos = 1.0 / math.sqrt(1.0 + CREASE_T**2)  # a pit face z = b (x + y), b = tan / sqrt 2: |n| = sqrt(1 + 2b^2)
+    v_cos = math.cos(math.radians(CREASE_DEG))
+    return FOOT_RADIUS / v_cos, FEMUR_RADIUS / v_cos, FOOT_RADIUS / pit_cos
+
+
+def _creases(mode: str) -> newton.solvers.SolverMuJoCo:
+    """A 2 m heightfield of 10 cm cells with a 30 deg V crease and a pit where four planar faces meet (creases
+    along the grid lines, each face 30 deg steep); over it, released 1 mm above rest and 1 mm off the crease:
+    a foot sphere in the V, a femur capsule lying along the V and a foot sphere in the pit. mode "direct": the
+    geoms left to hexwarp's kernel; "prism": MuJoCo's own collision (MuJoCo C steps that model)."""
+    b = newton.ModelBuilder()
+    newton.solvers.SolverMuJoCo.register_custom_attributes(b)
+    b.rigid_gap = 0.01
+    xs = np.linspace(-1.0, 1.0, 21)
+    x, y = np.meshgrid(xs, xs)  # heights[r, c]: x along the columns
+    heights = np.minimum(CREASE_T * np.abs(x - CREASE_X), CREASE_T / math.sqrt(2.0) * (np.abs(x - PIT_X) + np.abs(y)))
+    b.add_shape_heightfield(heightfield=newton.Heightfield(data=heights.astype(np.float32), nrow=21, ncol=21,
+                                                           hx=1.0, hy=1.0))
+    density = FOOT_MASS / (4.0 / 3.0 * np.pi * FOOT_RADIUS**3)
+    shape = newton.ModelBuilder.ShapeConfig(collision_group=0 if mode == "direct" else 1, density=density)
+    v_sphere, v_capsule, pit_sphere = _crease_rest_heights()
+    along_y = wp.quat_from_axis_angle(wp.vec3(1.0, 0.0, 0.0), math.pi / 2)
+    for xyz, capsule in (((CREASE_X + 0.001, 0.0287, v_sphere), False), ((CREASE_X + 0.001, -0.3, v_capsule), True),
+                         ((PIT_X + 0.001, 0.0017, pit_sphere), False)):
+        body = b.add_body(xform=wp.transform((xyz[0], xyz[1], xyz[2] + 0.001), along_y if capsule else wp.quat_identity()))
+        if capsule:
+            b.add_shape_capsule(body, radius=FEMUR_RADIUS, half_height=FEMUR_HALF_LENGTH,
+                                cfg=dataclasses.replace(shape, density=1000.0))
+        else:
+            b.add_shape_sphere(body, radius=FOOT_RADIUS, cfg=shape)
+    model = b.finalize(device="cpu")
+    apply_contact_cfg(model, EnvCfg().sim.contact)
+    solver = newton.solvers.SolverMuJoCo(model, use_mujoco_contacts=True, njmax=128, nconmax=32)
+    if mode == "direct":
+        solver.mjw_model.callback.contactfilter = direct_contacts_for(solver.mj_model, "cpu")
+    return solver
+
+
+@functools.cache
+def _settle_in_creases(backend: str) -> dict[str, np.ndarray]:
+    """1 s at 1 ms: the three bodies' largest speed after 0.6 s (m/s, (3,)), their final positions relative to the
+    crease or corner ((3, 3), m) and the enforced contacts' normals (ground -> geom) per body at the end."""
+    solver = _creases("prism" if backend == "mujoco_c" else "direct")
+    zero = float(solver.mj_model.geom_pos[0, 2])  # where Newton put the field's zero
+    steps, late = int(1.0 / DT), int(0.6 / DT)
+    speed = np.zeros(3)
+    if backend == "mujoco_c":  # the same model, stepped by the C library with its own heightfield collision
+        mj_model = solver.mj_model
+        mj_model.opt.timestep = DT
+        data = mujoco.MjData(mj_model)
+        for i in range(steps):
+            mujoco.mj_step(mj_model, data)
+            if i >= late:
+                speed = np.maximum(speed, np.linalg.norm(data.qvel.reshape(3, 6)[:, :3], axis=1))
+        qpos = np.asarray(data.qpos).reshape(3, 7)
+        k = data.ncon
+        dist, frame = np.asarray(data.contact.dist)[:k], np.asarray(data.contact.frame)[:k, :3]
+        pair = np.asarray(data.contact.geom)[:k]
+    else:
+        m, data = solver.mjw_model, solver.mjw_data
+        m.opt.timestep.fill_(DT)
+        mujoco_warp.step(m, data)  # eager: it compiles the kernels, which a capture must not do
+        with wp.ScopedCapture(device="cpu") as capture:  # then replayed as a graph, 50x faster on the CPU
+            mujoco_warp.step(m, data)
+        for i in range(1, steps):
+            wp.capture_launch(capture.graph)
+            if i >= late:
+                speed = np.maximum(speed, np.linalg.norm(data.qvel.numpy()[0].reshape(3, 6)[:, :3], axis=1))
+        qpos = data.qpos.numpy()[0].reshape(3, 7)
+        k = int(data.nacon.numpy()[0])
+        dist, frame = data.contact.dist.numpy()[:k], data.contact.frame.numpy()[:k, 0]
+        pair = data.contact.geom.numpy()[:k]
+    normal = _from_ground(solver, pair[:, 0], frame)
+    body = np.asarray(solver.mj_model.geom_bodyid)[pair.max(1)] - 1  # the field is geom 0, on the world
+    corner = np.array([[CREASE_X, 0.0287, zero], [CREASE_X, -0.3, zero], [PIT_X, 0.0017, zero]])
+    return {"speed": speed, "pos": qpos[:, :3] - corner,
+            "normals": [normal[(dist < 0) & (body == i)] for i in range(3)]}
+
+
+def test_a_foot_in_a_crease_or_a_corner_settles_as_in_mujoco_c():
+    """A foot sphere released in a 30 deg V crease, a femur capsule lying along it and a foot sphere in a corner
+    where four faces meet: MuJoCo C (its heightfield collision, one contact per prism) holds each still; so do
+    the direct contacts, which give each a row on every face it presses (one on the nearest face alone pushed
+    the sphere to and fro at up to 9 mm/s). Both engines: below 0.5 mm/s after 0.6 s, at rest in the same place
+    (within 0.1 mm), with an enforced contact carrying each face's normal (the V's 2, the pit's 4)."""
+    sin, cos = math.sin(math.radians(CREASE_DEG)), math.cos(math.radians(CREASE_DEG))
+    faces_v = np.array([[-sin, 0.0, cos], [sin, 0.0, cos]])
+    b = CREASE_T / math.sqrt(2.0)
+    faces_pit = np.array([[-b, -b, 1.0], [-b, b, 1.0], [b, -b, 1.0], [b, b, 1.0]]) / math.sqrt(1.0 + 2.0 * b * b)
+    results = {backend: _settle_in_creases(backend) for backend in ("mujoco_c", "mujoco_warp")}
+    for backend, r in results.items():
+        assert (r["speed"] < SETTLED).all(), (backend, r["speed"])
+        for normals, faces in zip(r["normals"], (faces_v, faces_v, faces_pit), strict=True):
+            on_face = np.abs(normals @ faces.T - 1.0) < 1e-3  # (contacts, faces)
+            assert on_face.any(0).all(), (backend, normals)
+    np.testing.assert_allclose(results["mujoco_warp"]["pos"], results["mujoco_c"]["pos"], atol=1e-4)
+    direct = results["mujoco_warp"]["normals"]
+    assert [len(n) for n in direct] == [2, 4, 4]  # a row per face, a capsule's on both ends

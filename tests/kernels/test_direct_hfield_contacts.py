@@ -26,7 +26,8 @@ import warp as wp
 import newton
 from hexwarp.envs.config import EnvCfg
 from hexwarp.envs.sim import apply_contact_cfg, direct_contacts_for
-from hexwarp.kernels.terrain_contacts import CONTACT_CONSTRAINT, MJ_CAPSULE, MJ_HFIELD, MJ_SPHERE
+from hexwarp.kernels.terrain_contacts import (CONTACT_CONSTRAINT, FACE_SAME, FACE_TOL, MAX_FACE_ROWS, MJ_CAPSULE,
+                                              MJ_HFIELD, MJ_SPHERE)
 
 DEVICES = ["cpu"] + [str(d) for d in wp.get_cuda_devices()]
 SPHERE_RADIUS = 0.02
@@ -108,9 +109,14 @@ class Field:
             + t * (self.tris[None, :, 2, 2] - self.tris[None, :, 0, 2])
         return z[np.arange(len(p)), inside.argmax(1)]
 
-    def nearest(self, p: np.ndarray) -> np.ndarray:
-        """The nearest surface point to each point (S, 3) over all triangles: the projection onto a triangle's
-        plane where it falls inside, else the nearest point of its edges."""
+    def normals(self) -> np.ndarray:
+        """Each triangle's upward unit normal (T, 3)."""
+        n = np.cross(self.tris[:, 1] - self.tris[:, 0], self.tris[:, 2] - self.tris[:, 0])
+        return n / np.linalg.norm(n, axis=-1, keepdims=True) * np.sign(n[:, 2:])
+
+    def nearest_on_each(self, p: np.ndarray) -> np.ndarray:
+        """The nearest point of every triangle to each point (S, 3): the projection onto the triangle's plane
+        where it falls inside, else the nearest point of its edges; (S, T, 3)."""
         a, b, c = (self.tris[None, :, i] for i in range(3))
         pp = p[:, None]
         n = np.cross(b - a, c - a)
@@ -130,9 +136,14 @@ class Field:
         candidates = np.stack([proj, on_segment(a, b), on_segment(b, c), on_segment(c, a)], 2)  # (S, T, 4, 3)
         d = np.linalg.norm(pp[:, :, None] - candidates, axis=-1)
         d[..., 0] = np.where(inside, d[..., 0], np.inf)
-        d = d.reshape(len(p), -1)
-        best = d.argmin(1)
-        return candidates.reshape(len(p), -1, 3)[np.arange(len(p)), best]
+        best = d.argmin(2)
+        return np.take_along_axis(candidates, best[..., None, None], 2)[:, :, 0]
+
+    def nearest(self, p: np.ndarray) -> np.ndarray:
+        """The nearest surface point to each point (S, 3) over all triangles."""
+        on_each = self.nearest_on_each(p)
+        best = np.linalg.norm(p[:, None] - on_each, axis=-1).argmin(1)
+        return on_each[np.arange(len(p)), best]
 
     def offsets(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(signed distance, unit normal from the surface towards the point, nearest point) of points (S, 3):
@@ -157,13 +168,50 @@ class Row:
     dist: float
     normal: np.ndarray  # world frame, from the field towards the geom
     pos: np.ndarray  # world frame
+    extra: bool = False  # a row for another face the sample presses (it follows the sample's own row)
+
+
+def pressed_faces(field: Field, p: np.ndarray, press: float, n_main: np.ndarray,
+                  q_main: np.ndarray) -> tuple[list[tuple[np.ndarray, float]], bool]:
+    """The faces other than its nearest point's that a sample at p (field frame) presses, by brute force over every
+    triangle: p above the triangle's plane by less than ``press``, its projection in the triangle (within FACE_TOL),
+    the normal more than FACE_SAME from the main contact's (n_main) and from each other's, and the main contact's
+    surface point q_main above the plane (a concave fold between them). (normal, height of p above the plane) of
+    each, and whether float32 could decide differently (a test within its noise of a threshold)."""
+    nt = field.normals()
+    a = field.tris[:, 0]
+    height = np.einsum("tk,tk->t", p - a, nt)
+    q = field.nearest_on_each(p[None])[0]
+    tangential = np.linalg.norm(p - q - height[:, None] * nt, axis=1)
+    fold = np.einsum("tk,tk->t", q_main - a, nt)
+    same = nt @ n_main
+    tests = np.stack([height > 0.0, height < press, tangential <= FACE_TOL, same < FACE_SAME, fold > FACE_TOL])
+    near = np.stack([np.abs(height) < AMBIGUOUS, np.abs(height - press) < AMBIGUOUS,
+                     np.abs(tangential - FACE_TOL) < 2e-6, np.abs(same - FACE_SAME) < 1e-6,
+                     np.abs(fold - FACE_TOL) < 1e-5])
+    passed = tests.all(0)
+    # a test near its threshold matters where the triangle passes every other test
+    ambiguous = bool(any((near[i] & np.delete(tests, i, 0).all(0)).any() for i in range(len(tests))))
+    faces: list[tuple[np.ndarray, float]] = []
+    for t in np.flatnonzero(passed):
+        dots = [nt[t] @ n for n, _ in faces]
+        ambiguous |= any(abs(d - FACE_SAME) < 1e-6 for d in dots)
+        if all(d < FACE_SAME for d in dots):
+            faces.append((nt[t], float(height[t])))
+    # which faces the kernel keeps of more than it has rows for depends on its search order
+    ambiguous |= len(faces) > MAX_FACE_ROWS - 1
+    # a face as near as the main contact's: float32 could make either the main one
+    ambiguous |= any(abs(h - np.linalg.norm(p - q_main)) < AMBIGUOUS for _, h in faces)
+    return faces, ambiguous
 
 
 def reference_rows(field: Field, radius: float, half: float, centre: np.ndarray, axis: np.ndarray,
-                   within: float) -> tuple[list[Row], bool]:
+                   within: float, margin: float = 0.0) -> tuple[list[Row], bool]:
     """A geom's contact rows (centre, axis in the field's frame), and whether a float32 computation could decide
-    differently: a sample within AMBIGUOUS of the threshold, two deepest samples as deep, or a depth comparison
-    within float32 noise of its tie margin."""
+    differently: a sample within AMBIGUOUS of the threshold, two deepest samples as deep, a depth comparison
+    within float32 noise of its tie margin, or a face test near its threshold (pressed_faces). Each chosen
+    sample's row is followed by a row for every other face it presses (closer than radius + margin) across a
+    concave fold, where its axis point lies above the surface."""
     ts = axis_samples(radius, half)
     p = centre[None] + ts[:, None] * axis[None]
     sd, n, q = field.offsets(p)
@@ -198,6 +246,14 @@ def reference_rows(field: Field, radius: float, half: float, centre: np.ndarray,
     for j in chosen:
         pos = q[j] + 0.5 * dist[j] * n[j]
         rows.append(Row(float(ts[j]), float(dist[j]), field.rot @ n[j], field.to_world(pos)))
+        if sd[j] <= 0.0:
+            continue
+        faces, unsure = pressed_faces(field, p[j], radius + margin, n[j], q[j])
+        ambiguous |= unsure
+        for normal, height in faces:
+            face_dist = height - radius
+            pos = p[j] - height * normal + 0.5 * face_dist * normal
+            rows.append(Row(float(ts[j]), face_dist, field.rot @ normal, field.to_world(pos), extra=True))
     return rows, ambiguous
 
 
@@ -274,6 +330,7 @@ def build_scene(device: str, heights: np.ndarray, hx: float, hy: float, worlds: 
     margin, gap = solver.mjw_model.geom_margin.numpy()[0], solver.mjw_model.geom_gap.numpy()[0]
     within = {k: float(margin[0] + margin[g] + gap[0] + gap[g]) for k, g in geoms.items()}
     assert all(abs(w - 0.02) < 1e-6 for w in within.values())  # rigid_gap 0.01 on either geom
+    assert not margin.any()  # margin 0: a face presses a geom closer than its radius (reference_rows' default)
     return Scene(solver, field, worlds, geoms, within)
 
 
@@ -342,6 +399,24 @@ def by_geom(contacts: list[Contact]) -> dict[tuple[int, int], list[Contact]]:
     return out
 
 
+def matched(ours: list[Contact], rows: list[Row]) -> list[Contact]:
+    """The kernel's rows of one geom in the reference's order: a sample's own row comes first, the rows for the
+    other faces it presses follow in the kernel's search order, so those are paired with the reference's by
+    their normals."""
+    out: list[Contact] = []
+    start = 0
+    while start < len(rows):
+        end = start + 1
+        while end < len(rows) and rows[end].extra:
+            end += 1
+        out.append(ours[start])
+        extras = ours[start + 1:end]
+        for r in rows[start + 1:end]:
+            out.append(extras.pop(int(np.argmax([c.frame[0] @ r.normal for c in extras]))))
+        start = end
+    return out
+
+
 def assert_matches(scene: Scene, poses: list[dict[str, Pose | None]], contacts: list[Contact]) -> None:
     """Every geom's contacts are the reference's rows (count, dist, normal, point) and nothing else is listed."""
     got = by_geom(contacts)
@@ -351,7 +426,7 @@ def assert_matches(scene: Scene, poses: list[dict[str, Pose | None]], contacts: 
     for key, rows in expected.items():
         ours = got[key]
         assert len(ours) == len(rows), (key, [c.dist for c in ours], [r.dist for r in rows])
-        for c, r in zip(ours, rows, strict=True):
+        for c, r in zip(matched(ours, rows), rows, strict=True):
             np.testing.assert_allclose(c.dist, r.dist, atol=DIST_ATOL, err_msg=str(key))
             np.testing.assert_allclose(c.frame[0], r.normal, atol=NORMAL_ATOL, err_msg=str(key))
             np.testing.assert_allclose(c.pos, r.pos, atol=DIST_ATOL, err_msg=str(key))
@@ -377,9 +452,10 @@ def rough(request) -> Scene:
 
 
 def random_poses(scene: Scene, rng: np.random.Generator, targets: dict[str, tuple[float, float]],
-                 count: int) -> list[dict[str, Pose]]:
-    """Random poses of the sphere and the capsule (any orientation) over the field's inner part, their deepest
-    sample a uniform ``targets[kind]`` from the surface; poses the reference finds ambiguous are drawn again."""
+                 count: int, spots: np.ndarray | None = None) -> list[dict[str, Pose]]:
+    """Random poses of the sphere and the capsule (any orientation) over the field's inner part (or within 1.5 cm
+    of one of ``spots``, (K, 2) in the field's frame), their deepest sample a uniform ``targets[kind]`` from the
+    surface; poses the reference finds ambiguous are drawn again."""
     dims = {"sphere": (SPHERE_RADIUS, 0.0), "capsule": (CAPSULE_RADIUS, CAPSULE_HALF)}
     inner = np.array([scene.field.hx, scene.field.hy]) - 0.15
     poses = []
@@ -388,7 +464,9 @@ def random_poses(scene: Scene, rng: np.random.Generator, targets: dict[str, tupl
         for k, (radius, half) in dims.items():
             while True:
                 axis = random_axis(rng) if half else np.array([0.0, 0.0, 1.0])
-                centre = place(scene.field, radius, half, rng.uniform(-inner, inner), axis, rng.uniform(*targets[k]))
+                xy = rng.uniform(-inner, inner) if spots is None else spots[rng.integers(len(spots))] + \
+                    rng.uniform(-0.015, 0.015, 2)
+                centre = place(scene.field, radius, half, xy, axis, rng.uniform(*targets[k]))
                 rows, ambiguous = reference_rows(scene.field, radius, half, centre, axis, scene.within[k])
                 if not ambiguous:
                     break
@@ -411,6 +489,38 @@ def test_random_poses_match_the_float64_reference(rough: Scene):
     capsules = [world["capsule"].rows for world in poses]
     assert sum(len(rows) == 2 for rows in capsules) >= 5 and sum(len(rows) == 1 for rows in capsules) >= 5
     assert min(c.dist for c in contacts) < -SPHERE_RADIUS and max(c.dist for c in contacts) > 0.0
+
+
+def pits(field: Field) -> np.ndarray:
+    """The inner vertices lower than their eight neighbours, (x, y) in the field's frame: where faces meet in a
+    concave corner."""
+    h = field.heights
+    nrow, ncol = h.shape
+    r, c = np.meshgrid(np.arange(2, nrow - 2), np.arange(2, ncol - 2), indexing="ij")
+    lowest = np.ones(r.shape, bool)
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            if dr or dc:
+                lowest &= h[r, c] < h[r + dr, c + dc]
+    x = -field.hx + c[lowest] * 2.0 * field.hx / (ncol - 1)
+    y = -field.hy + r[lowest] * 2.0 * field.hy / (nrow - 1)
+    return np.stack([x, y], 1)
+
+
+def test_geoms_pressed_into_pits_get_a_row_per_face_as_the_reference(rough: Scene):
+    """Spheres and capsules pressed 1-8 mm into the random field's pits (vertices lower than their neighbours,
+    where faces meet in concave folds): a sample's own row and a row for every other face it presses, each that
+    face's normal and depth, as the reference finds them."""
+    rng = np.random.default_rng(7)
+    spots = pits(rough.field)
+    assert len(spots) >= 10
+    poses = random_poses(rough, rng, {"sphere": (-0.008, -0.001), "capsule": (-0.008, -0.001)}, 30, spots)
+    contacts = kernel_contacts(rough, qpos_of(rough, poses))
+    assert_matches(rough, poses, contacts)
+    extras = {k: [sum(r.extra for r in world[k].rows) for world in poses] for k in rough.geoms}
+    assert sum(e > 0 for e in extras["sphere"]) >= 10 and max(extras["sphere"]) >= 2, extras
+    assert sum(e > 0 for e in extras["capsule"]) >= 3, extras
+    assert all(c.dist < 0.0 for c in contacts if c.row > 0 and c.geom == rough.geoms["sphere"])  # faces pressed
 
 
 def test_each_contact_names_its_own_world(rough: Scene):
@@ -581,3 +691,80 @@ def test_a_capsule_across_a_ridge_gets_its_deepest_sample_as_a_third_row():
         crest = [c for c in contacts if c.world == w and c.row == 2]
         assert len(crest) == 1 and crest[0].dist == pytest.approx(-0.002, abs=DIST_ATOL)
         np.testing.assert_allclose(crest[0].frame[0] @ scene.field.rot[:, 2], 1.0, atol=NORMAL_ATOL)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# a concave crease and a corner of four faces
+
+
+CREASE_DEG = 30.0  # each face of the V rises 30 deg from its crease
+CREASE_X, PIT_X = -0.5, 0.5  # the V's crease (along y) and the pit (at y = 0) lie on grid lines of 10 cm cells
+
+
+@pytest.fixture(scope="module")
+def creases() -> Scene:
+    """A 2 m field of 10 cm cells: a V crease along y at x = -0.5 and, at (0.5, 0), a pit where four planar faces
+    meet in creases along the grid lines (z = b (|x| + |y|), each face 30 deg steep)."""
+    xs = np.linspace(-1.0, 1.0, 21)
+    x, y = np.meshgrid(xs, xs)  # heights[r, c]: x along the columns
+    a = math.tan(math.radians(CREASE_DEG))
+    heights = np.minimum(a * np.abs(x - CREASE_X), a / math.sqrt(2.0) * (np.abs(x - PIT_X) + np.abs(y)))
+    return build_scene("cpu", heights, 1.0, 1.0, 3)
+
+
+def test_a_geom_in_a_crease_or_a_corner_gets_a_row_on_every_face_it_presses(creases: Scene):
+    """Where the nearest face alone would push a geom into the next face, it gets a row on each face it presses,
+    each with that face's normal and its own depth, as MuJoCo C gets one per prism (tests/envs/test_contacts.py
+    checks that they hold it still). A sphere 3 mm off a 30 deg V crease, 4 mm into the nearer face: 4 and 1 mm
+    into the two faces. A capsule lying along the crease 2 mm off it: both end samples on both faces. A sphere
+    1 and 2 mm off a pit's corner, 5 mm into its nearest face: four rows, one per face. The reference agrees."""
+    field = creases.field
+    assert np.allclose(field.rot, np.eye(3))
+    zero = field.heights[10, 5]  # the crease's height (the field's zero is wherever Newton put it)
+    sin, cos = math.sin(math.radians(CREASE_DEG)), math.cos(math.radians(CREASE_DEG))
+    faces_v = np.array([[-sin, 0.0, cos], [sin, 0.0, cos]])  # the V's faces: x above the crease, then below
+    b = math.tan(math.radians(CREASE_DEG)) / math.sqrt(2.0)
+    signs = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]])  # the pit's faces: z = b (sx x + sy y)
+    faces_pit = np.concatenate([-b * signs, np.ones((4, 1))], 1) / math.sqrt(1.0 + 2.0 * b * b)
+
+    def over(x: float, y: float, normal: np.ndarray, gap: float, offset: np.ndarray) -> np.ndarray:
+        """The point offset from the crease (or corner) at (x, y) whose distance from the face ``normal`` is gap."""
+        height = (gap - normal[:2] @ offset) / normal[2]  # n . (offset, height) = gap
+        return np.array([x + offset[0], y + offset[1], zero + height])
+
+    v_centre = over(CREASE_X, 0.23, faces_v[0], SPHERE_RADIUS - 0.004, np.array([0.003, 0.0]))
+    capsule_centre = over(CREASE_X, -0.3, faces_v[0], CAPSULE_RADIUS - 0.004, np.array([0.002, 0.0]))
+    pit_centre = over(PIT_X, 0.0, faces_pit[0], SPHERE_RADIUS - 0.005, np.array([0.001, 0.002]))
+    along = np.array([0.0, 1.0, 0.0])
+    poses: list[dict[str, Pose | None]] = [{"sphere": Pose(v_centre, along, []),
+                                            "capsule": Pose(capsule_centre, along, [])},
+                                           {"sphere": Pose(pit_centre, along, [])}, {}]
+    for world in poses:
+        for k, pose in world.items():
+            radius, half = (SPHERE_RADIUS, 0.0) if k == "sphere" else (CAPSULE_RADIUS, CAPSULE_HALF)
+            axis = pose.axis if half else np.array([0.0, 0.0, 1.0])
+            pose.rows, ambiguous = reference_rows(field, radius, half, pose.centre, axis, creases.within[k])
+            # a capsule lying level has every sample as deep, which the reference calls ambiguous (which is the
+            # deepest): its rows are both ends whichever it is
+            assert not ambiguous or k == "capsule"
+    contacts = kernel_contacts(creases, qpos_of(creases, poses))
+    assert_matches(creases, poses, contacts)
+    got = by_geom(contacts)
+    # each row: a face's normal and the depth of the geom's axis point below that face's plane
+    for key, origin, radius, faces in (((0, 1), [CREASE_X, 0.0, zero], SPHERE_RADIUS, faces_v),
+                                       ((0, 2), [CREASE_X, 0.0, zero], CAPSULE_RADIUS, faces_v),
+                                       ((1, 1), [PIT_X, 0.0, zero], SPHERE_RADIUS, faces_pit)):
+        rows = got[key]
+        normals = np.array([c.frame[0] for c in rows])
+        face = np.argmax(normals @ faces.T, axis=1)  # the face of each row
+        np.testing.assert_allclose(normals, faces[face], atol=NORMAL_ATOL)
+        # back up the normal to the axis point (the field's frame is the world's turned by nothing)
+        axis_point = field.to_field(np.array([c.pos + (radius + 0.5 * c.dist) * c.frame[0] for c in rows]))
+        np.testing.assert_allclose([c.dist for c in rows], np.einsum("ik,ik->i", axis_point - origin, faces[face])
+                                   - radius, atol=DIST_ATOL)
+        assert all(c.dist < 0.0 for c in rows)
+        assert sorted(face) == ([0, 1] if key == (0, 1) else [0, 0, 1, 1] if key == (0, 2) else [0, 1, 2, 3])
+    np.testing.assert_allclose(sorted(c.dist for c in got[0, 1]), [-0.004, -0.001], atol=DIST_ATOL)
+    np.testing.assert_allclose(min(c.dist for c in got[1, 1]), -0.005, atol=DIST_ATOL)
+    ends = sorted({round(float((field.to_field(c.pos) - capsule_centre) @ along), 3) for c in got[0, 2]})
+    assert ends == [-CAPSULE_HALF, CAPSULE_HALF]  # both rows of each face at the capsule's end samples
