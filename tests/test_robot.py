@@ -402,3 +402,48 @@ def test_robot_report_command(capsys, tmp_path):
     assert "robot.stance_height = 0.0936 m (rules)" in out and "action.k1_range = (0.0000, 0.1500)" not in out
     assert main([]) == 0 and "robot.stance_radius = 0.2800 m (description)" in capsys.readouterr().out
     assert main([str(tmp_path / "none.urdf")]) == 2 and "error: robot file not found" in capsys.readouterr().out
+
+
+def _box_foot(text: str) -> str:
+    """The URDF with the RF shank's capsule (the small robot's foot: its end cap) replaced by a box."""
+    start = text.index('<link name="RF_shank">')
+    end = text.index("</link>", start)
+    return text[:start] + re.sub(r"<capsule [^>]*/>", '<box size="0.024 0.024 0.122"/>', text[start:end]) + text[end:]
+
+
+def test_a_foot_that_is_not_round_is_named_once_with_the_contacts_it_gets(tmp_path):
+    """Surface and direct heightfield contacts measure spheres and capsules only; a box (or mesh) foot keeps
+    MuJoCo's prism contacts. Building such a robot says so in one line naming the geom and its mode, once however
+    often it is built, and leaves that geom to MuJoCo's collision while the round ones go to hexwarp's kernel.
+    The packaged robots' feet are round: nothing to say."""
+    import warnings
+
+    from hexwarp.envs.sim import build_world_model, prism_foot_shapes
+    from hexwarp.tasks import resolve_task
+    from hexwarp.terrain import generate_terrain
+
+    path = _copy_small(tmp_path, _box_foot)
+    small_map = {"terrain.num_levels": 2, "terrain.num_cols": 1, "terrain.border_size": 1.0}
+    cfg = resolve_task("hexapod_rough_cpg", num_envs=1, env_overrides={"robot.urdf": str(path), **small_map}).env
+    assert cfg.sim.contact.heightfield_contacts == "direct"  # the default
+    spec = load_robot_spec(path)
+    cfg = resolve_gait(cfg, spec)
+    terrain = generate_terrain(cfg.terrain)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("default")
+        models = [build_world_model(cfg, spec, terrain, 1, "cpu") for _ in range(2)]
+    messages = [str(w.message) for w in caught if issubclass(w.category, UserWarning)]
+    assert messages == ["sim.contact.heightfield_contacts = 'direct' measures spheres and capsules only: foot geom "
+                        "RF_shank box gets MuJoCo's prism contacts ('prism'; robots/README.md, Contacts)"], messages
+    model = models[0]
+    kinds, groups = model.shape_type.numpy(), model.shape_collision_group.numpy()
+    bodies = model.shape_body.numpy()
+    box = np.flatnonzero(kinds == int(newton.GeoType.BOX))
+    assert len(box) == 2 and bodies[box].min() == 0  # the base and the RF foot
+    assert (groups[box] != 0).all()  # MuJoCo collides both with the field
+    round_shapes = np.isin(kinds, [int(newton.GeoType.SPHERE), int(newton.GeoType.CAPSULE)])
+    assert round_shapes.sum() == 11 and (groups[round_shapes] == 0).all()  # left to the direct kernel
+    for urdf in (DEFAULT_URDF, SMALL_URDF):
+        builder = newton.ModelBuilder()
+        add_hexapod(builder, load_robot_spec(urdf), wp.transform_identity())
+        assert prism_foot_shapes(builder) == []

@@ -9,6 +9,7 @@ graph (CUDA graph on GPU, Warp's APIC replay on CPU). The state is stepped in pl
 from __future__ import annotations
 
 import gc
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -106,8 +107,11 @@ def build_world_model(cfg: EnvCfg, spec: RobotSpec, terrain: TerrainMap | None, 
                 armature=cfg.robot.armature)
     if cfg.sim.contact.foot_link_shapes == "foot":
         drop_shank_collisions(robot)
-    if heightfield_contact_mode(cfg) == "direct":
+    mode = heightfield_contact_mode(cfg)
+    if mode == "direct":
         leave_round_shapes_to_hexwarp(robot)
+    if mode != "prism":
+        warn_of_prism_feet(robot, mode)
     world = newton.ModelBuilder()
     newton.solvers.SolverMuJoCo.register_custom_attributes(world)
     world.rigid_gap = cfg.sim.rigid_gap
@@ -150,12 +154,34 @@ def heightfield_contact_mode(cfg: EnvCfg) -> str:
     return cfg.sim.contact.heightfield_contacts
 
 
+ROUND_SHAPES = (newton.GeoType.SPHERE, newton.GeoType.CAPSULE)  # what surface and direct contacts measure
+
+
+def prism_foot_shapes(robot: newton.ModelBuilder) -> list[str]:
+    """The foot links' colliding shapes that are not spheres or capsules (one robot's builder), as
+    "link type" (e.g. "RF_shank box"): surface and direct heightfield contacts measure round shapes only."""
+    collide = int(newton.ShapeFlags.COLLIDE_SHAPES)
+    return [f"{robot.body_label[body].rsplit('/', 1)[-1]} {newton.GeoType(kind).name.lower()}"
+            for body, kind, flags in zip(robot.shape_body, robot.shape_type, robot.shape_flags, strict=True)
+            if body in FOOT_BODIES and kind not in ROUND_SHAPES and flags & collide]
+
+
+def warn_of_prism_feet(robot: newton.ModelBuilder, mode: str) -> None:
+    """One line where a foot is not round: it gets MuJoCo's prism contacts, not ``mode``'s (warnings shows a
+    message once, so rebuilding the robot does not repeat it)."""
+    shapes = prism_foot_shapes(robot)
+    if shapes:
+        warnings.warn(f"sim.contact.heightfield_contacts = {mode!r} measures spheres and capsules only: foot "
+                      f"geom{'s' if len(shapes) > 1 else ''} {', '.join(shapes)} get{'' if len(shapes) > 1 else 's'} "
+                      "MuJoCo's prism contacts ('prism'; robots/README.md, Contacts)", UserWarning, stacklevel=2)
+
+
 def leave_round_shapes_to_hexwarp(robot: newton.ModelBuilder) -> None:
     """Collision group 0 for the robot's spheres and capsules (one robot's builder): MuJoCo's masks then
     collide them with nothing, and hexwarp.kernels.terrain_contacts.DirectHfieldContacts finds their
     terrain contacts. Separate worlds and no self-collision: the terrain is all they touch."""
     for shape, kind in enumerate(robot.shape_type):
-        if kind in (newton.GeoType.SPHERE, newton.GeoType.CAPSULE):
+        if kind in ROUND_SHAPES:
             robot.shape_collision_group[shape] = 0
 
 
