@@ -1,6 +1,7 @@
 """Sim-to-sim: one policy and one controller in MuJoCo-Warp and in MuJoCo C, side by side.
 
-    python -m hexwarp.sim2sim --task hexapod_flat_cpg --num_envs 16 --steps 400
+    python -m hexwarp.sim2sim --task hexapod_rough_cpg --num_envs 16 --steps 400
+    python -m hexwarp.sim2sim --task hexapod_rough_cpg --num_envs 16 --steps 400 --prism
     python -m hexwarp.sim2sim --task hexapod_rough \\
         --checkpoint policies/hexapod_rough/2026-12-16_05-39-57_seed1/model_1499.pt \\
         --env sim.dt=0.0005 --env sim.substeps=10
@@ -8,8 +9,12 @@
 Two envs are built from one task config that differs only in `sim.backend`: the same Newton model, the same
 Warp controller kernels (CPG -> foot mapping -> IK -> PD at the physics rate) and the same policy; only the
 engine that integrates the contacts and the dynamics changes (MuJoCo-Warp, batched, float32; MuJoCo's C
-library, one world holding all robots, float64). MuJoCo C collides a heightfield as prisms only, so both
-engines get `sim.contact.heightfield_contacts=prism` unless an --env says otherwise. Both use the same seed,
+library, one world holding all robots, float64). MuJoCo-Warp runs the task's own heightfield contacts (the
+default `sim.contact.heightfield_contacts=direct`: hexwarp's sphere and capsule contacts, what every training
+uses, or what an --env names), MuJoCo C its native collision, prisms (the only kind it has): so the default
+checks the contacts training uses against MuJoCo's own implementation. `--prism` gives MuJoCo-Warp the prisms too,
+the same collision in both engines: a check of the engines alone. The JSON records each engine's mode (on a
+ground plane both are MuJoCo's plane contacts, recorded as "prism"). Both use the same seed,
 so robot i gets the same command, heading, spawn point (its own curriculum origin on a terrain map) and CPG
 phase in both: the robots are paired, and the difference column is the mean of the per-robot differences
 (MuJoCo C - MuJoCo-Warp) with its 95 % interval (1.96 standard errors), so a gap wider than the interval is
@@ -184,12 +189,31 @@ def make_policy(task: Task, env: HexapodEnv, checkpoint: str | None):
         return checkpoint_policy(checkpoint)(task, env)
 
 
-def compare(task_name: str, checkpoint: str | None = None, num_envs: int = 16, steps: int = 400,
-            env_overrides: dict | None = None, seed: int | None = None, device: str = "cpu") -> dict:
-    """Run the rollout on both backends; returns the per-backend results, the rows and the set-up."""
-    overrides = dict(env_overrides or {})
+HFIELD_KEY = "sim.contact.heightfield_contacts"
+
+
+def engine_overrides(overrides: dict, prism: bool) -> dict[str, dict]:
+    """Each engine's config overrides: MuJoCo C gets prisms (its only heightfield collision), MuJoCo-Warp the
+    task's mode or the one --env names, or prisms too with ``prism``."""
     if "sim.backend" in overrides:
         raise ValueError("sim2sim sets sim.backend itself (it runs both); drop --env sim.backend=...")
+    if prism and overrides.get(HFIELD_KEY, "prism") != "prism":
+        raise ValueError(f"--prism runs MuJoCo-Warp on prism contacts, but --env {HFIELD_KEY}="
+                         f"{overrides[HFIELD_KEY]!r} names another mode: drop one of them")
+    warp = {**overrides, "sim.backend": "mujoco_warp"}
+    if prism:
+        warp[HFIELD_KEY] = "prism"
+    return {"mujoco_warp": warp, "mujoco_c": {**overrides, HFIELD_KEY: "prism", "sim.backend": "mujoco_c"}}
+
+
+def compare(task_name: str, checkpoint: str | None = None, num_envs: int = 16, steps: int = 400,
+            env_overrides: dict | None = None, seed: int | None = None, device: str = "cpu",
+            prism: bool = False) -> dict:
+    """Run the rollout on both backends; returns the per-backend results, the rows and the set-up.
+
+    MuJoCo-Warp runs the task's heightfield contacts (or prisms with ``prism``), MuJoCo C its own prisms."""
+    overrides = dict(env_overrides or {})
+    per_engine = engine_overrides(overrides, prism)
     if steps < 1 or num_envs < 1:
         raise ValueError(f"--steps and --num_envs must be >= 1, got steps={steps}, num_envs={num_envs}")
     base = resolve_task(task_name, num_envs=num_envs, seed=seed, env_overrides=overrides)
@@ -199,13 +223,11 @@ def compare(task_name: str, checkpoint: str | None = None, num_envs: int = 16, s
         raise ValueError(f"task {task_name} is the plain CPG with fixed parameters: it takes no --checkpoint")
     if checkpoint and not Path(checkpoint).is_file():
         raise FileNotFoundError(f"--checkpoint {checkpoint}: no such file")
-    # MuJoCo C has prism heightfield contacts only: both engines get them, unless the command says otherwise
-    overrides.setdefault("sim.contact.heightfield_contacts", "prism")
-    results, seconds = {}, {}
+    results, seconds, modes = {}, {}, {}
     for backend in SIM_BACKENDS:
-        task = resolve_task(task_name, num_envs=num_envs, seed=seed,
-                            env_overrides={**overrides, "sim.backend": backend})
+        task = resolve_task(task_name, num_envs=num_envs, seed=seed, env_overrides=per_engine[backend])
         env = HexapodEnv(task.env, device=device if backend == "mujoco_warp" else "cpu")
+        modes[backend] = env.sim.heightfield_contacts  # "prism" on a plane: MuJoCo's own plane contacts
         policy = make_policy(task, env, checkpoint)
         start = time.perf_counter()
         results[backend] = rollout(env, policy, steps)
@@ -216,7 +238,8 @@ def compare(task_name: str, checkpoint: str | None = None, num_envs: int = 16, s
     setup = {"task": task_name, "checkpoint": checkpoint, "num_envs": num_envs, "steps": steps,
              "seconds": steps * cfg.sim.policy_dt, "physics_hz": 1.0 / cfg.sim.dt,
              "policy_hz": 1.0 / cfg.sim.policy_dt, "seed": cfg.seed, "env_overrides": overrides,
-             "mujoco_warp_device": device, "wall_s": seconds}
+             "heightfield_contacts": modes, "terrain": cfg.terrain is not None, "mujoco_warp_device": device,
+             "wall_s": seconds}
     return {"setup": setup, "rows": summarise(results), "end_gap_m": gap.tolist(),
             "per_robot": {b: {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
                           for b, r in results.items()}}
@@ -224,9 +247,11 @@ def compare(task_name: str, checkpoint: str | None = None, num_envs: int = 16, s
 
 def header(setup: dict) -> str:
     walls = ", ".join(f"{b} {s:.0f} s" for b, s in setup["wall_s"].items())
+    ground = ("heightfield contacts " + ", ".join(f"{b} {m}" for b, m in setup["heightfield_contacts"].items())
+              if setup["terrain"] else "ground plane")
     return (f"sim2sim {setup['task']}: {setup['num_envs']} robots x {setup['steps']} policy steps "
             f"({setup['seconds']:.1f} s), physics {setup['physics_hz']:.0f} Hz, policy {setup['policy_hz']:.0f} Hz, "
-            f"seed {setup['seed']} (wall time: {walls})")
+            f"seed {setup['seed']}, {ground} (wall time: {walls})")
 
 
 def footer(end_gap_m: list[float]) -> str:
@@ -246,7 +271,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--device", default="cpu",
                    help="device of the MuJoCo-Warp run (MuJoCo C always runs on the CPU); on another device "
                         "than the CPU the commands are drawn from another random stream, so robots are not paired")
-    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="config override (both runs)")
+    p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
+                   help="config override (both runs; sim.contact.heightfield_contacts: the MuJoCo-Warp run's)")
+    p.add_argument("--prism", action="store_true",
+                   help="MuJoCo-Warp on MuJoCo's prism heightfield contacts too (default: the task's own, direct), "
+                        "so both engines collide the same way")
     p.add_argument("--out", default=None, help="also write the table's numbers and per-robot values as JSON")
     return p.parse_args(argv)
 
@@ -258,7 +287,7 @@ def main(argv: list[str] | None = None) -> dict:
     wp.config.log_level = wp.LOG_WARNING  # per-module load lines would bury the table
     try:
         report = compare(args.task, args.checkpoint, args.num_envs, args.steps, parse_override_pairs(args.env),
-                         args.seed, args.device)
+                         args.seed, args.device, args.prism)
     except (ValueError, KeyError, FileNotFoundError) as error:
         raise SystemExit(f"sim2sim: {error_message(error)}") from None
     print(format_table(report["rows"], header(report["setup"])))

@@ -1,11 +1,12 @@
-"""sim.backend = "mujoco_c" and `python -m hexwarp.sim2sim` (CPU, 2-4 robots, 1 s at most).
+"""sim.backend = "mujoco_c" and `python -m hexwarp.sim2sim` (CPU, 1-4 robots, 1 s at most).
 
 Tolerance of the agreement tests, measured (CPU, plain CPG, 8 robots x 2 s, 1 kHz, default contacts):
 the largest per-robot difference of the mean forward speed between MuJoCo C and MuJoCo-Warp was
-2e-5 m/s on the ground plane and 2.7e-3 m/s on the rough heightfield map (whose collider is a
-separate implementation in each engine), at a speed of 0.93-0.98 m/s. The tests allow 0.02 m/s: 2 %
-of the gait's speed, 7x the heightfield's measured gap, and below the 0.05 m/s spread between robots,
-so a layout or contact mismatch (robots colliding, a wrong spawn, a lost foot contact) still fails.
+2e-5 m/s on the ground plane and, on the rough heightfield map (whose collider is a separate
+implementation in each engine), 2.8e-3 m/s with MuJoCo's prisms in both and 3.0e-3 m/s with MuJoCo-Warp on
+its default direct contacts, at a speed of 0.92-0.98 m/s. The tests allow 0.02 m/s: 2 % of the gait's speed,
+several times the heightfield's measured gap, and below the 0.05 m/s spread between robots, so a layout or
+contact mismatch (robots colliding, a wrong spawn, a lost foot contact) still fails.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import torch
 
 from hexwarp.envs.config import SimCfg
 from hexwarp.envs.hexapod_env import HexapodEnv
-from hexwarp.sim2sim import METRICS, main, rollout
+from hexwarp.sim2sim import METRICS, engine_overrides, main, rollout
 from hexwarp.tasks import resolve_task
 
 SPEED_TOLERANCE = 0.02  # m/s, see the module docstring
@@ -28,9 +29,9 @@ ROUGH_POLICY = str(Path(__file__).resolve().parents[1] / "policies/hexapod_rough
 
 
 def _env(task: str, backend: str, num_envs: int, **overrides) -> HexapodEnv:
-    """Both engines with MuJoCo's prism heightfield contacts, the only ones MuJoCo C has (as sim2sim runs them)."""
-    overrides = {"sim.contact.heightfield_contacts": "prism", **overrides, "sim.backend": backend}
-    cfg = resolve_task(task, num_envs=num_envs, env_overrides=overrides).env
+    """One engine as sim2sim runs it by default: MuJoCo-Warp on the task's own heightfield contacts (direct),
+    MuJoCo C on its prisms, the only ones it has."""
+    cfg = resolve_task(task, num_envs=num_envs, env_overrides=engine_overrides(overrides, prism=False)[backend]).env
     return HexapodEnv(cfg, device="cpu")
 
 
@@ -48,6 +49,8 @@ def test_backend_is_validated():
     (["--task", "hexapod_flat_cpg", "--env", "sim.backend=mujoco_c"], "sets sim.backend itself"),
     (["--task", "hexapod_flat", "--checkpoint", "no/such/model_1.pt"], "no such file"),
     (["--task", "hexapod_flat_cpg", "--steps", "0"], "must be >= 1"),
+    (["--task", "hexapod_rough_cpg", "--prism", "--env", "sim.contact.heightfield_contacts=direct"],
+     "--prism runs MuJoCo-Warp on prism contacts, but --env sim.contact.heightfield_contacts='direct'"),
     (["--task", "hexapod_flatt"], "unknown task 'hexapod_flatt'"),
 ])
 def test_cli_errors_are_early_and_named(argv, message):
@@ -89,7 +92,9 @@ def test_plain_cpg_upright_and_same_speed_on_the_plane():
 
 
 def test_rough_map_spawns_each_robot_at_its_origin_once_and_agrees():
+    """The default comparison on a heightfield: MuJoCo-Warp's direct contacts against MuJoCo C's prisms."""
     envs = {b: _env("hexapod_rough_cpg", b, 4, **SMALL_MAP) for b in ("mujoco_warp", "mujoco_c")}
+    assert {b: e.sim.heightfield_contacts for b, e in envs.items()} == {"mujoco_warp": "direct", "mujoco_c": "prism"}
     spawn = {b: e.read_state()["base_pos"].clone() for b, e in envs.items()}
     assert torch.equal(spawn["mujoco_c"], spawn["mujoco_warp"])
     body_base = envs["mujoco_c"].body_poses()[:, 0, :3]
@@ -127,5 +132,19 @@ def test_cli_rough_task_with_a_kept_policy(capsys):
     for key, value in SMALL_MAP.items():
         argv += ["--env", f"{key}={value}"]
     report = main(argv)
-    _check_report(report, capsys.readouterr().out, 2)
+    printed = capsys.readouterr().out
+    _check_report(report, printed, 2)
     assert report["setup"]["checkpoint"] == ROUGH_POLICY
+    assert report["setup"]["heightfield_contacts"] == {"mujoco_warp": "direct", "mujoco_c": "prism"}
+    assert "heightfield contacts mujoco_warp direct, mujoco_c prism" in printed
+
+
+def test_cli_prism_option_gives_both_engines_prisms(tmp_path, capsys):
+    argv = ["--task", "hexapod_rough_cpg", "--num_envs", "1", "--steps", "5", "--prism", "--out", str(tmp_path / "s.json")]
+    for key, value in SMALL_MAP.items():
+        argv += ["--env", f"{key}={value}"]
+    report = main(argv)
+    _check_report(report, capsys.readouterr().out, 1)
+    recorded = json.loads((tmp_path / "s.json").read_text())["setup"]
+    assert recorded["heightfield_contacts"] == {"mujoco_warp": "prism", "mujoco_c": "prism"}
+    assert recorded["env_overrides"] == SMALL_MAP  # the command's own, not the engines' settings
