@@ -140,7 +140,8 @@ def test_cli_rough_task_with_a_kept_policy(capsys):
 
 
 def test_cli_prism_option_gives_both_engines_prisms(tmp_path, capsys):
-    argv = ["--task", "hexapod_rough_cpg", "--num_envs", "1", "--steps", "5", "--prism", "--out", str(tmp_path / "s.json")]
+    argv = ["--task", "hexapod_rough_cpg", "--num_envs", "1", "--steps", "5", "--prism",
+            "--out", str(tmp_path / "s.json")]
     for key, value in SMALL_MAP.items():
         argv += ["--env", f"{key}={value}"]
     report = main(argv)

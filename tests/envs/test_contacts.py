@@ -451,7 +451,8 @@ def _creases(mode: str) -> newton.solvers.SolverMuJoCo:
     along_y = wp.quat_from_axis_angle(wp.vec3(1.0, 0.0, 0.0), math.pi / 2)
     for xyz, capsule in (((CREASE_X + 0.001, 0.0287, v_sphere), False), ((CREASE_X + 0.001, -0.3, v_capsule), True),
                          ((PIT_X + 0.001, 0.0017, pit_sphere), False)):
-        body = b.add_body(xform=wp.transform((xyz[0], xyz[1], xyz[2] + 0.001), along_y if capsule else wp.quat_identity()))
+        pose = along_y if capsule else wp.quat_identity()
+        body = b.add_body(xform=wp.transform((xyz[0], xyz[1], xyz[2] + 0.001), pose))
         if capsule:
             b.add_shape_capsule(body, radius=FEMUR_RADIUS, half_height=FEMUR_HALF_LENGTH,
                                 cfg=dataclasses.replace(shape, density=1000.0))
