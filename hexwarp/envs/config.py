@@ -73,6 +73,11 @@ class ContactCfg:
     # and also finds those geoms' contacts itself, so MuJoCo's GJK/EPA over the prisms runs for the box alone
     # (physics ceiling x1.5, docs/performance.md). MuJoCo C (sim.backend) has prisms only
     heightfield_contacts: str = "direct"
+    # direct contacts only: a foot in a concave crease or a cell corner gets a row on every face it presses, as
+    # MuJoCo C gets one per prism (a 2 cm sphere in a 30 deg V: 0.012 mm/s at rest, against 6.8 mm/s with its
+    # nearest face's row alone; robots/README.md, "Creases and corners"). Off by default until its cost on the
+    # bench is measured on a GPU: the paper's records (policies/paper) are trained with one contact physics
+    crease_rows: bool = False
 
 
 # s (100 kHz, 10x finer than legged-robot setups use). Below it the physics and the oscillators, which

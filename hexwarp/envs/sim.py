@@ -207,16 +207,16 @@ def apply_joint_limit_solref(model: newton.Model, solref: tuple[float, float]) -
     model.mujoco.solreflimit_mode.assign(np.full(n, SOLREF_MODE_RAW, np.int32))
 
 
-def direct_contacts_for(mj_model, device) -> DirectHfieldContacts:
+def direct_contacts_for(mj_model, device, crease_rows: bool) -> DirectHfieldContacts:
     """The direct heightfield contacts of a converted model: its one heightfield against the robot's spheres and
-    capsules (the round geoms MuJoCo's masks leave out)."""
+    capsules (the round geoms MuJoCo's masks leave out); ``crease_rows`` as ``ContactCfg.crease_rows``."""
     kinds = np.asarray(mj_model.geom_type)
     fields = np.flatnonzero(kinds == MJ_HFIELD)
     round_geoms = np.flatnonzero(np.isin(kinds, (MJ_SPHERE, MJ_CAPSULE)) & (np.asarray(mj_model.geom_bodyid) != 0))
     if len(fields) != 1:
         raise ValueError(f"sim.contact.heightfield_contacts = 'direct' needs one heightfield, the model has "
                          f"{len(fields)}: use 'surface'")
-    return DirectHfieldContacts(round_geoms, int(fields[0]), device)
+    return DirectHfieldContacts(round_geoms, int(fields[0]), device, crease_rows)
 
 
 class HexapodSim:
@@ -261,7 +261,8 @@ class HexapodSim:
         if self.heightfield_contacts == "surface":
             self.solver.mjw_model.callback.contactfilter = surface_hfield_contacts
         elif self.heightfield_contacts == "direct":
-            self.solver.mjw_model.callback.contactfilter = direct_contacts_for(self.solver.mj_model, self.device)
+            self.solver.mjw_model.callback.contactfilter = direct_contacts_for(self.solver.mj_model, self.device,
+                                                                                cfg.sim.contact.crease_rows)
         self.state = self.model.state()
         self.control = self.model.control()
         self.sensor = SensorContact(self.model, sensing_bodies="*", request_contact_attributes=False)

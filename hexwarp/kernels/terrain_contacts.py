@@ -354,6 +354,7 @@ def highest_vertex(data: wp.array(dtype=float), adr: int, nrow: int, ncol: int, 
 def direct_hfield_contacts_kernel(
     round_geoms: wp.array(dtype=int),
     field: int,
+    crease_rows: int,
     geom_type: wp.array(dtype=int),
     geom_condim: wp.array(dtype=int),
     geom_priority: wp.array(dtype=int),
@@ -426,7 +427,9 @@ def direct_hfield_contacts_kernel(
     samples = 1
     if half > 0.0:
         samples = wp.min(int(wp.ceil(2.0 * half / (AXIS_SAMPLE_SPACING * radius))) + 1, MAX_AXIS_SAMPLES)
-    press = radius + margin  # a face a sample is closer to than this pushes it (other_faces)
+    press = float(0.0)  # 0: a sample's nearest face alone, as before the crease rows
+    if crease_rows != 0:
+        press = radius + margin  # a face a sample is closer to than this pushes it (other_faces)
     deepest = wp.vec4(0.0, 0.0, 1.0, 1.0e30)
     deepest_j = int(0)
     deepest_c = int(0)  # the sample presses more faces than its nearest point's (surface_offset)
@@ -540,19 +543,21 @@ class DirectHfieldContacts:
     """MuJoCo-Warp's ``Model.callback.contactfilter`` that adds the round robot geoms' heightfield contacts.
 
     round_geoms: the MuJoCo geom ids (of one world: every world has the same) that MuJoCo's collision masks
-    leave out and this finds the contacts of; field: the heightfield's geom id. Device-side only, so it
-    records into a CUDA graph.
+    leave out and this finds the contacts of; field: the heightfield's geom id; crease_rows: a row on every
+    other face a sample presses across a concave fold (off: its nearest face's row alone). Device-side only,
+    so it records into a CUDA graph.
     """
 
-    def __init__(self, round_geoms: np.ndarray, field: int, device) -> None:
+    def __init__(self, round_geoms: np.ndarray, field: int, device, crease_rows: bool) -> None:
         self.round_geoms = wp.array(np.asarray(round_geoms, np.int32), dtype=int, device=device)
         self.field = int(field)
+        self.crease_rows = int(bool(crease_rows))
 
     def __call__(self, model, data) -> None:
         c, m = data.contact, model
         wp.launch(direct_hfield_contacts_kernel, dim=(data.nworld, self.round_geoms.shape[0]),
                   device=self.round_geoms.device,
-                  inputs=[self.round_geoms, self.field, m.geom_type, m.geom_condim, m.geom_priority, m.geom_solmix,
+                  inputs=[self.round_geoms, self.field, self.crease_rows, m.geom_type, m.geom_condim, m.geom_priority, m.geom_solmix,
                           m.geom_solref, m.geom_solimp, m.geom_friction, m.geom_margin, m.geom_gap, m.geom_adhesion,
                           m.pair_dim, m.pair_solref, m.pair_solreffriction, m.pair_solimp, m.pair_margin, m.pair_gap,
                           m.pair_adhesion, m.pair_friction, m.geom_dataid, m.geom_size, m.hfield_size,

@@ -257,7 +257,8 @@ def _capsule_over_face(ground: str, cell: float = 0.05, foot: bool = False,
     if mode == "surface":
         solver.mjw_model.callback.contactfilter = surface_hfield_contacts
     elif mode == "direct":
-        solver.mjw_model.callback.contactfilter = direct_contacts_for(solver.mj_model, "cpu")
+        solver.mjw_model.callback.contactfilter = direct_contacts_for(
+            solver.mj_model, "cpu", EnvCfg().sim.contact.crease_rows)
     return solver
 
 
@@ -462,7 +463,7 @@ def _creases(mode: str) -> newton.solvers.SolverMuJoCo:
     apply_contact_cfg(model, EnvCfg().sim.contact)
     solver = newton.solvers.SolverMuJoCo(model, use_mujoco_contacts=True, njmax=128, nconmax=32)
     if mode == "direct":
-        solver.mjw_model.callback.contactfilter = direct_contacts_for(solver.mj_model, "cpu")
+        solver.mjw_model.callback.contactfilter = direct_contacts_for(solver.mj_model, "cpu", crease_rows=True)
     return solver
 
 

@@ -322,7 +322,7 @@ def build_scene(device: str, heights: np.ndarray, hx: float, hy: float, worlds: 
     # MuJoCo collides them with nothing: no contype, no conaffinity, no explicit pair
     assert not (np.asarray(mj.geom_contype)[1:].any() or np.asarray(mj.geom_conaffinity)[1:].any() or mj.npair)
     np.testing.assert_allclose(mj.geom_size[geoms["capsule"], :2], [CAPSULE_RADIUS, CAPSULE_HALF])
-    solver.mjw_model.callback.contactfilter = direct_contacts_for(mj, device)
+    solver.mjw_model.callback.contactfilter = direct_contacts_for(mj, device, crease_rows=True)
     field = Field.of(mj)
     # the field is the one given, laid out as the reference reads it (row r at y = -hy + r dy), less Newton's shift
     np.testing.assert_allclose(field.heights - field.heights.min(), heights - heights.min(), atol=1e-6)
@@ -768,3 +768,12 @@ def test_a_geom_in_a_crease_or_a_corner_gets_a_row_on_every_face_it_presses(crea
     np.testing.assert_allclose(min(c.dist for c in got[1, 1]), -0.005, atol=DIST_ATOL)
     ends = sorted({round(float((field.to_field(c.pos) - capsule_centre) @ along), 3) for c in got[0, 2]})
     assert ends == [-CAPSULE_HALF, CAPSULE_HALF]  # both rows of each face at the capsule's end samples
+    # without crease rows (the default physics, sim.contact.crease_rows) each sample keeps its nearest face's row
+    callback = creases.solver.mjw_model.callback.contactfilter
+    callback.crease_rows = 0
+    try:
+        nearest = by_geom(kernel_contacts(creases, qpos_of(creases, poses)))
+    finally:
+        callback.crease_rows = 1
+    assert {key: len(rows) for key, rows in nearest.items()} == {(0, 1): 1, (0, 2): 2, (1, 1): 1}
+    np.testing.assert_allclose(nearest[0, 1][0].dist, -0.004, atol=DIST_ATOL)  # the nearer face's
