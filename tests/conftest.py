@@ -1,4 +1,6 @@
+import importlib.util
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -41,3 +43,14 @@ def copy_robot(tmp_path):
         return tmp_path / urdf.name
 
     return copy
+
+
+@pytest.fixture(scope="session")
+def generator():
+    """robots/generate_hexapod.py as a module: the packaged robot files' source of truth."""
+    path = Path(__file__).resolve().parent.parent / "robots" / "generate_hexapod.py"
+    spec = importlib.util.spec_from_file_location("generate_hexapod", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module

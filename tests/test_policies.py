@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import json
 import re
 from pathlib import Path
 
@@ -56,8 +55,9 @@ def test_every_record_is_in_its_digest_list() -> None:
 
 @pytest.mark.parametrize("task_dir", sorted({p.parents[1] for p in RECORD_FILES}), ids=lambda p: p.name)
 def test_every_seed_of_a_record_loads_strictly_and_acts(task_dir: Path) -> None:
-    """One small env per task, every seed's actor on it: the record's stored config is today's task's."""
-    from hexwarp.envs.config import to_dict
+    """One small env per task, every seed's actor on it: each was trained with today's task config (no stored key
+    differs from today's; fields added since take their defaults)."""
+    from hexwarp.cli import trained_env_overrides
     from hexwarp.envs.hexapod_env import HexapodEnv
     from hexwarp.experiments.methods import checkpoint_policy
     from hexwarp.runner import checkpoint_meta, read_checkpoint
@@ -66,13 +66,10 @@ def test_every_seed_of_a_record_loads_strictly_and_acts(task_dir: Path) -> None:
     small = {"terrain.num_levels": 2, "terrain.num_cols": 3} if "rough" in task_dir.name else {}
     task = resolve_task(task_dir.name, num_envs=2, env_overrides=small)
     env = HexapodEnv(task.env, device="cpu")
-    today = to_dict(get_task(task_dir.name).env)
     for path in sorted(task_dir.glob("*/model_*.pt")):
-        meta = checkpoint_meta(read_checkpoint(str(path)))
-        assert meta["task"] == task_dir.name
-        trained = json.loads(json.dumps({k: v for k, v in meta["env_cfg"].items() if k not in ("num_envs", "seed")}))
-        assert trained == json.loads(json.dumps({k: v for k, v in today.items() if k not in ("num_envs", "seed")})), \
-            f"{path}: trained on another config than today's"
+        assert checkpoint_meta(read_checkpoint(str(path)))["task"] == task_dir.name
+        changed = trained_env_overrides(str(path), get_task(task_dir.name))
+        assert changed == {}, f"{path}: trained on another config than today's: {changed}"
         with torch.no_grad():
             actions = checkpoint_policy(str(path))(task, env)(env.get_observations())
         assert actions.shape == (2, env.num_actions) and torch.isfinite(actions).all()

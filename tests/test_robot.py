@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,16 +22,8 @@ SMALL_URDF = ROOT / "robots" / "small_hexapod.urdf"
 SMALL_DESCRIPTION = ROOT / "robots" / "small_hexapod.json"
 
 
-def _generator():
-    spec = importlib.util.spec_from_file_location("generate_hexapod", ROOT / "robots" / "generate_hexapod.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # dataclasses look their module up there
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_urdf_and_readme_match_the_generator():
-    gen = _generator()
+def test_urdf_and_readme_match_the_generator(generator):
+    gen = generator
     d = gen.Dimensions()
     assert DEFAULT_URDF.read_text() == gen.urdf_text(d), "robots/hexapod.urdf is stale: run robots/generate_hexapod.py"
     assert gen.numbers_table(d) in (ROOT / "robots" / "README.md").read_text(), "robots/README.md table is stale"
@@ -52,9 +42,9 @@ def _model(spec, n: int, device: str) -> newton.Model:
     return b.finalize(device=device)
 
 
-def test_loads_with_documented_dofs_masses_and_inertias(device):
+def test_loads_with_documented_dofs_masses_and_inertias(device, generator):
     spec = load_robot_spec()
-    gen = _generator()
+    gen = generator
     d = gen.Dimensions()
     n = 3
     model = _model(spec, n, device)
@@ -188,9 +178,9 @@ def test_env_build_fails_early_on_a_bad_robot_file(tmp_path):
 
 
 # ---------------------------------------------------------------- other robots: the description
-def test_second_robot_loads_from_its_description_without_editing_the_urdf():
+def test_second_robot_loads_from_its_description_without_editing_the_urdf(generator):
     """Other names (RH/LH, *_joint), shank along -z, negated left pitch axes, no foot sphere."""
-    gen = _generator()
+    gen = generator
     d = gen.SmallDimensions()
     spec = load_robot_spec(SMALL_URDF)  # finds small_hexapod.json beside it
     assert load_robot_spec(SMALL_DESCRIPTION).joint_names == spec.joint_names  # or named directly
@@ -391,7 +381,7 @@ def _box_foot(text: str) -> str:
     return text[:start] + re.sub(r"<capsule [^>]*/>", '<box size="0.024 0.024 0.122"/>', text[start:end]) + text[end:]
 
 
-def test_a_foot_that_is_not_round_is_named_once_with_the_contacts_it_gets(tmp_path):
+def test_a_foot_that_is_not_round_is_named_once_with_the_contacts_it_gets(copy_robot):
     """Surface and direct heightfield contacts measure spheres and capsules only; a box (or mesh) foot keeps
     MuJoCo's prism contacts. Building such a robot says so in one line naming the geom and its mode, once however
     often it is built, and leaves that geom to MuJoCo's collision while the round ones go to hexwarp's kernel.
@@ -402,7 +392,7 @@ def test_a_foot_that_is_not_round_is_named_once_with_the_contacts_it_gets(tmp_pa
     from hexwarp.tasks import resolve_task
     from hexwarp.terrain import generate_terrain
 
-    path = _copy_small(tmp_path, _box_foot)
+    path = copy_robot(SMALL_URDF, SMALL_DESCRIPTION, _box_foot)
     small_map = {"terrain.num_levels": 2, "terrain.num_cols": 1, "terrain.border_size": 1.0}
     cfg = resolve_task("hexapod_rough_cpg", num_envs=1, env_overrides={"robot.urdf": str(path), **small_map}).env
     assert cfg.sim.contact.heightfield_contacts == "direct"  # the default

@@ -10,9 +10,7 @@ flat ground, 2 robots, from 1 s to 3 s): 0.365 m/s, base 0.0985 m (nominal h + f
 
 from __future__ import annotations
 
-import importlib.util
 import re
-import sys
 from pathlib import Path
 
 import pytest
@@ -28,11 +26,8 @@ SMALL_URDF = ROOT / "robots" / "small_hexapod.urdf"
 SMALL_DESCRIPTION = ROOT / "robots" / "small_hexapod.json"
 
 
-def test_servo_robot_files_match_the_generator():
-    spec = importlib.util.spec_from_file_location("generate_hexapod", ROOT / "robots" / "generate_hexapod.py")
-    gen = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = gen  # dataclasses look their module up there
-    spec.loader.exec_module(gen)
+def test_servo_robot_files_match_the_generator(generator):
+    gen = generator
     d = gen.ServoDimensions()
     assert SERVO_URDF.read_text() == gen.servo_urdf_text(d), "robots/servo_hexapod.urdf is stale"
     assert SERVO_DESCRIPTION.read_text() == gen.servo_description_text(d), "robots/servo_hexapod.json is stale"

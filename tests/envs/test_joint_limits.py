@@ -71,7 +71,7 @@ def test_newtons_default_limits_bounce_back() -> None:
     assert min(rebound for _, rebound in bounces) > 0.7 * IMPACT_SPEED
 
 
-@pytest.mark.parametrize("value, message", [([0.001, 1.0], ">= 2 x sim.dt"), ([0.005], "tuple of 2 floats"),
+@pytest.mark.parametrize("value, message", [([0.001, 1.0], ">= 2 x sim.dt"), ([0.005], "tuple of 2 finite floats"),
                                             ([0.005, -1.0], r"\(0, 10\]")])
 def test_bad_limit_settings_are_refused(value, message) -> None:
     with pytest.raises(ValueError, match=message):

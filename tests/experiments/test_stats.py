@@ -140,15 +140,20 @@ def test_records_say_how_each_episode_ended_and_older_files_still_read(tmp_path:
 
 def test_gzip_csv_closes_every_layer_and_round_trips(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """GzipFile leaves a file object it was given open: open_csv must close the raw file itself."""
+    import builtins
+
     opened = []
-    real_open = Path.open
+    real_path_open, real_open = Path.open, builtins.open
 
-    def recording_open(self: Path, *args, **kwargs):
-        handle = real_open(self, *args, **kwargs)
-        opened.append(handle)
-        return handle
+    def recording(real):
+        def record(*args, **kwargs):
+            handle = real(*args, **kwargs)
+            opened.append(handle)
+            return handle
+        return record
 
-    monkeypatch.setattr(Path, "open", recording_open)
+    monkeypatch.setattr(Path, "open", recording(real_path_open))  # the reader
+    monkeypatch.setattr(builtins, "open", recording(real_open))  # the writer's temp file (checkpoints.atomic_write)
     records = make_records()
     write_success_records_csv(tmp_path / "episodes.csv.gz", records)
     assert read_success_records_csv(tmp_path / "episodes.csv.gz") == records
