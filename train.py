@@ -5,7 +5,7 @@
     python train.py --task hexapod_flat --resume --load_run -1 --checkpoint -1
     python train.py --task hexapod_rough --max_wall_time 3000 [--resume]   # a time-limited job, repeated
 
-`python -m hexwarp.train ...` does the same from any directory; `python train.py --help` lists the options.
+`hexwarp train ...` does the same from any directory; `python train.py --help` lists the options.
 """
 
 import time

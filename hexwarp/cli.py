@@ -19,7 +19,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from hexwarp.checkpoints import CheckpointNotFoundError, folder_name_problem, temp_name
+from hexwarp.files import folder_name_problem, temp_name
+from hexwarp.rl.checkpoints import CheckpointNotFoundError
 
 
 class CliError(Exception):
@@ -29,8 +30,8 @@ class CliError(Exception):
 def user_errors() -> tuple[type[BaseException], ...]:
     """The exception types that are the user's to fix (imported late: the runner pulls in torch)."""
     from hexwarp.config_check import BuildCheckError  # a value the robot's geometry or masses rule out
-    from hexwarp.robot import RobotFileError  # --env robot.urdf=...: a missing or malformed robot file
-    from hexwarp.runner import CheckpointError, CheckpointSaveError  # a save that a full disk stopped
+    from hexwarp.rl.runner import CheckpointError, CheckpointSaveError  # a save that a full disk stopped
+    from hexwarp.robot.urdf import RobotFileError  # --env robot.urdf=...: a missing or malformed robot file
 
     return CliError, CheckpointNotFoundError, CheckpointError, CheckpointSaveError, RobotFileError, BuildCheckError
 
@@ -312,7 +313,7 @@ def checked_resume(path: str, task_name: str, env_cfg: Any, allow_change: bool,
                    remedy: str = "give the same --env/--num_envs/--seed") -> dict:
     """Read a checkpoint for ``--resume`` and check it before any env is built: full (not slim), this
     task, and the env config requested now (changed keys are an error naming them and ``remedy``)."""
-    from hexwarp.runner import CheckpointError, checkpoint_meta, is_slim, read_checkpoint
+    from hexwarp.rl.runner import CheckpointError, checkpoint_meta, is_slim, read_checkpoint
 
     checkpoint = read_checkpoint(path)
     if is_slim(checkpoint):
@@ -337,7 +338,7 @@ def play_config(checkpoint: dict, path: str, task: Any, overrides: dict, allow_c
     its ``--env`` overrides), with this command's num_envs and seed. An ``--env`` value that differs
     from the stored one is an error naming it, unless ``allow_change`` (then it is applied)."""
     from hexwarp.envs.config import with_overrides
-    from hexwarp.runner import checkpoint_meta
+    from hexwarp.rl.runner import checkpoint_meta
 
     meta = checkpoint_meta(checkpoint)
     check_task(meta, task.name, path, allow_change)
@@ -369,7 +370,7 @@ def trained_env_overrides(path: str, task: Any) -> dict[str, Any]:
     """The ``--env`` overrides that turn ``task``'s env config into the one checkpoint ``path`` was
     trained with (empty when the file stores none): what an evaluation replays it with, so nobody
     retypes them. num_envs and seed stay the evaluation's; fields added or removed since are left out."""
-    from hexwarp.runner import checkpoint_meta, read_checkpoint
+    from hexwarp.rl.runner import checkpoint_meta, read_checkpoint
 
     stored = checkpoint_meta(read_checkpoint(path))["env_cfg"]
     if stored is None:

@@ -12,20 +12,18 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from hexwarp.checkpoints import folder_name_problem
 from hexwarp.config_check import checked, iv, one_of
 from hexwarp.envs.actions import ACTION_TERMS, action_term_class
-from hexwarp.envs.config import REWARD_SETS, ActionCfg, EnvCfg, RewardCfg, with_overrides
-from hexwarp.envs.perception import HeightScanCfg
+from hexwarp.envs.config import REWARD_SETS, ActionCfg, EnvCfg, HeightScanCfg, RewardCfg, with_overrides
+from hexwarp.files import folder_name_problem
 from hexwarp.terrain import TerrainCfg
-
 
 # rsl-rl-lib 5.5.1's activation names (rsl_rl.utils.resolve_nn_activation) and PPO learning-rate schedules
 ACTIVATIONS = ("elu", "selu", "relu", "crelu", "lrelu", "tanh", "sigmoid", "softplus", "gelu", "swish", "mish",
                "identity")
 SCHEDULES = ("adaptive", "fixed")
 LOGGERS = ("tensorboard", "wandb")  # wandb needs the [wandb] extra
-MATMUL_PRECISIONS = ("ieee", "tf32")  # hexwarp.ppo's (repeated so that configs load without rsl_rl)
+MATMUL_PRECISIONS = ("ieee", "tf32")  # hexwarp.rl.ppo's (repeated so that configs load without rsl_rl)
 
 
 @dataclass(frozen=True)
@@ -69,7 +67,7 @@ class TrainCfg:
     wandb_project: str = ""  # W&B project of --logger wandb (the experiment name when empty)
     # rsl_rl's NaN check syncs the host 4x per step; the env already returns finite obs/rewards (nan_guard)
     check_for_nan: bool = False
-    # PPO update without host syncs, CUDA-graphed on CUDA (hexwarp.ppo.FastPPO); false: rsl_rl's own
+    # PPO update without host syncs, CUDA-graphed on CUDA (hexwarp.rl.ppo.FastPPO); false: rsl_rl's own
     fast_update: bool = True
     # with fast_update on CUDA: the rollout's policy inference as one CUDA-graph replay per step
     cuda_graph_act: bool = True
@@ -106,7 +104,7 @@ class TrainCfg:
             "num_steps_per_env": self.num_steps_per_env, "save_interval": self.save_interval,
             "check_for_nan": self.check_for_nan,
             "obs_groups": {"actor": ["policy"], "critic": ["critic"]}, "logger": self._logger_cfg(),
-            "algorithm": {"class_name": "hexwarp.ppo:FastPPO" if self.fast_update else "PPO",
+            "algorithm": {"class_name": "hexwarp.rl.ppo:FastPPO" if self.fast_update else "PPO",
                           "learning_rate": self.learning_rate, "schedule": self.schedule,
                           "desired_kl": self.desired_kl, "num_learning_epochs": self.num_learning_epochs,
                           "num_mini_batches": self.num_mini_batches, "clip_param": self.clip_param,
@@ -162,7 +160,7 @@ def _build_registry() -> dict[str, Task]:
 
 
 def _with_randomization(task: Task, name: str) -> Task:
-    from hexwarp.envs.randomization import DR_ON
+    from hexwarp.envs.config import DR_ON
 
     return dataclasses.replace(task, name=name, env=dataclasses.replace(task.env, randomization=DR_ON),
                                train=dataclasses.replace(task.train, experiment_name=name),

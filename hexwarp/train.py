@@ -1,13 +1,13 @@
 """Train a hexwarp task with rsl_rl PPO (legged_gym-style command line and log layout).
 
-    python -m hexwarp.train --task hexapod_rough         # or, in a checkout: python train.py ...
-    python -m hexwarp.train --task hexapod_flat --num_envs 4096 --max_iterations 1000 --seed 1
-    python -m hexwarp.train --task hexapod_flat --resume --load_run -1 --checkpoint -1
-    python -m hexwarp.train --task hexapod_rough --max_wall_time 3000 [--resume]   # a time-limited job, repeated
-    python -m hexwarp.train --task hexapod_flat --agent learning_rate=3e-4 --agent num_mini_batches=8
-    python -m hexwarp.train --task hexapod_flat --env cpg.gait=tetrapod --experiment_name tetrapod
-    python -m hexwarp.train --task hexapod_flat --print_config      # the resolved env + PPO config, then exit
-    python -m hexwarp.train --task hexapod_rough --seeds 1 2 3 4 [--resume]   # 4 seeds in one process
+    hexwarp train --task hexapod_rough         # or, in a checkout: python train.py ...
+    hexwarp train --task hexapod_flat --num_envs 4096 --max_iterations 1000 --seed 1
+    hexwarp train --task hexapod_flat --resume --load_run -1 --checkpoint -1
+    hexwarp train --task hexapod_rough --max_wall_time 3000 [--resume]   # a time-limited job, repeated
+    hexwarp train --task hexapod_flat --agent learning_rate=3e-4 --agent num_mini_batches=8
+    hexwarp train --task hexapod_flat --env cpg.gait=tetrapod --experiment_name tetrapod
+    hexwarp train --task hexapod_flat --print_config      # the resolved env + PPO config, then exit
+    hexwarp train --task hexapod_rough --seeds 1 2 3 4 [--resume]   # 4 seeds in one process
 
 Logs go to logs/<experiment_name>/<YYYY-mm-dd_HH-MM-SS>[_<run_name>]/ (the experiment name is the task's
 unless --experiment_name gives one; TensorBoard events, or W&B with --logger wandb, model_<it>.pt,
@@ -45,16 +45,15 @@ import sys  # noqa: E402
 
 import torch  # noqa: E402
 
-from hexwarp import checkpoints  # noqa: E402
-from hexwarp.checkpoints import (  # noqa: E402
-    INTERRUPTED_SUFFIX, MAX_FOLDER_CLAIMS, atomic_write, claim_run_folders, find_checkpoint, find_group_checkpoints,
-    remove_orphan_temp_files)
+from hexwarp import files  # noqa: E402
 from hexwarp.cli import (  # noqa: E402
     CliError, check_folder_name, check_logger, check_writable_folder, checked_resume, checkpoint_number, choose_device,
     configure_cpu_threads, experiment_dir, holds_tracked_files, parse_agent_overrides, parse_overrides, positive_float,
     positive_int, print_config, resolve_task, run_main)
 from hexwarp.config_check import field_ranges  # noqa: E402
 from hexwarp.envs.config import EnvCfg, to_dict  # noqa: E402
+from hexwarp.files import MAX_FOLDER_CLAIMS, atomic_write, claim_run_folders, remove_orphan_temp_files  # noqa: E402
+from hexwarp.rl.checkpoints import INTERRUPTED_SUFFIX, find_checkpoint, find_group_checkpoints  # noqa: E402
 from hexwarp.tasks import TASKS, Task  # noqa: E402
 
 CPU_DEFAULT_NUM_ENVS = 32
@@ -68,13 +67,13 @@ def exit_reserve_s(max_wall_time: float) -> float:
     return min(max(10.0, 0.02 * max_wall_time), 60.0)
 
 
-PROG = "python -m hexwarp.train"
+PROG = "hexwarp train"
 SEEDS = field_ranges(EnvCfg)["seed"]  # the valid seeds (an Interval)
 
 
 class RunFolderClaim:
     """The run folders of one command (one per seed of --seeds), created together and exclusively
-    (:func:`hexwarp.checkpoints.claim_run_folders`) when the first of them opens: a training started
+    (:func:`hexwarp.files.claim_run_folders`) when the first of them opens: a training started
     beside it in the same second with the same names gets ``<stamp>-2...``, never a shared folder."""
 
     def __init__(self, parent: str, stamp: str, suffixes: list[str]) -> None:
@@ -221,7 +220,7 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
         print_config(task, device=device)
         return [], []
     if not task.trainable:
-        raise CliError(f"task {task.name!r} is the plain CPG (nothing to train); replay it with python -m hexwarp.play")
+        raise CliError(f"task {task.name!r} is the plain CPG (nothing to train); replay it with hexwarp play")
 
     check_logger(task.train.logger)
     task_dir = experiment_dir(args.log_root, task)
@@ -252,10 +251,10 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
     del checkpoint  # the runner reads it again onto its device
 
     from hexwarp.envs.hexapod_env import HexapodEnv
-    from hexwarp.runner import EnvGroupView, HexwarpRunner, learn_together
+    from hexwarp.rl.runner import EnvGroupView, HexwarpRunner, learn_together
 
     torch.manual_seed(member_seeds[0])
-    claim = RunFolderClaim(task_dir, checkpoints.run_stamp(), [m[1] for m in members])
+    claim = RunFolderClaim(task_dir, files.run_stamp(), [m[1] for m in members])
     wide_cfg = dataclasses.replace(members[0][0], num_envs=members[0][0].num_envs * len(members))
     env = HexapodEnv(wide_cfg, device=device, num_groups=len(members))
     train_cfg = task.train.rsl_rl_dict()
@@ -285,7 +284,7 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
             runner.load(resume_path)
             print(f"[hexwarp] resumed from {resume_path} (iteration {runner.current_learning_iteration})")
     if args.video and rank == 0:
-        from hexwarp.video import attach_training_video
+        from hexwarp.tools.video import attach_training_video
 
         attach_training_video(runners[0], members[0][0], log_dirs[0], args.video_interval,
                               seconds=args.video_length, title=task.name)
@@ -299,7 +298,7 @@ def _check_folders(args: argparse.Namespace, task: Task, task_dir: str, suffixes
     stamp, a same-second tag and the seed suffix), and the log root is a folder this command can write in."""
     check_folder_name("--experiment_name", task.train.experiment_name or task.name, args.log_root)
     if args.run_name:
-        longest = max((f"{checkpoints.run_stamp()}-{MAX_FOLDER_CLAIMS}{suffix}" for suffix in suffixes), key=len)
+        longest = max((f"{files.run_stamp()}-{MAX_FOLDER_CLAIMS}{suffix}" for suffix in suffixes), key=len)
         check_folder_name("--run_name", args.run_name, task_dir, longest=longest)
     if holds_tracked_files(args.log_root):
         raise CliError(f"--log_root {args.log_root} holds files kept in git (kept policies?): "
@@ -327,7 +326,7 @@ def _params_writer(task, env_cfg, device: str, world: int, train_cfg: dict, resu
                    seeds: list[int] | None):
     """The run-folder callback that writes params/{env,train,provenance}.json for one seed."""
     def write_params(folder: str) -> None:
-        from hexwarp.provenance import write_provenance
+        from hexwarp.rl.provenance import write_provenance
 
         params = os.path.join(folder, "params")
         with atomic_write(os.path.join(params, "env.json")) as f:
@@ -367,11 +366,11 @@ def _report_stop(runner, args: argparse.Namespace, started: float) -> None:
               f"{saved}; --resume continues")
 
 
-def cli(started: float | None = None, prog: str = PROG) -> None:
-    """The command line (this module's and the checkout's train.py): a user error is one
-    ``PROG: error: ...`` line and exit status 2. `started` is when the process began (--max_wall_time)."""
-    run_main(lambda: main(started=started, prog=prog), prog=prog)
+def cli(argv: list[str] | None = None, started: float | None = None, prog: str = PROG) -> None:
+    """The command line (`hexwarp train` and the checkout's train.py): a user error is one ``PROG: error: ...``
+    line and exit status 2. `started` is when the process began (--max_wall_time; default: this module's import)."""
+    run_main(lambda: main(argv, started=_STARTED if started is None else started, prog=prog), prog=prog)
 
 
 if __name__ == "__main__":
-    cli(_STARTED)
+    cli()

@@ -17,7 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from hexwarp.runner import slim_checkpoint  # noqa: E402
+from hexwarp.rl.runner import slim_checkpoint  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> None:

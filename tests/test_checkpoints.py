@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from hexwarp.checkpoints import checkpoint_iteration
+from hexwarp.rl.checkpoints import checkpoint_iteration
 
 
 def test_checkpoint_iteration_reads_plain_and_interrupted_names() -> None:
@@ -20,7 +20,7 @@ def test_checkpoint_iteration_refuses_other_files(name: str) -> None:
 
 
 def test_find_checkpoint_takes_an_interrupted_checkpoint_by_its_iteration(tmp_path) -> None:
-    from hexwarp.checkpoints import find_checkpoint
+    from hexwarp.rl.checkpoints import find_checkpoint
 
     run = tmp_path / "2026-01-01_00-00-00_seed1"
     run.mkdir()
@@ -36,7 +36,8 @@ def test_find_checkpoint_takes_an_interrupted_checkpoint_by_its_iteration(tmp_pa
 def test_run_folders_are_claimed_exclusively_and_a_command_keeps_one_stamp(tmp_path) -> None:
     """A second run of the same stamp never gets the first one's folder; the seeds of one command move on
     together (one taken member moves all of them), and a tagged folder sorts after its stamp's first."""
-    from hexwarp.checkpoints import claim_run_folders, find_checkpoint
+    from hexwarp.files import claim_run_folders
+    from hexwarp.rl.checkpoints import find_checkpoint
 
     stamp = "2026-01-01_00-00-00"
     assert claim_run_folders(tmp_path, stamp, ["_a"]) == [str(tmp_path / f"{stamp}_a")]
@@ -55,7 +56,7 @@ def test_an_interrupted_write_leaves_the_previous_file_whole(tmp_path) -> None:
     import os
     import stat
 
-    from hexwarp.checkpoints import atomic_write, staged_folder
+    from hexwarp.files import atomic_write, staged_folder
 
     target = tmp_path / "summary.json"
     target.write_text("old")

@@ -13,14 +13,15 @@ from pathlib import Path
 import pytest
 import torch
 
-from hexwarp import play, train
-from hexwarp import runner as hexwarp_runner
-from hexwarp.checkpoints import CheckpointNotFoundError, find_checkpoint
+from hexwarp import train
 from hexwarp.cli import CliError, config_changes, holds_tracked_files, restore_config, run_main
 from hexwarp.envs.config import to_dict, with_overrides
 from hexwarp.envs.hexapod_env import HexapodEnv
-from hexwarp.runner import CheckpointError
+from hexwarp.rl import runner as hexwarp_runner
+from hexwarp.rl.checkpoints import CheckpointNotFoundError, find_checkpoint
+from hexwarp.rl.runner import CheckpointError
 from hexwarp.tasks import resolve_task
+from hexwarp.tools import play
 
 REPO = Path(__file__).resolve().parents[1]
 TRAINED_WITH = {"sim.episode_length_s": 5.0, "commands.lin_vel_x": (0.5, 0.6)}
@@ -234,7 +235,7 @@ def test_config_round_trip_and_changes():
 
 
 def test_run_folder_records_provenance(tmp_path):
-    from hexwarp.provenance import PACKAGES, write_provenance
+    from hexwarp.rl.provenance import PACKAGES, write_provenance
 
     record = write_provenance(tmp_path, "cpu")
     assert set(record["packages"]) == set(PACKAGES) and record["packages"]["torch"] == torch.__version__
@@ -320,7 +321,7 @@ def test_file_system_faults_are_one_line_naming_the_path_before_an_env_is_built(
     import errno
     import tempfile
 
-    from hexwarp import export
+    from hexwarp.tools import export
 
     a_file = tmp_path / "notes.txt"
     a_file.write_text("")

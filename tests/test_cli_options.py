@@ -12,12 +12,13 @@ from pathlib import Path
 import pytest
 import torch
 
-from hexwarp import play, train
-from hexwarp.checkpoints import CheckpointNotFoundError
+from hexwarp import train
 from hexwarp.cli import run_main
 from hexwarp.envs.config import GAIT_PHASES
 from hexwarp.envs.hexapod_env import HexapodEnv
+from hexwarp.rl.checkpoints import CheckpointNotFoundError
 from hexwarp.tasks import TrainCfg
+from hexwarp.tools import play
 
 torch.set_num_threads(1)
 ARGS = ["--task", "hexapod_flat", "--num_envs", "2", "--device", "cpu"]

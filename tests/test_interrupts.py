@@ -17,8 +17,8 @@ import torch
 from torch import nn
 
 from hexwarp import train
-from hexwarp.checkpoints import checkpoint_iteration
 from hexwarp.envs.hexapod_env import HexapodEnv
+from hexwarp.rl.checkpoints import checkpoint_iteration
 
 torch.set_num_threads(1)
 ITERATIONS = 4

@@ -1,6 +1,6 @@
 """A built wheel is the whole product: installed (not editable) away from the checkout, it holds every
-module and the robot files, loads every task and its robot, and runs ``python -m hexwarp.train`` /
-``hexwarp.play`` from any directory."""
+module and the robot files, loads every task and its robot, and runs ``hexwarp train`` /
+``hexwarp.tools.play`` from any directory."""
 
 from __future__ import annotations
 
@@ -69,7 +69,7 @@ def test_the_wheel_holds_every_module_and_robot_file(wheel):
 LOAD_EVERYTHING = """
 import json
 import hexwarp, hexwarp_robots
-from hexwarp.robot import DEFAULT_URDF, load_robot_spec, spec_for
+from hexwarp.robot.spec import DEFAULT_URDF, load_robot_spec, spec_for
 from hexwarp.tasks import TASKS, get_task
 
 robots = {}
@@ -94,14 +94,14 @@ def test_the_installed_wheel_loads_every_task_and_robot_outside_the_checkout(ins
 
 
 def test_the_installed_commands_run_from_any_directory(installed, tmp_path):
-    """``python -m hexwarp.train`` / ``hexwarp.play`` start from the wheel and answer a user error in one
+    """``hexwarp train`` / ``hexwarp.tools.play`` start from the wheel and answer a user error in one
     line; the default log root is ``logs`` under the current directory."""
     train = _outside(installed, tmp_path, "-m", "hexwarp.train", "--task", "hexapod_nope")
     assert train.returncode == 2, train.stderr[-3000:]
     last = train.stderr.strip().splitlines()[-1]
-    assert last.startswith("python -m hexwarp.train: error: unknown task 'hexapod_nope'"), train.stderr[-2000:]
-    play = _outside(installed, tmp_path, "-m", "hexwarp.play", "--task", "hexapod_flat", "--device", "cpu")
+    assert last.startswith("hexwarp train: error: unknown task 'hexapod_nope'"), train.stderr[-2000:]
+    play = _outside(installed, tmp_path, "-m", "hexwarp.tools.play", "--task", "hexapod_flat", "--device", "cpu")
     assert play.returncode == 2, play.stderr[-3000:]
     expected = f"no run with a checkpoint under {Path('logs') / 'hexapod_flat'}"
-    assert play.stderr.strip().splitlines()[-1] == f"python -m hexwarp.play: error: {expected}", play.stderr[-2000:]
+    assert play.stderr.strip().splitlines()[-1] == f"hexwarp play: error: {expected}", play.stderr[-2000:]
     assert not list((tmp_path / "elsewhere").iterdir())  # a failed start writes nothing

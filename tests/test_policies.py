@@ -29,8 +29,8 @@ def test_every_policy_is_listed_with_its_digest() -> None:
 def test_policy_loads_strictly_and_acts(path: Path) -> None:
     from hexwarp.cli import trained_env_overrides
     from hexwarp.envs.hexapod_env import HexapodEnv
-    from hexwarp.experiments.methods import checkpoint_policy
-    from hexwarp.runner import checkpoint_meta, read_checkpoint
+    from hexwarp.rl.policies import checkpoint_policy
+    from hexwarp.rl.runner import checkpoint_meta, read_checkpoint
     from hexwarp.tasks import get_task, resolve_task
 
     # the task the file stores (an --experiment_name folder is not a task's name), else its folder's
@@ -59,8 +59,8 @@ def test_every_seed_of_a_record_loads_strictly_and_acts(task_dir: Path) -> None:
     differs from today's; fields added since take their defaults)."""
     from hexwarp.cli import trained_env_overrides
     from hexwarp.envs.hexapod_env import HexapodEnv
-    from hexwarp.experiments.methods import checkpoint_policy
-    from hexwarp.runner import checkpoint_meta, read_checkpoint
+    from hexwarp.rl.policies import checkpoint_policy
+    from hexwarp.rl.runner import checkpoint_meta, read_checkpoint
     from hexwarp.tasks import get_task, resolve_task
 
     small = {"terrain.num_levels": 2, "terrain.num_cols": 3} if "rough" in task_dir.name else {}

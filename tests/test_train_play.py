@@ -13,9 +13,10 @@ import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-from hexwarp import checkpoints, play, train
-from hexwarp.checkpoints import CheckpointNotFoundError
+from hexwarp import files, train
 from hexwarp.cli import CliError
+from hexwarp.rl.checkpoints import CheckpointNotFoundError
+from hexwarp.tools import play
 
 torch.set_num_threads(1)
 ARGS = ["--task", "hexapod_flat", "--num_envs", "4", "--device", "cpu"]
@@ -70,13 +71,13 @@ def seeds_beside(tmp_path_factory):
     folder = tmp_path_factory.mktemp("beside")
     beside = SimpleNamespace(root=folder / "logs", go=folder / "go", output=folder / "output.txt")
     code = ("import pathlib, time\n"
-            "from hexwarp import checkpoints, train\n"
-            "import hexwarp.envs.hexapod_env, hexwarp.runner  # the slow imports, before the wait\n"
+            "from hexwarp import files, train\n"
+            "import hexwarp.envs.hexapod_env, hexwarp.rl.runner  # the slow imports, before the wait\n"
             f"go, waited = pathlib.Path({str(beside.go)!r}), 0.0\n"
             "while not go.exists() and waited < 900:\n"
             "    time.sleep(0.05)\n"
             "    waited += 0.05\n"
-            f"checkpoints.run_stamp = lambda: {STAMP!r}\n"
+            f"files.run_stamp = lambda: {STAMP!r}\n"
             "train.cli()\n")
     argv = [*ARGS, "--log_root", str(beside.root), "--max_iterations", "1", "--seeds", "7", "8"]
     with open(beside.output, "w") as output:
@@ -93,7 +94,7 @@ def test_trainings_side_by_side_keep_their_own_folders_and_same_seed_same_run(se
     and, beside it, two of --seed 7 --run_name seed7 (the protocol's naming, so every one wants
     <stamp>_seed7) each get folders of their own, the group's two under one stamp; none overwrote
     another's checkpoints. The two of seed 7 alone train the same policy; seed 8 alone another."""
-    monkeypatch.setattr(checkpoints, "run_stamp", lambda: STAMP)  # every command's clock reads the same second
+    monkeypatch.setattr(files, "run_stamp", lambda: STAMP)  # every command's clock reads the same second
     root = seeds_beside.root
     seeds_beside.go.touch()  # the other process trains from now on, beside these
     r1 = _train(root, "--max_iterations", "1", "--seed", "7", "--run_name", "seed7")

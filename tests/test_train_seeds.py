@@ -13,10 +13,10 @@ import torch
 from test_interrupts import _state  # every tensor a checkpoint's future depends on
 
 from hexwarp import train
-from hexwarp.checkpoints import CheckpointNotFoundError, find_group_checkpoints
 from hexwarp.cli import CliError
 from hexwarp.envs.hexapod_env import HexapodEnv
-from hexwarp.runner import read_checkpoint
+from hexwarp.rl.checkpoints import CheckpointNotFoundError, find_group_checkpoints
+from hexwarp.rl.runner import read_checkpoint
 from hexwarp.tasks import resolve_task
 
 torch.set_num_threads(1)
@@ -134,8 +134,8 @@ def test_the_loop_refuses_an_update_group_of_other_learners():
     another order would give seed g's update to seed h's rollout. Refused before the env is touched."""
     from types import SimpleNamespace
 
-    from hexwarp.ppo import GroupUpdate
-    from hexwarp.runner import learn_together
+    from hexwarp.rl.ppo import GroupUpdate
+    from hexwarp.rl.runner import learn_together
 
     runners = [SimpleNamespace(alg=object(), is_distributed=False, current_learning_iteration=0) for _ in range(2)]
     untouched = object()  # an env that any use would fail on

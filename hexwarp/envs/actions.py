@@ -20,8 +20,7 @@ import numpy as np
 import torch
 
 from hexwarp.envs.config import ActionCfg
-
-LOCKED_CYCLE = 1.06  # measured: the locked oscillator's y amplitude over its x in [-1, 1] (kernels/cpg.py)
+from hexwarp.robot.rules import cpg_rl_envelope, locked_cycle
 
 if TYPE_CHECKING:
     from hexwarp.envs.sim import TorchViews
@@ -65,11 +64,6 @@ class ActionTerm:
         """After the masked worlds were reset: clear what this term carries between steps (nothing by default)."""
 
 
-def _cycle() -> tuple[np.ndarray, np.ndarray]:
-    th = np.linspace(0, 2 * np.pi, 61)
-    return np.cos(th), LOCKED_CYCLE * np.sin(th)
-
-
 class CpgRlTerm(ActionTerm):
     mode = "cpg_rl"
     description = "CPG + RL (the paper's method)"
@@ -79,7 +73,7 @@ class CpgRlTerm(ActionTerm):
     @classmethod
     def stride_envelope(cls, cfg: ActionCfg) -> tuple[np.ndarray, ...]:
         """Every stride length, direction and lift of the action ranges over the whole cycle."""
-        return (np.linspace(*cfg.d_step_range, 5), np.linspace(*cfg.phi_range, 5), np.array(cfg.k1_range), *_cycle())
+        return cpg_rl_envelope(cfg.d_step_range, cfg.phi_range, cfg.k1_range)
 
     def __init__(self, cfg: ActionCfg, device: torch.device | str = "cpu") -> None:
         super().__init__(cfg, device)
@@ -172,7 +166,7 @@ class CpgTerm(ActionTerm):
     @classmethod
     def stride_envelope(cls, cfg: ActionCfg) -> tuple[np.ndarray, ...]:
         """The fixed parameters over the whole cycle."""
-        return np.array([cfg.fixed_d_step]), np.array([cfg.fixed_phi]), np.array([cfg.fixed_k1]), *_cycle()
+        return np.array([cfg.fixed_d_step]), np.array([cfg.fixed_phi]), np.array([cfg.fixed_k1]), *locked_cycle()
 
     def start(self, views: TorchViews) -> None:
         views.k1.fill_(self.cfg.fixed_k1)

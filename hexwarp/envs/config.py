@@ -21,8 +21,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hexwarp.config_check import check_low_high, checked, iv, one_of
-from hexwarp.envs.perception import HeightScanCfg
-from hexwarp.envs.randomization import RandomizationCfg
 from hexwarp.terrain import TerrainCfg
 
 ACTION_MODES = ("cpg_rl", "foot_rl", "cpg", "cpg_rl_freq")
@@ -32,6 +30,92 @@ SIM_BACKENDS = ("mujoco_warp", "mujoco_c")
 def _check(cond: bool, msg: str) -> None:
     if not cond:
         raise ValueError(msg)
+
+
+SCAN_TARGETS: tuple[str, ...] = ("none", "actor", "critic", "both")
+"""Which observation groups get the height scan."""
+
+
+@dataclass(frozen=True)
+@checked("height_scan", target=one_of(*SCAN_TARGETS), num_points=iv("[1, 101]"), spacing=iv("(0, 1]"),
+         clip=iv("[-10, 10]"), noise=iv("[0, 1]"))
+class HeightScanCfg:
+    """A grid of terrain heights around the base, in its yaw frame (legged_gym's measured_points).
+
+    Each entry is base height minus terrain height (m) at one point, clipped to `clip`: on flat
+    ground every point reads the base height. The policy's running normaliser scales it, so there
+    is no offset or scale here.
+    """
+
+    target: str = "none"  # "none" | "actor" | "critic" | "both"
+    num_points: tuple[int, int] = (17, 11)  # along the heading (x) and to the left (y); legged_gym's grid
+    spacing: float = 0.1  # m; the heightfield's cell, so every point reads a different cell
+    clip: tuple[float, float] = (-1.0, 1.0)  # m
+    # m; uniform in [-noise, noise] per point and step, after the clip (legged_gym: 0.1 m). Actor and
+    # critic see the same noisy scan. Drawn from the env's generator only when > 0, so 0 changes no stream
+    noise: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.clip[0] < self.clip[1]:
+            raise ValueError(f"height_scan.clip = {self.clip}: must be a (low, high) pair with low < high")
+
+    @property
+    def enabled(self) -> bool:
+        return self.target != "none"
+
+    @property
+    def num_scan(self) -> int:
+        """Entries of the scan (0 when off)."""
+        return self.num_points[0] * self.num_points[1] if self.enabled else 0
+
+    @property
+    def to_actor(self) -> bool:
+        return self.target in ("actor", "both")
+
+    @property
+    def to_critic(self) -> bool:
+        return self.target in ("critic", "both")
+
+
+@dataclass(frozen=True)
+@checked("randomization", friction_range=iv("[0, 10]"), added_mass_range=iv("[-100, 100]"), com_shift=iv("[0, 1]"),
+         kp_scale_range=iv("[0, 10]"), kd_scale_range=iv("[0, 10]"), motor_strength_range=iv("[0, 10]"),
+         push_interval_s=iv("(0, 3600]"), push_velocity=iv("[0, 10]"), obs_noise_scales=iv("[0, 100]"),
+         latency_steps=iv("[0, 10]"))
+class RandomizationCfg:
+    """Which terms run (the bools, all off by default) and what each draws (uniform in each range)."""
+
+    friction: bool = False
+    friction_range: tuple[float, float] = (0.4, 1.2)  # sliding friction coefficient (sim.friction when off)
+    base_mass: bool = False
+    added_mass_range: tuple[float, float] = (-1.0, 1.0)  # kg added to the 6 kg base (legged_gym's range)
+    com_shift: tuple[float, float, float] = (0.03, 0.02, 0.01)  # m, base CoM shift drawn in [-c, c] per body axis
+    gains: bool = False
+    kp_scale_range: tuple[float, float] = (0.8, 1.2)  # times robot.kp
+    kd_scale_range: tuple[float, float] = (0.8, 1.2)  # times robot.kd
+    motor_strength_range: tuple[float, float] = (0.8, 1.2)  # times the PD torque and the effort limit
+    push: bool = False
+    push_interval_s: tuple[float, float] = (3.0, 5.0)  # time between pushes, drawn per world after each
+    push_velocity: tuple[float, float] = (0.5, 0.5)  # m/s: the kick to the world-frame base vx, vy, in [-v, v]
+    obs_noise: bool = False
+    # uniform noise half-widths in physical units (legged_gym's): lin vel m/s, ang vel rad/s, projected
+    # gravity, joint pos rad, joint vel rad/s; multiplied by the obs scales like the signal
+    obs_noise_scales: tuple[float, float, float, float, float] = (0.1, 0.2, 0.05, 0.01, 1.5)
+    latency: bool = False
+    latency_steps: tuple[int, int] = (0, 2)  # policy steps between an action and its application
+
+    def __post_init__(self) -> None:
+        for name in ("friction_range", "added_mass_range", "kp_scale_range", "kd_scale_range",
+                     "motor_strength_range", "push_interval_s", "latency_steps"):
+            check_low_high(f"randomization.{name}", getattr(self, name))
+
+    @property
+    def any_on(self) -> bool:
+        return any((self.friction, self.base_mass, self.gains, self.push, self.obs_noise, self.latency))
+
+
+# the *_dr tasks: every term on, at the defaults above
+DR_ON = RandomizationCfg(friction=True, base_mass=True, gains=True, push=True, obs_noise=True, latency=True)
 
 
 FOOT_LINK_SHAPES = ("all", "foot")
@@ -133,7 +217,7 @@ class SimCfg:
     # up to 6 J/kg in a policy step (the x2.5 slope throws, robots/README.md "Joint limits"); null: Newton's
     joint_limit_solref: tuple[float, float] | None = (0.005, 1.0)
     # physics engine: "mujoco_warp" (batched, CPU or CUDA, graph replay) or "mujoco_c" (MuJoCo's C library
-    # on the CPU, all robots in one world, eager): the same model and controller kernels (python -m hexwarp.sim2sim)
+    # on the CPU, all robots in one world, eager): the same model and controller kernels (hexwarp sim2sim)
     backend: str = "mujoco_warp"
 
     def __post_init__(self) -> None:

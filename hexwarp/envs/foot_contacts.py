@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from hexwarp.envs.sim import BODIES_PER_WORLD, FOOT_BODIES
 from hexwarp.kernels.terrain_contacts import CONTACT_CONSTRAINT, MJ_HFIELD, MJ_PLANE
 
 if TYPE_CHECKING:
@@ -69,9 +70,6 @@ def select_foot_contacts(pair: np.ndarray, pos: np.ndarray, normal: np.ndarray, 
 def foot_ground_contacts(sim: HexapodSim) -> dict[str, np.ndarray | int]:
     """The last physics step's foot-ground contacts of ``sim`` (MuJoCo-Warp's buffers, or MuJoCo C's
     single MjData on the mujoco_c backend, where the robot is read from the foot's body)."""
-    from hexwarp.envs.hexapod_env import FOOT_BODIES
-    from hexwarp.envs.sim import BODIES_PER_WORLD
-
     feet = np.asarray(FOOT_BODIES)
     to_newton = sim.solver.mjc_body_to_newton.numpy()[0]  # MuJoCo body -> Newton body (within a world)
     if sim.mujoco_c:

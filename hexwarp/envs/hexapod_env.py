@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 import warp as wp
 from rsl_rl.env import VecEnv
@@ -25,15 +26,16 @@ from tensordict import TensorDict
 from hexwarp.envs.actions import ACTION_TERMS, validate_actions
 from hexwarp.envs.config import EnvCfg, gait_table, to_dict
 from hexwarp.envs.episode_stats import EpisodeStats
-from hexwarp.envs.randomization import Randomizer
+from hexwarp.envs.foot_contacts import foot_ground_contacts
 from hexwarp.envs.perception import Perception
+from hexwarp.envs.randomization import Randomizer
 from hexwarp.envs.rewards import RewardInputs, compute_rewards
 from hexwarp.envs.signals import Signals
 from hexwarp.envs.sim import (BODIES_PER_WORLD, COLLISION_BODIES, COORDS_PER_WORLD, DOFS_PER_WORLD, FOOT_BODIES,
                               HexapodSim)
 from hexwarp.kernels.observations import assemble_observation, base_state
 from hexwarp.kernels.resets import reset_envs
-from hexwarp.robot import NUM_JOINTS, NUM_LEGS
+from hexwarp.robot.layout import NUM_JOINTS, NUM_LEGS
 
 JOINT_SET_INDEX = {"all": list(range(NUM_JOINTS)), "coxa": list(range(0, NUM_JOINTS, 3)),
                    "femur": list(range(1, NUM_JOINTS, 3)), "tibia": list(range(2, NUM_JOINTS, 3))}
@@ -347,6 +349,16 @@ class HexapodEnv(VecEnv):
 
             reader = self._signal_reader = SignalReader(self)
         return reader.read()
+
+    def foot_ground_contacts(self) -> dict[str, np.ndarray | int]:
+        """The last physics step's foot-ground contacts as host arrays (a diagnostic: it syncs).
+
+        normal_z: vertical part of the contact normal (ground -> foot; 1 = straight up), distance: signed
+        (< 0 = penetration, m), world: the world (on the mujoco_c backend: the robot), leg: the leg of each
+        contact; other_foot_link_contacts: ground contacts of the foot links away from the foot. The foot
+        is the robot description's, sphere or capsule cap (hexwarp.envs.foot_contacts).
+        """
+        return foot_ground_contacts(self.sim)
 
     def mechanical_energy(self) -> torch.Tensor:
         """Each robot's kinetic + potential energy, J (N,), after the last physics step; no host sync (a reused

@@ -16,62 +16,16 @@ CUDA graph like the rest of the observation).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import torch
 from tensordict import TensorDict
 
-from hexwarp.config_check import checked, iv, one_of
-
 if TYPE_CHECKING:
     import warp as wp
 
+    from hexwarp.envs.config import HeightScanCfg
     from hexwarp.terrain import TerrainHeightSampler
-
-SCAN_TARGETS: tuple[str, ...] = ("none", "actor", "critic", "both")
-"""Which observation groups get the height scan."""
-
-
-@dataclass(frozen=True)
-@checked("height_scan", target=one_of(*SCAN_TARGETS), num_points=iv("[1, 101]"), spacing=iv("(0, 1]"),
-         clip=iv("[-10, 10]"), noise=iv("[0, 1]"))
-class HeightScanCfg:
-    """A grid of terrain heights around the base, in its yaw frame (legged_gym's measured_points).
-
-    Each entry is base height minus terrain height (m) at one point, clipped to `clip`: on flat
-    ground every point reads the base height. The policy's running normaliser scales it, so there
-    is no offset or scale here.
-    """
-
-    target: str = "none"  # "none" | "actor" | "critic" | "both"
-    num_points: tuple[int, int] = (17, 11)  # along the heading (x) and to the left (y); legged_gym's grid
-    spacing: float = 0.1  # m; the heightfield's cell, so every point reads a different cell
-    clip: tuple[float, float] = (-1.0, 1.0)  # m
-    # m; uniform in [-noise, noise] per point and step, after the clip (legged_gym: 0.1 m). Actor and
-    # critic see the same noisy scan. Drawn from the env's generator only when > 0, so 0 changes no stream
-    noise: float = 0.0
-
-    def __post_init__(self) -> None:
-        if not self.clip[0] < self.clip[1]:
-            raise ValueError(f"height_scan.clip = {self.clip}: must be a (low, high) pair with low < high")
-
-    @property
-    def enabled(self) -> bool:
-        return self.target != "none"
-
-    @property
-    def num_scan(self) -> int:
-        """Entries of the scan (0 when off)."""
-        return self.num_points[0] * self.num_points[1] if self.enabled else 0
-
-    @property
-    def to_actor(self) -> bool:
-        return self.target in ("actor", "both")
-
-    @property
-    def to_critic(self) -> bool:
-        return self.target in ("critic", "both")
 
 
 class Perception:

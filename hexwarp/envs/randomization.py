@@ -9,6 +9,7 @@ Every term is off by default (the paper's tasks); the `*_dr` tasks switch them a
 - interval terms, on a per-world timer: `push` (a kick to the base's horizontal velocity every few
   seconds, legged_gym's push_robots);
 - step terms: `obs_noise` (uniform noise on the proprioceptive observations, legged_gym's scales).
+Their switches and ranges are hexwarp.envs.config.RandomizationCfg.
 
 Everything runs in torch or Warp on the env's device with no host sync, so the env step, resets
 included, can still be recorded as one CUDA graph (tests/envs/test_randomization.py checks it on CUDA). The model parameters (friction, mass, centre of mass)
@@ -31,64 +32,23 @@ geoms' frictions), so `friction` sets every geom of the world, ground included. 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import torch
 import warp as wp
 
-from hexwarp.config_check import BuildCheckError, check_low_high, checked, iv
-from hexwarp.robot import NUM_JOINTS
+from hexwarp.config_check import BuildCheckError
+from hexwarp.robot.layout import NUM_JOINTS
 
 if TYPE_CHECKING:
+    from hexwarp.envs.config import RandomizationCfg
     from hexwarp.envs.sim import HexapodSim
 
-__all__ = ["RandomizationCfg", "DR_ON", "Randomizer", "add_obs_noise", "delay_actions", "push_base", "resample",
+__all__ = ["Randomizer", "add_obs_noise", "delay_actions", "push_base", "resample",
            "uniform", "write_base_inertial", "write_friction"]
 
 BASE = 1  # the base's MuJoCo body index in each world (0 is the world body)
 SEED_OFFSET = 1_000_003  # the randomizer's generator is seeded env seed + this
-
-
-@dataclass(frozen=True)
-@checked("randomization", friction_range=iv("[0, 10]"), added_mass_range=iv("[-100, 100]"), com_shift=iv("[0, 1]"),
-         kp_scale_range=iv("[0, 10]"), kd_scale_range=iv("[0, 10]"), motor_strength_range=iv("[0, 10]"),
-         push_interval_s=iv("(0, 3600]"), push_velocity=iv("[0, 10]"), obs_noise_scales=iv("[0, 100]"),
-         latency_steps=iv("[0, 10]"))
-class RandomizationCfg:
-    """Which terms run (the bools, all off by default) and what each draws (uniform in each range)."""
-
-    friction: bool = False
-    friction_range: tuple[float, float] = (0.4, 1.2)  # sliding friction coefficient (sim.friction when off)
-    base_mass: bool = False
-    added_mass_range: tuple[float, float] = (-1.0, 1.0)  # kg added to the 6 kg base (legged_gym's range)
-    com_shift: tuple[float, float, float] = (0.03, 0.02, 0.01)  # m, base CoM shift drawn in [-c, c] per body axis
-    gains: bool = False
-    kp_scale_range: tuple[float, float] = (0.8, 1.2)  # times robot.kp
-    kd_scale_range: tuple[float, float] = (0.8, 1.2)  # times robot.kd
-    motor_strength_range: tuple[float, float] = (0.8, 1.2)  # times the PD torque and the effort limit
-    push: bool = False
-    push_interval_s: tuple[float, float] = (3.0, 5.0)  # time between pushes, drawn per world after each
-    push_velocity: tuple[float, float] = (0.5, 0.5)  # m/s: the kick to the world-frame base vx, vy, in [-v, v]
-    obs_noise: bool = False
-    # uniform noise half-widths in physical units (legged_gym's): lin vel m/s, ang vel rad/s, projected
-    # gravity, joint pos rad, joint vel rad/s; multiplied by the obs scales like the signal
-    obs_noise_scales: tuple[float, float, float, float, float] = (0.1, 0.2, 0.05, 0.01, 1.5)
-    latency: bool = False
-    latency_steps: tuple[int, int] = (0, 2)  # policy steps between an action and its application
-
-    def __post_init__(self) -> None:
-        for name in ("friction_range", "added_mass_range", "kp_scale_range", "kd_scale_range",
-                     "motor_strength_range", "push_interval_s", "latency_steps"):
-            check_low_high(f"randomization.{name}", getattr(self, name))
-
-    @property
-    def any_on(self) -> bool:
-        return any((self.friction, self.base_mass, self.gains, self.push, self.obs_noise, self.latency))
-
-
-# the *_dr tasks: every term on, at the defaults above
-DR_ON = RandomizationCfg(friction=True, base_mass=True, gains=True, push=True, obs_noise=True, latency=True)
 
 
 # ---------------------------------------------------------------------------------------------- term functions

@@ -16,9 +16,9 @@ from typing import TYPE_CHECKING
 import torch
 import warp as wp
 
-from hexwarp.envs.sim import BODIES_PER_WORLD, COORDS_PER_WORLD
+from hexwarp.envs.sim import BODIES_PER_WORLD, COORDS_PER_WORLD, FOOT_BODIES
 from hexwarp.kernels.signals import robot_signals
-from hexwarp.robot import NUM_LEGS
+from hexwarp.robot.layout import NUM_LEGS
 
 if TYPE_CHECKING:
     from hexwarp.envs.hexapod_env import HexapodEnv
@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class Signals:
-    """Per-robot signals after the last physics step; N robots, 6 legs (hexwarp.robot.LEGS order)."""
+    """Per-robot signals after the last physics step; N robots, 6 legs (hexwarp.robot.layout.LEGS order)."""
 
     base_pos: torch.Tensor  # (N, 3) world, m
     base_quat: torch.Tensor  # (N, 4) xyzw, base to world
@@ -53,8 +53,6 @@ class SignalReader:
     """The signal kernel's buffers and its packed launch, made once per env."""
 
     def __init__(self, env: HexapodEnv) -> None:
-        from hexwarp.envs.hexapod_env import FOOT_BODIES
-
         n, d, sim = env.num_envs, env.sim.device, env.sim
         self.env = env
         self._attitude = wp.zeros(n, dtype=wp.vec3, device=d)

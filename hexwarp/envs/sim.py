@@ -13,25 +13,27 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import newton
 import numpy as np
 import torch
 import warp as wp
-
-import newton
-from newton.sensors import SensorContact
 from newton._src.solvers.mujoco.constants import SOLREF_MODE_RAW
+from newton.sensors import SensorContact
 
 from hexwarp.envs.actions import ActionTerm, make_action_term
 from hexwarp.envs.config import ContactCfg, EnvCfg
-from hexwarp.kernels import (cpg_reset, cpg_step, foot_mapping, gait_blend, gait_settle, inverse_kinematics,
-                             pd_torque, phase_table)
-from hexwarp.kernels.cpg import CPGParams
+from hexwarp.envs.gait_sizes import check_stride, resolve_gait
+from hexwarp.kernels import (cpg_reset, cpg_step, foot_mapping, gait_blend, gait_settle, inverse_kinematics, pd_torque,
+                             phase_table)
 from hexwarp.kernels.contacts import accumulate_overflow
+from hexwarp.kernels.cpg import CPGParams
 from hexwarp.kernels.energy import accumulate_joint_work, mechanical_energy
 from hexwarp.kernels.ik import LegGeometry
 from hexwarp.kernels.terrain_contacts import (MJ_CAPSULE, MJ_HFIELD, MJ_SPHERE, DirectHfieldContacts,
                                               surface_hfield_contacts)
-from hexwarp.robot import NUM_JOINTS, NUM_LEGS, RobotSpec, add_hexapod, check_stride, resolve_gait, spec_for
+from hexwarp.robot.builder import add_hexapod
+from hexwarp.robot.layout import NUM_JOINTS, NUM_LEGS
+from hexwarp.robot.spec import RobotSpec, spec_for
 from hexwarp.terrain import TerrainMap, add_terrain_to_builder, generate_terrain
 
 COORDS_PER_WORLD = 7 + NUM_JOINTS
@@ -484,15 +486,3 @@ class HexapodSim:
         if self.mujoco_c:
             return np.full(self.num_envs, float(self.solver.mj_data.time))
         return self.solver.mjw_data.time.numpy()
-
-    def foot_ground_contacts(self) -> dict[str, np.ndarray | int]:
-        """The last physics step's foot-ground contacts as host arrays (a diagnostic: it syncs).
-
-        normal_z: vertical part of the contact normal (ground -> foot; 1 = straight up), distance: signed
-        (< 0 = penetration, m), world: the world (on the mujoco_c backend: the robot), leg: the leg of each
-        contact; other_foot_link_contacts: ground contacts of the foot links away from the foot. The foot
-        is the robot description's, sphere or capsule cap (hexwarp.envs.foot_contacts).
-        """
-        from hexwarp.envs.foot_contacts import foot_ground_contacts
-
-        return foot_ground_contacts(self)

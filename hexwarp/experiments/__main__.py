@@ -1,4 +1,4 @@
-"""Command line: ``python -m hexwarp.experiments <command>``.
+"""Command line: ``hexwarp eval <command>``.
 
 Commands
   curves        aggregate rsl_rl TensorBoard runs per method → PREFIX.png + PREFIX.csv (.csv.gz with --gzip_csv)
@@ -10,16 +10,16 @@ Commands
   gait-switch   simulate: gait changes at run time (convergence, joint speeds, walking before and after) → PREFIX.csv
 
 Examples
-  python -m hexwarp.experiments curves \\
+  hexwarp eval curves \\
       --runs cpg_rl='logs/hexapod_cpg_rl/*' foot_rl='logs/hexapod_foot_rl/*' --out figures/curves
-  python -m hexwarp.experiments success --csv results/episodes.csv --out figures/success
-  python -m hexwarp.experiments success-eval --robots_per_cell 32 --out figures/fig7_success \\
+  hexwarp eval success --csv results/episodes.csv --out figures/success
+  hexwarp eval success-eval --robots_per_cell 32 --out figures/fig7_success \\
       --methods cpg=hexapod_rough_cpg cpg_rl=hexapod_rough:-1:-1 foot_rl=hexapod_rough_foot_rl:-1:-1
-  python -m hexwarp.experiments gait-eval --out figures/fig8_gait \\
+  hexwarp eval gait-eval --out figures/fig8_gait \\
       --methods cpg=hexapod_flat_cpg cpg_rl=hexapod_flat foot_rl=hexapod_flat_foot_rl
-  python -m hexwarp.experiments record --runs 'logs/paper/hexapod_rough/*_seed*' --iterations 1500 \\
+  hexwarp eval record --runs 'logs/paper/hexapod_rough/*_seed*' --iterations 1500 \\
       --out policies/paper --runs_csv docs/runs.csv
-  python -m hexwarp.experiments gait-switch --out gait_switch --gaits tripod tetrapod wave \\
+  hexwarp eval gait-switch --out gait_switch --gaits tripod tetrapod wave \\
       --methods cpg=hexapod_flat_cpg
 """
 
@@ -32,12 +32,12 @@ import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from hexwarp.experiments.curves import (DEFAULT_TAGS, TABLE_SUFFIXES, AggregatedCurve, MissingTagError, Scalars,
-                                        aggregate_seeds, has_event_files, load_runs, read_table_source, table_run,
-                                        write_curves_csv)
+from hexwarp.analysis.curves import (DEFAULT_TAGS, TABLE_SUFFIXES, AggregatedCurve, MissingTagError, Scalars,
+                                     aggregate_seeds, has_event_files, load_runs, read_table_source, table_run,
+                                     write_curves_csv)
+from hexwarp.analysis.stats import SuccessRecord
 from hexwarp.experiments.eval_cli import add_gait_eval_command, add_gait_switch_command, add_success_eval_command
 from hexwarp.experiments.methods import EvalCliError
-from hexwarp.experiments.stats import SuccessRecord
 
 
 class CliError(Exception):
@@ -108,7 +108,7 @@ def load_source_runs(pattern: str, tags: Sequence[str]) -> tuple[list[dict[str, 
 
 
 def run_curves(args: argparse.Namespace) -> None:
-    from hexwarp.experiments.plots import plot_curves
+    from hexwarp.analysis.plots import plot_curves
 
     sources: dict[str, list[str]] = {}  # a method given several times pools its sources' seeds
     for spec in args.runs:
@@ -149,8 +149,8 @@ def read_records_or_fail(path: Path, min_distance_m: float | None = None) -> lis
     """A success-eval records CSV, or an episodes CSV re-scored with a walking distance; else a CliError."""
     import csv
 
-    from hexwarp.experiments.stats import (EPISODE_SCORE_COLUMNS, open_csv, read_episodes_as_records,
-                                           read_success_records_csv)
+    from hexwarp.analysis.stats import (EPISODE_SCORE_COLUMNS, open_csv, read_episodes_as_records,
+                                        read_success_records_csv)
 
     if not path.is_file():
         raise CliError(f"records CSV {path} does not exist")
@@ -174,8 +174,8 @@ def read_records_or_fail(path: Path, min_distance_m: float | None = None) -> lis
 
 
 def run_success(args: argparse.Namespace) -> None:
-    from hexwarp.experiments.plots import save_success_outputs
-    from hexwarp.experiments.stats import success_table
+    from hexwarp.analysis.plots import save_success_outputs
+    from hexwarp.analysis.stats import success_table
 
     source = Path(args.csv)
     records = read_records_or_fail(source, args.min_distance_m)
@@ -229,8 +229,8 @@ def select_methods(records: list[SuccessRecord], renames: dict[str, str] | None,
 
 def run_stress(args: argparse.Namespace) -> None:
     """Success rate against the scale of the terrain ranges: one records CSV (or several, pooled) per scale."""
-    from hexwarp.experiments.plots import plot_success
-    from hexwarp.experiments.stats import TERRAIN_TYPES, success_table, write_csv
+    from hexwarp.analysis.plots import plot_success
+    from hexwarp.analysis.stats import TERRAIN_TYPES, success_table, write_csv
 
     entries = [parse_scaled_records(spec) for spec in args.records]
     scales = sorted({scale for scale, _, _ in entries})
@@ -363,7 +363,7 @@ COMMANDS: tuple[Callable[[argparse._SubParsersAction], None], ...] = (
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m hexwarp.experiments",
+        prog="hexwarp eval",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -384,5 +384,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+def cli(argv: Sequence[str] | None = None) -> None:
+    """The command line (`hexwarp eval`)."""
+    sys.exit(main(argv))
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    cli()

@@ -1,4 +1,4 @@
-"""The simulating commands of ``python -m hexwarp.experiments``: success-eval (Fig. 7), gait-eval (Fig. 8) and
+"""The simulating commands of ``hexwarp eval``: success-eval (Fig. 7), gait-eval (Fig. 8) and
 gait-switch (gait changes at run time).
 
 Argument parsing needs no simulator; the handlers import it when they run.
@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
+from hexwarp.analysis.stats import AIRBORNE_HEIGHT_M
 from hexwarp.experiments.maps import EVAL_TERRAIN_TYPES, TERRAIN_LABELS
-from hexwarp.experiments.methods import (EvalCliError, MethodSpec, PolicyFactory, checkpoint_policy,
-                                         parse_method_spec, resolve_checkpoint)
-from hexwarp.experiments.stats import AIRBORNE_HEIGHT_M
+from hexwarp.experiments.methods import EvalCliError, MethodSpec, parse_method_spec, resolve_checkpoint
 from hexwarp.experiments.success_eval import DEFAULT_MIN_PROGRESS
+from hexwarp.rl.policies import PolicyFactory, checkpoint_policy
 
 
 def parse_env_overrides(pairs: Sequence[str]) -> dict[str, Any]:
@@ -85,9 +85,9 @@ def policy_source(spec: MethodSpec, log_root: str) -> PolicySource:
 
 def run_success_eval(args: argparse.Namespace) -> None:
     """CLI handler: evaluate every spec, write PREFIX_records.csv, PREFIX_episodes.csv, PREFIX.csv, PREFIX.png."""
-    from hexwarp.experiments.plots import save_success_outputs
+    from hexwarp.analysis.plots import save_success_outputs
+    from hexwarp.analysis.stats import success_table, write_success_records_csv
     from hexwarp.experiments.reports import device_name, success_note, success_warnings, write_episodes_csv
-    from hexwarp.experiments.stats import success_table, write_success_records_csv
     from hexwarp.experiments.success_eval import (EpisodeOutcome, Member, evaluate_success_episodes,
                                                   evaluate_success_group)
 
@@ -140,8 +140,8 @@ def run_success_eval(args: argparse.Namespace) -> None:
 
 def run_gait_eval(args: argparse.Namespace) -> None:
     """CLI handler: roll out every spec on its (flat) task, write PREFIX.csv, PREFIX.png and gait diagrams."""
+    from hexwarp.analysis.plots import plot_gait_diagram, plot_gait_quality
     from hexwarp.experiments.gait_eval import gait_metrics, rollout_gait
-    from hexwarp.experiments.plots import plot_gait_diagram, plot_gait_quality
     from hexwarp.experiments.reports import device_name, write_gait_csv
 
     specs = [parse_method_spec(entry) for entry in args.methods]
@@ -178,10 +178,10 @@ def run_gait_eval(args: argparse.Namespace) -> None:
 
 def run_gait_switch(args: argparse.Namespace) -> None:
     """CLI handler: walk every spec through the gait schedule, write PREFIX.csv (one row per gait and method)."""
+    from hexwarp.analysis.stats import write_csv
     from hexwarp.envs.config import GAIT_PHASES
     from hexwarp.experiments.gait_switch import rollout_gait_switch, segment_rows
     from hexwarp.experiments.reports import device_name
-    from hexwarp.experiments.stats import write_csv
 
     unknown = [g for g in args.gaits if g not in GAIT_PHASES]
     if unknown or len(args.gaits) < 2:

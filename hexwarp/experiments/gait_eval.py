@@ -14,9 +14,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hexwarp.experiments.methods import Policy, PolicyFactory, build_policy, policy_actions
-from hexwarp.rollout import Observer, Step
-from hexwarp.rollout import rollout as run_rollout
+from hexwarp.rl.policies import Policy, PolicyFactory, build_policy, policy_actions
+from hexwarp.tools.rollout import Observer, Step
+from hexwarp.tools.rollout import rollout as run_rollout
 
 if TYPE_CHECKING:
     import torch
@@ -141,23 +141,14 @@ def rollout_gait(
 
 
 def gait_metrics(rollout: GaitRollout) -> dict[str, Any]:
-    """Per-robot :func:`hexwarp.experiments.gait.gait_quality`, averaged over robots that did not fall.
+    """Per-robot :func:`hexwarp.analysis.gait.gait_quality`, averaged over robots that did not fall.
 
     Adds ``robots`` (robots averaged) and ``fallen``. Clearance is a nan-mean: a leg that never
     completed a swing in the window has no clearance. The command following (yaw-rate error, path
     progress, base speed) sits beside the gait metrics because a policy can trade heading for speed.
     """
-    from hexwarp.experiments.gait import (
-        BASE_SPEED,
-        COST_OF_TRANSPORT,
-        DUTY_FACTOR,
-        FOOT_CLEARANCE,
-        PATH_PROGRESS,
-        PITCH_RMS,
-        ROLL_RMS,
-        YAW_RATE_ERROR,
-        gait_quality,
-    )
+    from hexwarp.analysis.gait import (BASE_SPEED, COST_OF_TRANSPORT, DUTY_FACTOR, FOOT_CLEARANCE, PATH_PROGRESS,
+                                       PITCH_RMS, ROLL_RMS, YAW_RATE_ERROR, gait_quality)
 
     kept = np.flatnonzero(~rollout.fell)
     legs = rollout.contact.shape[2]

@@ -7,7 +7,7 @@ in each next one. Each leg's phase is read from its oscillator through the new t
 of the tetrapod and wave tables is not a circle), more than the 0.05 rad a converged pattern is held to.
 
 The recording is plain arrays (:class:`SwitchRecord`) and :func:`segment_rows` is device-free, so the
-numbers are computed the same way in the tests and by ``python -m hexwarp.experiments gait-switch``.
+numbers are computed the same way in the tests and by ``hexwarp eval gait-switch``.
 """
 
 from __future__ import annotations
@@ -19,9 +19,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hexwarp.experiments.methods import Policy, PolicyFactory, build_policy, policy_actions
-from hexwarp.rollout import Observer, Step
-from hexwarp.rollout import rollout as run_rollout
+from hexwarp.rl.policies import Policy, PolicyFactory, build_policy, policy_actions
+from hexwarp.tools.rollout import Observer, Step
+from hexwarp.tools.rollout import rollout as run_rollout
 
 if TYPE_CHECKING:
     from hexwarp.envs.hexapod_env import HexapodEnv

@@ -1,13 +1,13 @@
 """Several seeds of one task in one training process (the protocol's ``--seeds_together G``).
 
 Why: K training processes on one GPU hardly help (two at once ran at 1.02 x one alone), but
-``python -m hexwarp.train --seeds S1 S2 ...`` trains G seeds on one env of G x N robots, one PPO
+``hexwarp train --seeds S1 S2 ...`` trains G seeds on one env of G x N robots, one PPO
 learner per seed, which keeps the GPU far busier. This module says which unfinished trainings go
 into one such process and what its command is; :mod:`hexwarp.experiments.protocol` runs and prices
 the groups.
 
 A group's seeds must be at the same progress: train.py resumes every seed of a ``--seeds`` command
-from the newest iteration that all of them saved (:func:`hexwarp.checkpoints.find_group_checkpoints`),
+from the newest iteration that all of them saved (:func:`hexwarp.rl.checkpoints.find_group_checkpoints`),
 so a seed ahead of the others would lose its lead. Seeds are therefore grouped by their own newest
 checkpoint (or none: fresh), and a seed at another iteration goes into another group, never forced
 back. Kept free of the simulator and of the protocol module (no import cycle; it takes the
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from hexwarp.checkpoints import CheckpointNotFoundError, find_group_checkpoints, newest_member_checkpoint
+from hexwarp.rl.checkpoints import CheckpointNotFoundError, find_group_checkpoints, newest_member_checkpoint
 
 if TYPE_CHECKING:
     from hexwarp.experiments.paper import TrainingRun

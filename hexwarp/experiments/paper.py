@@ -7,18 +7,18 @@ prices it. Its imports are light: the simulator loads only where a task is resol
 from __future__ import annotations
 
 import hashlib
-import re
 import json
+import re
 import shlex
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from hexwarp.checkpoints import newest_member_checkpoint
-from hexwarp.experiments.curves import DEFAULT_TAGS, TAG_MEAN_REWARD, TAG_TERRAIN_LEVEL, episode_tag
+from hexwarp.analysis.curves import DEFAULT_TAGS, TAG_MEAN_REWARD, TAG_TERRAIN_LEVEL, episode_tag
 from hexwarp.experiments.groups import SeedGroup, group_trainings, with_iterations_left
 from hexwarp.experiments.records import curves_path
+from hexwarp.rl.checkpoints import newest_member_checkpoint
 
 TRAINED_METHODS: tuple[str, ...] = ("cpg_rl", "foot_rl")
 REWARD_SETS: tuple[str, ...] = ("reward1", "reward2")

@@ -1,6 +1,6 @@
-"""The protocol's plan: each training's measured rate (``python -m hexwarp.bench`` rows of the same task,
+"""The protocol's plan: each training's measured rate (``hexwarp bench`` rows of the same task,
 envs, physics and PPO settings, one seed or several together), its device memory, how many trainings
-fit on the GPU at once, and the expected wall time (``python -m hexwarp.experiments.protocol --dry_run``).
+fit on the GPU at once, and the expected wall time (``hexwarp protocol --dry_run``).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from hexwarp.experiments.paper import (Protocol, TrainingRun, _flag_pairs, agent
 
 # ------------------------------------------------------------------------- measured rates and memory
 DEFAULT_RATES = Path(__file__).resolve().parents[2] / "docs" / "perf"
-"""Where the checkout keeps ``python -m hexwarp.bench`` results (one JSON per measurement, the card in it)."""
+"""Where the checkout keeps ``hexwarp bench`` results (one JSON per measurement, the card in it)."""
 DEFAULT_CARD = "H100"
 """The card whose rates a plan uses when this machine has no GPU (the card the targets are stated for)."""
 PROCESS_OVERHEAD_BYTES = 1 << 30
@@ -292,7 +292,7 @@ def _bench_hint(missing: Sequence[PlanRow]) -> str:
     commands = []
     for size, group_rows in sorted(by_size.items(), reverse=True):
         commands.append(format_command(
-            ["python", "-m", "hexwarp.bench", "--task", *sorted({r.run.task for r in group_rows}), "--num_envs",
+            ["hexwarp", "bench", "--task", *sorted({r.run.task for r in group_rows}), "--num_envs",
              *sorted({str(r.num_envs) for r in group_rows}, key=int),
              *(["--seeds_together", str(size)] if size > 1 else []),
              *_flag_pairs("--env", run.env), *_flag_pairs("--agent", run.agent)]))
@@ -310,13 +310,13 @@ def format_plan(rows: Sequence[PlanRow], k: int, k_reason: str, card: str, rates
         lines = [f"plan: {len(rows)} trainings, {pending} to run in {len(process_bytes(rows))} processes of up to "
                  f"{seeds_together} seeds each (--seeds_together {seeds_together}), K = {k} at a time "
                  f"({k_reason})",
-                 f"rates: python -m hexwarp.bench end-to-end PPO rows of {', '.join(rates)} on a card named "
+                 f"rates: hexwarp bench end-to-end PPO rows of {', '.join(rates)} on a card named "
                  f"'{card}' (same task, sim config and PPO settings, as many seeds together and all their envs)",
                  "steps/s: the aggregate rate of the training's group (its seeds in one process); hours: the "
                  "training's share of its group's time"]
     else:
         lines = [f"plan: {len(rows)} trainings, K = {k} at a time ({k_reason})",
-                 f"rates: python -m hexwarp.bench end-to-end PPO rows of {', '.join(rates)} on a card named "
+                 f"rates: hexwarp bench end-to-end PPO rows of {', '.join(rates)} on a card named "
                  f"'{card}' (same task, envs, sim config and PPO settings)"]
     lines += [head, "-" * len(head)]
     for r in rows:

@@ -1,13 +1,13 @@
 """The paper's experimental protocol as data, and the commands that carry it out.
 
-    python -m hexwarp.experiments.protocol --dry_run                       # the plan: trainings, K, hours
-    python -m hexwarp.experiments.protocol                                 # paper scale, run it
-    python -m hexwarp.experiments.protocol --max_wall_time 3000            # a time-limited job: repeat it
-    python -m hexwarp.experiments.protocol --seeds 2 --iterations 300      # reduced scale
-    python -m hexwarp.experiments.protocol --seeds_together 1              # one seed per training process
+    hexwarp protocol --dry_run                       # the plan: trainings, K, hours
+    hexwarp protocol                                 # paper scale, run it
+    hexwarp protocol --max_wall_time 3000            # a time-limited job: repeat it
+    hexwarp protocol --seeds 2 --iterations 300      # reduced scale
+    hexwarp protocol --seeds_together 1              # one seed per training process
 
 Training: every trained method (cpg_rl, foot_rl) x reward set (reward1, reward2) x ground (flat,
-rough) x seed runs ``python -m hexwarp.train --task T --seed k --run_name seed<k>``, K of them at a
+rough) x seed runs ``hexwarp train --task T --seed k --run_name seed<k>``, K of them at a
 time on one device (K from the device's memory, ``--concurrent`` overrides; one at a time on a CPU),
 each a child process with its output in ``<log_root>/protocol/<task>_seed<k>.log``. Then one command
 per figure: learning curves for Figs. 4, 6 and 8 (``curves``), the per-terrain success rate for
@@ -21,7 +21,7 @@ seeds go together only when they are at the same progress (their newest checkpoi
 (:mod:`hexwarp.experiments.groups`); a G above the scale's seed count just puts all of them in one
 process. Each group logs to ``<log_root>/protocol/<task>_seed<k1>-<k2>-....log``, K groups at a time
 (K by G x one training's memory), and the dry run prices a group with the bench's rows of G seeds
-together (``python -m hexwarp.bench --seeds_together G``).
+together (``hexwarp bench --seeds_together G``).
 
 Records: a finished training is kept in the repository under ``--records_root`` (default
 ``policies/<scale>``; none with a ``--log_root`` of your own unless named): per seed its slim actor and
@@ -40,7 +40,7 @@ passes a plain config override to every training and simulating evaluation, e.g.
 scale with overrides logs under a name of its own. ``--agent KEY=VALUE`` (repeatable) sets a PPO
 setting (a TrainCfg field) of every training, e.g. ``--agent matmul_precision=tf32`` for TF32 matrix
 products on CUDA; settings other than the defaults log under a name of their own too, and the dry run
-prices them only with bench rows measured with the same settings (``python -m hexwarp.bench --agent``).
+prices them only with bench rows measured with the same settings (``hexwarp bench --agent``).
 
 Which runs each figure draws is our reading of the paper (Fig. 4 flat curves, Fig. 6 rough
 curves, Fig. 7 success on rough terrain, Fig. 8 the simplified reward2 against reward1); it is
@@ -68,16 +68,16 @@ from pathlib import Path  # noqa: E402
 from typing import IO  # noqa: E402
 
 from hexwarp.experiments.groups import SeedGroup, group_trainings  # noqa: E402
-from hexwarp.experiments.records import RecordError, SeedRecord, record_runs  # noqa: E402
 # the protocol's data and its plan, also importable from here (the command's module)
-from hexwarp.experiments.paper import (  # noqa: E402
-    GROUNDS, HELD_OUT_TERRAIN_SEED, PAPER_SCALE, REWARD_SETS, TRAINED_METHODS, Protocol, TrainingRun, build_protocol,
-    format_command, has_finished_run, make_scale, newest_checkpoint, override_notes, resume_argv, task_name,
-    training_runs)
-from hexwarp.experiments.plan import (  # noqa: E402
-    DEFAULT_CARD, DEFAULT_RATES, PROCESS_OVERHEAD_BYTES, UNMEASURED_BYTES_PER_ENV, DeviceInfo, Measurement, PlanRow,
-    choose_concurrency, concurrent_hours, find_rate, format_plan, load_measurements, physics_settings, plan_rows,
-    probe_device, process_bytes, training_bytes)
+from hexwarp.experiments.paper import (GROUNDS, HELD_OUT_TERRAIN_SEED, PAPER_SCALE, REWARD_SETS,  # noqa: E402
+                                       TRAINED_METHODS, Protocol, TrainingRun, build_protocol, format_command,
+                                       has_finished_run, make_scale, newest_checkpoint, override_notes, resume_argv,
+                                       task_name, training_runs)
+from hexwarp.experiments.plan import (DEFAULT_CARD, DEFAULT_RATES, PROCESS_OVERHEAD_BYTES,  # noqa: E402
+                                      UNMEASURED_BYTES_PER_ENV, DeviceInfo, Measurement, PlanRow, choose_concurrency,
+                                      concurrent_hours, find_rate, format_plan, load_measurements, physics_settings,
+                                      plan_rows, probe_device, process_bytes, training_bytes)
+from hexwarp.experiments.records import RecordError, SeedRecord, record_runs  # noqa: E402
 
 __all__ = [
     "GROUNDS", "HELD_OUT_TERRAIN_SEED", "PAPER_SCALE", "REWARD_SETS", "TRAINED_METHODS", "Protocol", "TrainingRun",
@@ -304,7 +304,7 @@ def format_records(protocol: Protocol, rows: Sequence[PlanRow]) -> str:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog="python -m hexwarp.experiments.protocol", description=__doc__,
+    parser = argparse.ArgumentParser(prog="hexwarp protocol", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seeds", type=int, default=None, help="number of seeds, 1..K (paper: 4)")
     parser.add_argument("--iterations", type=int, default=None,
@@ -455,9 +455,14 @@ def main(argv: Sequence[str] | None = None, started: float | None = None) -> int
     return 0
 
 
-if __name__ == "__main__":
+def cli(argv: Sequence[str] | None = None) -> None:
+    """The command line (`hexwarp protocol`); --max_wall_time counts from this module's import."""
     try:
-        sys.exit(main(started=_STARTED))
+        sys.exit(main(argv, started=_STARTED))
     except BrokenPipeError:  # `--dry_run | head`: the reader has all it wanted; no traceback
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # Python's flush at exit fails else
         sys.exit(1)
+
+
+if __name__ == "__main__":
+    cli()

@@ -29,11 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hexwarp.checkpoints import atomic_path, atomic_write
-from hexwarp.experiments.curves import (DEFAULT_TAGS, EVENT_FILE_GLOB, TAG_MEAN_EPISODE_LENGTH, TAG_MEAN_REWARD,
-                                        TAG_TERRAIN_LEVEL,
-                                        AggregatedCurve, Scalars, chain_resumed_runs, episode_tag, load_scalars,
-                                        read_curves_csv, splice, write_curves_csv)
+from hexwarp.analysis.curves import (DEFAULT_TAGS, EVENT_FILE_GLOB, TAG_MEAN_EPISODE_LENGTH, TAG_MEAN_REWARD,
+                                     TAG_TERRAIN_LEVEL, AggregatedCurve, Scalars, chain_resumed_runs, episode_tag,
+                                     load_scalars, read_curves_csv, splice, write_curves_csv)
+from hexwarp.files import atomic_path, atomic_write
 
 TAG_TOTAL_FPS = "Perf/total_fps"
 TAG_COLLECTION_TIME = "Perf/collection_time"
@@ -153,7 +152,7 @@ def write_record(record: SeedRecord, records_root: str | Path) -> Path:
 
     A record that exists with another actor is refused (never overwritten); the same one is left as it is.
     """
-    from hexwarp.runner import is_slim, read_checkpoint, slim_checkpoint
+    from hexwarp.rl.runner import is_slim, read_checkpoint, slim_checkpoint
 
     target = Path(records_root) / record.task / record.name
     actor = target / record.checkpoint.name
@@ -202,7 +201,7 @@ def _copy(source: Path, target: Path) -> None:
 def _same_actor(recorded: Path, source: Path) -> bool:
     import torch
 
-    from hexwarp.runner import read_checkpoint
+    from hexwarp.rl.runner import read_checkpoint
 
     old, new = read_checkpoint(str(recorded)), read_checkpoint(str(source))
     a, b = old["actor_state_dict"], new["actor_state_dict"]
@@ -275,7 +274,6 @@ def runs_csv_row(record: SeedRecord, records_root: str | Path, figure: str = "")
         "notes": "; ".join(notes),
         "commit": commit,
     }
-
 
 
 def update_runs_csv(path: str | Path, rows: Sequence[dict[str, str]]) -> Path:

@@ -12,8 +12,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from hexwarp.analysis.stats import AIRBORNE_HEIGHT_M, ENERGY_COLUMN, write_csv
 from hexwarp.envs.energy import THROWN_ENERGY_J_PER_KG
-from hexwarp.experiments.stats import AIRBORNE_HEIGHT_M, ENERGY_COLUMN, write_csv
 
 if TYPE_CHECKING:
     from hexwarp.experiments.success_eval import EpisodeOutcome
@@ -39,7 +39,7 @@ def write_episodes_csv(path: str | Path, outcomes: Sequence[EpisodeOutcome]) -> 
 def write_gait_csv(path: str | Path, metrics_by_method: Mapping[str, Mapping[str, Any]],
                    leg_names: Sequence[str] | None = None) -> Path:
     """Long-format gait table: one row per (method, metric, leg); leg is empty for whole-body metrics."""
-    from hexwarp.experiments.gait import LEG_NAMES
+    from hexwarp.analysis.gait import LEG_NAMES
 
     legs = tuple(leg_names or LEG_NAMES)
 

@@ -18,13 +18,13 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from hexwarp.analysis.stats import SuccessRecord, episode_outcome, is_thrown, min_walk_distance
 from hexwarp.envs.energy import EnergyAudit
-from hexwarp.experiments.maps import (EVAL_TERRAIN_TYPES, TERRAIN_LABELS, cell_assignments, eval_task,
-                                      map_terrain_type, slowest_speed)
-from hexwarp.experiments.methods import Policy, PolicyFactory, build_policy
-from hexwarp.experiments.stats import SuccessRecord, episode_outcome, is_thrown, min_walk_distance
-from hexwarp.rollout import Observer, Step
-from hexwarp.rollout import rollout as run_rollout
+from hexwarp.experiments.maps import (EVAL_TERRAIN_TYPES, TERRAIN_LABELS, cell_assignments, eval_task, map_terrain_type,
+                                      slowest_speed)
+from hexwarp.rl.policies import Policy, PolicyFactory, build_policy
+from hexwarp.tools.rollout import Observer, Step
+from hexwarp.tools.rollout import rollout as run_rollout
 
 if TYPE_CHECKING:
     import torch

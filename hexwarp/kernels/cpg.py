@@ -99,7 +99,7 @@ def locked_step_frequency(omega: float, coupling: float, mu: float, phases) -> f
     omega + (k / mu) sum_j g(angle_j), g(a) = cos a (cos a + sin a), and a cycle lasts the integral of
     d angle over that rate. It neglects the radius' +-3 % ripple: 0.4997 s against the 0.501 s of the
     integrated equations for the tripod, 0.4377 s against 0.4355 s for the tetrapod, 1.1 % apart at
-    omega = 2 pi (tests/test_robot_defaults.py). Mean over the legs (equal for the tables in GAIT_PHASES).
+    omega = 2 pi (tests/robot/test_robot_defaults.py). Mean over the legs (equal for the tables in GAIT_PHASES).
     """
     angle = np.linspace(0.0, 2.0 * math.pi, 4096, endpoint=False)
     phi = np.asarray(phases, dtype=np.float64)

@@ -51,7 +51,7 @@ def rollout_digest(mode: str) -> str:
 
 
 def training_digest() -> str:
-    from hexwarp.runner import HexwarpRunner
+    from hexwarp.rl.runner import HexwarpRunner
     from hexwarp.tasks import resolve_task
 
     threads = torch.get_num_threads()

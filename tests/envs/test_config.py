@@ -162,9 +162,8 @@ def test_bad_value_is_a_one_line_error_naming_the_key(root: Any, key: str, value
 
 
 def test_the_walk_reaches_every_config_class_and_tries_both_kinds_of_bad_value() -> None:
-    from hexwarp.envs.config import (ActionCfg, CommandCfg, ContactCfg, CPGCfg, ObsCfg, RewardCfg, RobotCfg)
-    from hexwarp.envs.perception import HeightScanCfg
-    from hexwarp.envs.randomization import RandomizationCfg
+    from hexwarp.envs.config import (ActionCfg, CommandCfg, ContactCfg, CPGCfg, HeightScanCfg, ObsCfg, RandomizationCfg,
+                                     RewardCfg, RobotCfg)
 
     expected = {EnvCfg, SimCfg, ContactCfg, RobotCfg, CPGCfg, ActionCfg, CommandCfg, RewardCfg, ObsCfg, TerrainCfg,
                 TrainCfg, HeightScanCfg, RandomizationCfg}

@@ -17,12 +17,12 @@ import math
 
 import mujoco
 import mujoco_warp
+import newton
 import numpy as np
 import pytest
 import torch
 import warp as wp
 
-import newton
 from hexwarp.envs.config import ContactCfg, EnvCfg
 from hexwarp.envs.hexapod_env import HexapodEnv
 from hexwarp.envs.sim import apply_contact_cfg, direct_contacts_for
@@ -131,7 +131,7 @@ def _stand(env: HexapodEnv, steps: int = 100) -> dict:
     zeros = torch.zeros(env.num_envs, env.num_actions)
     for _ in range(steps):
         env.step(zeros)
-        contacts = env.sim.foot_ground_contacts()
+        contacts = env.foot_ground_contacts()
         active = contacts["distance"] < 0
         depth.append(-contacts["distance"][active])
         normal_z.append(contacts["normal_z"][active])
@@ -193,7 +193,7 @@ def test_direct_contacts_leave_mujoco_the_box_and_stand_as_the_re_measured_ones(
     theirs = _stand(surface)
     np.testing.assert_allclose(ours["height"], theirs["height"], atol=2e-4)
     assert ours["normal_z"].min() > 0.9999 and ours["speed"].max() < 0.05
-    contacts = direct.sim.foot_ground_contacts()
+    contacts = direct.foot_ground_contacts()
     per_foot = np.bincount(contacts["world"] * 6 + contacts["leg"], minlength=direct.num_envs * 6)
     assert per_foot.max() == 1
 

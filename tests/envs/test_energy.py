@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from hexwarp.envs.energy import THROWN_ENERGY_J_PER_KG, EnergyAudit
-from hexwarp.rollout import Observer, Step, rollout
 from hexwarp.tasks import make_env
+from hexwarp.tools.rollout import Observer, Step, rollout
 
 torch.set_num_threads(1)
 

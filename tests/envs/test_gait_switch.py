@@ -21,8 +21,8 @@ import torch
 from hexwarp.envs.config import GAIT_PHASES, EnvCfg, gait_table, with_overrides
 from hexwarp.envs.hexapod_env import HexapodEnv, gait_blend_ends
 from hexwarp.experiments.gait_switch import GaitSwitchRecorder, lag_errors, segment_rows, settle_times
-from hexwarp.rollout import rollout
 from hexwarp.tasks import resolve_task
+from hexwarp.tools.rollout import rollout
 
 SWITCH_STEP, STEPS = 300, 650  # policy steps (5 ms): switch at 1.5 s, 1.75 s after it
 SETTLE_BOUND_S = 1.25  # measured 0.99-1.02 s

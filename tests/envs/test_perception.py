@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
+from hexwarp.envs.config import SCAN_TARGETS, HeightScanCfg
 from hexwarp.envs.hexapod_env import HexapodEnv
-from hexwarp.envs.perception import SCAN_TARGETS, HeightScanCfg
 from hexwarp.tasks import TASKS, resolve_task
 from hexwarp.terrain import generate_terrain
 
@@ -115,7 +115,7 @@ def test_scan_task_step_captures_in_cuda_graph() -> None:
 
 
 def test_controller_export_refuses_a_policy_that_sees_the_scan() -> None:
-    from hexwarp.export import build_controller
+    from hexwarp.tools.export import build_controller
 
     with pytest.raises(ValueError, match=r"height_scan.target = 'both': the controller export has no height-scan input"):
         build_controller(TASKS["hexapod_rough_scan"].env)

@@ -15,9 +15,9 @@ import pytest
 import torch
 import warp as wp
 
-from hexwarp.envs.config import EnvCfg, with_overrides
+from hexwarp.envs.config import DR_ON, EnvCfg, RandomizationCfg, with_overrides
 from hexwarp.envs.hexapod_env import HexapodEnv
-from hexwarp.envs.randomization import DR_ON, RandomizationCfg, Randomizer, delay_actions
+from hexwarp.envs.randomization import Randomizer, delay_actions
 from hexwarp.tasks import TASKS, resolve_task
 
 torch.set_num_threads(1)

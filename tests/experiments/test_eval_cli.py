@@ -11,13 +11,13 @@ from typing import Any
 
 import pytest
 import torch
+from analysis.test_curves import assert_real_png
 
+from hexwarp.analysis.stats import read_success_records_csv
 from hexwarp.experiments import success_eval
 from hexwarp.experiments.__main__ import main
-from hexwarp.experiments.methods import checkpoint_policy
-from hexwarp.experiments.stats import read_success_records_csv
+from hexwarp.rl.policies import checkpoint_policy
 
-from .test_curves import assert_real_png
 from .tiny_maps import EXPECTED_CELLS, TINY_TERRAIN, TINY_TERRAIN_ARGS
 
 torch.set_num_threads(1)
@@ -27,7 +27,7 @@ def test_cli_success_eval_with_a_checkpoint(tmp_path: Path, capsys: pytest.Captu
     """The command line end to end: a saved (untrained) checkpoint is found by glob and loaded into
     an env of another size (the evaluation's 6 robots, not the 2 it was saved with)."""
     from hexwarp.envs.hexapod_env import HexapodEnv
-    from hexwarp.runner import HexwarpRunner
+    from hexwarp.rl.runner import HexwarpRunner
     from hexwarp.tasks import resolve_task
 
     task = resolve_task("hexapod_rough", num_envs=2, env_overrides={"curriculum": False, **TINY_TERRAIN})
@@ -127,7 +127,7 @@ def test_cli_evaluations_replay_a_run_with_the_env_config_it_was_trained_with(
     """No retyped --env: the checkpoint's stored config comes back, except what the evaluation decides
     (its map, the speed guard); this command's --env wins."""
     from hexwarp.envs.hexapod_env import HexapodEnv
-    from hexwarp.runner import HexwarpRunner
+    from hexwarp.rl.runner import HexwarpRunner
     from hexwarp.tasks import resolve_task
 
     trained = {"sim.contact.foot_link_shapes": "foot", "max_base_speed": 10.0, "terrain.seed": 3,

@@ -71,8 +71,8 @@ def test_gait_recorder_skips_the_warmup_but_flags_its_ended_episodes() -> None:
     import pytest
 
     from hexwarp.experiments.gait_eval import GaitRecorder
-    from hexwarp.rollout import rollout
     from hexwarp.tasks import make_env
+    from hexwarp.tools.rollout import rollout
 
     short = {"sim.episode_length_s": 0.01}  # two-step episodes: both robots' first one ends in the warm-up
     env = make_env("hexapod_flat_cpg", device="cpu", num_envs=2, env_overrides=short)

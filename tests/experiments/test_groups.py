@@ -10,10 +10,10 @@ from pathlib import Path
 
 import pytest
 
-from hexwarp.checkpoints import find_group_checkpoints
 from hexwarp.experiments import protocol
 from hexwarp.experiments.groups import SeedGroup, group_trainings, seed_progress
 from hexwarp.experiments.protocol import TrainingRun, build_protocol, has_finished_run, make_scale
+from hexwarp.rl.checkpoints import find_group_checkpoints
 
 STEPS = 24  # TrainCfg's num_steps_per_env
 
@@ -191,7 +191,7 @@ def test_the_dry_run_prints_the_groups_wall_time_and_how_to_measure_a_missing_ra
     assert f"total: {2 * fresh + 2 * resumed:.2f} h of wall time for the 4 trainings with a measured rate, " \
            f"2 processes run one after the other" in out
     assert "not in the total: 1 trainings without a measured rate; measure them with " \
-           "python -m hexwarp.bench --task hexapod_flat --num_envs 4\n" in out
+           "hexwarp bench --task hexapod_flat --num_envs 4\n" in out
     commands = [line for line in out.splitlines() if " hexwarp.train " in line]
     assert [c.split("--seeds ")[1].split(" --")[0] for c in commands] == ["1 2", "3 4", "5"]
     assert commands[1].endswith("--max_iterations 2 --log_root " + str(logs) + " --headless --num_envs 4 --resume")
@@ -202,11 +202,11 @@ def test_the_dry_run_prints_the_groups_wall_time_and_how_to_measure_a_missing_ra
     out = capsys.readouterr().out
     assert f"{3 * per_seed / 1.0 / 3600:.3f}  group seed5: bench_plain_2026-01-01.json (Test Card)" in out
     assert "not in the total: 4 trainings without a measured rate; measure them with " \
-           "python -m hexwarp.bench --task hexapod_flat --num_envs 4 --seeds_together 2\n" in out
+           "hexwarp bench --task hexapod_flat --num_envs 4 --seeds_together 2\n" in out
     assert "for the 1 trainings with a measured rate, 1 processes" in out
     assert protocol.main([*argv[:-1], "4"]) == 0  # by progress: seeds 1, 2 and 5 fresh, 3 and 4 resumed
     out = capsys.readouterr().out
-    assert "--seeds_together 3; python -m hexwarp.bench --task hexapod_flat --num_envs 4 --seeds_together 2\n" in out
+    assert "--seeds_together 3; hexwarp bench --task hexapod_flat --num_envs 4 --seeds_together 2\n" in out
 
 
 def test_seeds_together_below_one_is_a_one_line_error_and_above_the_seeds_is_clamped(

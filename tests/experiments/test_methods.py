@@ -6,13 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from hexwarp.experiments.methods import (
-    EvalCliError,
-    MethodSpec,
-    build_policy,
-    parse_method_spec,
-    resolve_checkpoint,
-)
+from hexwarp.experiments.methods import EvalCliError, MethodSpec, parse_method_spec, resolve_checkpoint
+from hexwarp.rl.policies import build_policy
 from hexwarp.tasks import get_task
 
 

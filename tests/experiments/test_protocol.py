@@ -12,15 +12,8 @@ from pathlib import Path
 import pytest
 
 from hexwarp.experiments import protocol
-from hexwarp.experiments.protocol import (
-    PAPER_SCALE,
-    TrainingRun,
-    build_protocol,
-    has_finished_run,
-    resume_argv,
-    make_scale,
-    task_name,
-)
+from hexwarp.experiments.protocol import (PAPER_SCALE, TrainingRun, build_protocol, has_finished_run, make_scale,
+                                          resume_argv, task_name)
 from hexwarp.tasks import TASKS
 
 REPO = Path(__file__).resolve().parents[2]
@@ -353,7 +346,7 @@ def test_a_rate_prices_only_trainings_of_its_ppo_settings(tmp_path: Path,
     assert protocol.main([*argv, "--agent", "matmul_precision=tf32"]) == 0
     assert f"{steps / 2.0 / 3600:.3f}  bench_tf32_2026-01-02.json (Card)" in capsys.readouterr().out
     assert protocol.main([*argv, "--agent", "init_std=0.5"]) == 0  # unmeasured: the hint measures its settings
-    assert "python -m hexwarp.bench --task hexapod_flat --num_envs 4 --agent init_std=0.5" in capsys.readouterr().out
+    assert "hexwarp bench --task hexapod_flat --num_envs 4 --agent init_std=0.5" in capsys.readouterr().out
 
 
 def test_concurrency_follows_the_memory() -> None:

@@ -13,12 +13,12 @@ import pytest
 import torch
 from torch.utils.tensorboard import SummaryWriter
 
+from hexwarp.analysis.curves import TAG_MEAN_REWARD, TAG_TERRAIN_LEVEL, read_curves_csv
 from hexwarp.experiments import protocol
 from hexwarp.experiments.__main__ import main
-from hexwarp.experiments.curves import TAG_MEAN_REWARD, TAG_TERRAIN_LEVEL, read_curves_csv
 from hexwarp.experiments.records import (RECORD_TAGS, RUNS_CSV_COLUMNS, RecordError, curves_path, portable_params,
                                          record_runs, update_runs_csv)
-from hexwarp.runner import is_slim, read_checkpoint
+from hexwarp.rl.runner import is_slim, read_checkpoint
 
 TASK = "hexapod_rough_foot_rl"
 MACHINE_ROOT = "/somewhere/runs"  # the absolute --log_root of the machine that trained the runs
@@ -187,7 +187,7 @@ def test_the_protocol_counts_a_record_as_done_and_its_figures_read_the_records(
 
 def test_a_record_table_is_a_curve_source_of_all_its_seeds(logs: Path, tmp_path: Path,
                                                            capsys: pytest.CaptureFixture[str]) -> None:
-    from hexwarp.experiments.curves import AggregatedCurve, write_curves_csv
+    from hexwarp.analysis.curves import AggregatedCurve, write_curves_csv
 
     out = tmp_path / "records"
     record_runs(sorted((logs / TASK).iterdir()), out, ITERATIONS)

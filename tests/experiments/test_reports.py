@@ -8,15 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hexwarp.experiments.reports import (
-    EPISODE_COLUMNS,
-    off_block_warnings,
-    success_note,
-    success_warnings,
-    write_episodes_csv,
-    write_gait_csv,
-)
-from hexwarp.experiments.stats import read_episodes_as_records
+from hexwarp.analysis.stats import read_episodes_as_records
+from hexwarp.experiments.reports import (EPISODE_COLUMNS, off_block_warnings, success_note, success_warnings,
+                                         write_episodes_csv, write_gait_csv)
 from hexwarp.experiments.success_eval import EpisodeOutcome
 
 

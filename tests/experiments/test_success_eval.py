@@ -12,15 +12,11 @@ import numpy as np
 import pytest
 import torch
 
+from hexwarp.analysis.stats import success_table
 from hexwarp.experiments.maps import TERRAIN_LABELS
-from hexwarp.experiments.methods import untrained_policy
-from hexwarp.experiments.stats import success_table
-from hexwarp.experiments.success_eval import (
-    EpisodeOutcome,
-    evaluate_success,
-    evaluate_success_episodes,
-    footprint_clearance,
-)
+from hexwarp.experiments.success_eval import (EpisodeOutcome, evaluate_success, evaluate_success_episodes,
+                                              footprint_clearance)
+from hexwarp.rl.policies import untrained_policy
 
 from .tiny_maps import EXPECTED_CELLS, TINY_TERRAIN, tiny_col_types
 

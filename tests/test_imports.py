@@ -1,0 +1,160 @@
+"""The package's layers import one way: no import cycle between modules, and no folder importing one above it.
+
+Read from the source (an ``ast`` walk of every module), so a deferred import inside a function counts as much
+as one at the top. Imports under ``if TYPE_CHECKING:`` are annotations, not dependencies: they count for the
+folders' order but not as cycles (a module may name a type of the module that builds it).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import hexwarp
+
+PACKAGE = Path(hexwarp.__file__).resolve().parent
+
+# What each layer (a folder, or a module beside them) may import besides itself; docs/architecture.md draws it.
+ALLOWED: dict[str, set[str]] = {
+    "config_check": set(),
+    "files": set(),
+    "kernels": set(),
+    "terrain": {"config_check", "kernels"},
+    "robot": {"config_check", "kernels"},
+    "envs": {"config_check", "files", "kernels", "terrain", "robot"},
+    "rl": {"config_check", "files", "envs", "tasks"},
+    "analysis": {"files", "envs"},
+    "tasks": {"config_check", "files", "envs", "terrain"},
+    "cli": {"config_check", "files", "envs", "robot", "rl", "tasks"},
+    "tools": {"config_check", "files", "kernels", "terrain", "robot", "envs", "rl", "analysis", "tasks", "cli"},
+    "train": {"config_check", "files", "envs", "rl", "tasks", "cli", "tools"},
+    "experiments": {"config_check", "files", "kernels", "terrain", "robot", "envs", "rl", "analysis", "tasks", "cli",
+                    "tools", "train"},
+    "bench": {"tools"},
+    "__main__": {"__init__"},
+    "__init__": set(),
+}
+
+
+def module_names(package: Path = PACKAGE) -> dict[str, Path]:
+    """Dotted name -> file of every module of the package (a folder's ``__init__`` under the folder's name)."""
+    names = {}
+    for path in package.rglob("*.py"):
+        parts = list(path.relative_to(package.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts.pop()
+        names[".".join(parts)] = path
+    return names
+
+
+def _type_only_nodes(tree: ast.AST) -> set[int]:
+    found = set()
+    for node in ast.walk(tree):
+        test = getattr(node, "test", None)
+        if isinstance(node, ast.If) and getattr(test, "id", getattr(test, "attr", None)) == "TYPE_CHECKING":
+            found |= {id(inner) for statement in node.body for inner in ast.walk(statement)}
+    return found
+
+
+def imports_of(name: str, path: Path, modules: dict[str, Path]) -> list[tuple[str, bool]]:
+    """(imported module of the package, type-only?) for every import statement of one module."""
+    return imports_of_tree(name, path, ast.parse(path.read_text(), filename=str(path)), modules)
+
+
+def imports_of_tree(name: str, path: Path, tree: ast.AST, modules: dict[str, Path]) -> list[tuple[str, bool]]:
+    type_only = _type_only_nodes(tree)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            targets = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[:len(package.split(".")) - node.level + 1]
+                base = ".".join(anchor + ([node.module] if node.module else []))
+            # `from a.b import c` imports the module a.b.c where there is one, else names of a.b
+            targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base for alias in node.names]
+        else:
+            continue
+        found += [(target, id(node) in type_only) for target in targets if target in modules]
+    return found
+
+
+def import_graph(runtime_only: bool) -> dict[str, set[str]]:
+    modules = module_names()
+    return {name: {target for target, type_only in imports_of(name, path, modules)
+                   if target != name and not (runtime_only and type_only)}
+            for name, path in modules.items()}
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The graph's strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found: list[list[str]] = []
+
+    def visit(node: str) -> None:
+        index[node] = low[node] = len(index)
+        stack.append(node)
+        for other in sorted(graph[node]):
+            if other not in index:
+                visit(other)
+                low[node] = min(low[node], low[other])
+            elif other in stack:
+                low[node] = min(low[node], index[other])
+        if low[node] == index[node]:
+            component = []
+            while True:
+                other = stack.pop()
+                component.append(other)
+                if other == node:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for node in sorted(graph):
+        if node not in index:
+            visit(node)
+    return found
+
+
+def layer(module: str) -> str:
+    """hexwarp.envs.sim -> envs; hexwarp.cli -> cli; hexwarp -> __init__."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "__init__"
+
+
+def test_no_import_cycle_inside_the_package() -> None:
+    found = cycles(import_graph(runtime_only=True))
+    assert not found, "import cycles (deferred imports count too):\n" + "\n".join(" <-> ".join(c) for c in found)
+
+
+def test_every_layer_imports_only_the_layers_below_it() -> None:
+    graph = import_graph(runtime_only=False)
+    assert {layer(m) for m in graph} <= set(ALLOWED), sorted({layer(m) for m in graph} - set(ALLOWED))
+    wrong = sorted(f"{module} imports {target}" for module, targets in graph.items() for target in targets
+                   if layer(target) != layer(module) and layer(target) not in ALLOWED[layer(module)])
+    assert not wrong, "imports against the layers (tests/test_imports.py ALLOWED):\n" + "\n".join(wrong)
+
+
+def test_the_layers_themselves_form_no_cycle() -> None:
+    assert not cycles({name: allowed - {name} for name, allowed in ALLOWED.items()})
+
+
+def test_the_checks_catch_a_deferred_cycle_and_a_layer_jump(tmp_path: Path) -> None:
+    """On a made-up package: a cycle closed by an import inside a function is found, a type-only one is not."""
+    package = tmp_path / "pkg"
+    (package / "low").mkdir(parents=True)
+    (package / "__init__.py").write_text("")
+    (package / "low" / "__init__.py").write_text("")
+    (package / "low" / "a.py").write_text("def f():\n    from pkg.low import b\n")
+    (package / "low" / "b.py").write_text("from pkg.low.a import f\n")
+    (package / "low" / "c.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg.low import d\n")
+    (package / "low" / "d.py").write_text("from pkg.low import c\n")
+    modules = module_names(package)
+    graph = {n: {t for t, type_only in imports_of(n, p, modules) if not type_only} for n, p in modules.items()}
+    assert cycles(graph) == [["pkg.low.a", "pkg.low.b"]]
+    full = {n: {t for t, _ in imports_of(n, p, modules)} for n, p in modules.items()}
+    assert sorted(map(sorted, cycles(full))) == [["pkg.low.a", "pkg.low.b"], ["pkg.low.c", "pkg.low.d"]]

@@ -1,0 +1,62 @@
+"""hexwarp.tools.rollout: one loop, observers see every step, a `done` observer can end it early."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from hexwarp.tasks import make_env
+from hexwarp.tools.rollout import Observer, PlaySummary, rollout
+
+torch.set_num_threads(1)
+
+
+class Log(Observer):
+    def __init__(self, stop_after: int | None = None) -> None:
+        self.stop_after, self.starts, self.seen = stop_after, 0, []
+
+    def start(self, env) -> None:
+        self.starts += 1
+
+    def observe(self, step) -> None:
+        assert step.signals is step.signals, "one signals read per step, however many observers ask"
+        assert torch.equal(step.fell, step.dones & ~step.time_outs)
+        self.seen.append((step.index, step.dones.clone(), step.time_outs.clone(), step.signals.base_pos.clone()))
+
+    @property
+    def done(self) -> bool:
+        return self.stop_after is not None and len(self.seen) >= self.stop_after
+
+
+@pytest.fixture(scope="module")
+def env():
+    # 0.05 s episodes: time-outs (not falls) end them every 10 steps
+    return make_env("hexapod_flat_cpg", device="cpu", num_envs=2, env_overrides={"sim.episode_length_s": 0.05})
+
+
+def test_observers_see_every_step_and_the_policy_drives(env) -> None:
+    log, summary = Log(), PlaySummary()
+    calls = []
+
+    def policy(obs):
+        calls.append(obs["policy"].shape)
+        return torch.zeros(env.num_envs, env.num_actions)
+
+    assert rollout(env, policy, 25, [log, summary]) == 25
+    assert log.starts == 1 and [i for i, *_ in log.seen] == list(range(25)) and len(calls) == 25
+    time_outs = torch.stack([t for _, _, t, _ in log.seen])
+    assert int(time_outs.sum()) == 2 * env.num_envs, "two time-outs per robot in 25 steps of 10-step episodes"
+    out = summary.summary()
+    assert out["steps"] == 25 and out["episodes_ended"] == 4 and out["falls"] == 0
+    assert out["seconds"] == pytest.approx(25 * env.policy_dt)
+    assert not torch.equal(log.seen[0][3], log.seen[5][3]), "the robots moved"
+
+
+def test_a_done_observer_ends_the_rollout_early(env) -> None:
+    short, summary = Log(stop_after=3), PlaySummary()
+    assert rollout(env, None, 50, [short, summary]) == 3  # the only observer with a `done` flag is done
+    assert summary.summary()["steps"] == 3
+    assert rollout(env, None, 50, [Log(stop_after=3), Log(stop_after=7)]) == 7  # until all of them are
+    assert rollout(env, None, 5, [PlaySummary()]) == 5  # no `done` flag: all the steps
+    with pytest.raises(ValueError, match="steps must be >= 0"):
+        rollout(env, None, -1)
