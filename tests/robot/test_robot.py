@@ -12,10 +12,11 @@ import pytest
 import torch
 import warp as wp
 
-from hexwarp.envs.config import EnvCfg, with_overrides
+from hexwarp.envs.config import ActionCfg, EnvCfg, with_overrides
 from hexwarp.envs.gait_sizes import check_stride, resolve_gait
 from hexwarp.robot.builder import add_hexapod
 from hexwarp.robot.layout import JOINT_NAMES, LEGS
+from hexwarp.robot.rules import RULE_K2, RULE_PHI_RANGE
 from hexwarp.robot.spec import DEFAULT_URDF, load_robot_spec
 from hexwarp.robot.urdf import RobotFileError
 
@@ -419,3 +420,9 @@ def test_a_foot_that_is_not_round_is_named_once_with_the_contacts_it_gets(copy_r
         builder = newton.ModelBuilder()
         add_hexapod(builder, load_robot_spec(urdf), wp.transform_identity())
         assert prism_foot_shapes(builder) == []
+
+
+def test_the_stride_rules_fit_the_default_cpg_rl_range() -> None:
+    """The robot layer fits a robot's stride to the cpg_rl range without reading the env's config: its own copy
+    of the stepping directions and the stance slope must be ActionCfg's defaults."""
+    assert RULE_PHI_RANGE == ActionCfg().phi_range and RULE_K2 == ActionCfg().k2
