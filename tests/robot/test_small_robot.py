@@ -16,7 +16,7 @@ import pytest
 import torch
 from experiments.tiny_maps import TINY_TERRAIN
 
-from hexwarp.envs.config import EnvCfg, with_overrides
+from hexwarp.envs.config import with_overrides
 from hexwarp.envs.gait_sizes import check_stride, resolve_gait
 from hexwarp.robot.spec import load_robot_spec
 from hexwarp.tasks import TASKS, make_env
