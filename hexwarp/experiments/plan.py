@@ -83,19 +83,17 @@ def load_measurements(paths: Sequence[str | Path]) -> list[Measurement]:
 
 
 def _same_physics(measured: dict, sim_cfg: dict) -> bool:
-    """Every sim setting that both the bench row and this config record is equal (as JSON: tuples are
-    lists there); a row without its sim config matches nothing. A setting ``physics_settings`` leaves out
-    of a group (marked None) is left out of the row's group too."""
-    ours = json.loads(json.dumps(sim_cfg))
+    """Every sim setting that both the bench row and this config record is equal, at every depth (as JSON:
+    tuples are lists there): a setting added since the row was measured, absent from it, was its default
+    then; a row without its sim config matches nothing. A setting ``physics_settings`` leaves out (None) is
+    left out of the row too."""
 
-    def without_unset(row_value, our_value):
+    def agree(row_value, our_value) -> bool:
         if isinstance(row_value, dict) and isinstance(our_value, dict):
-            return {k: v for k, v in row_value.items() if our_value.get(k, ...) is not None}, \
-                {k: v for k, v in our_value.items() if v is not None}
-        return row_value, our_value
+            return all(agree(v, our_value[k]) for k, v in row_value.items() if k in our_value)
+        return our_value is None or row_value == our_value
 
-    return bool(measured) and all(a == b for a, b in (without_unset(v, ours[k]) for k, v in measured.items()
-                                                      if k in ours))
+    return bool(measured) and agree(measured, json.loads(json.dumps(sim_cfg)))
 
 
 def physics_settings(env_cfg) -> dict:

@@ -8,7 +8,7 @@
     hexwarp play --task hexapod_flat_cpg --env cpg.gait=ripple    # the plain CPG in another gait
     hexwarp play --task hexapod_flat --experiment_name tetrapod --print_config
 
-Where a display exists it opens an interactive viewer (Newton's ViewerGL, hexwarp/viewer.py) and plays
+Where a display exists it opens an interactive viewer (Newton's ViewerGL, hexwarp/tools/viewer.py) and plays
 in real time until the window closes (or --seconds), with keyboard velocity commands for every robot:
 I/K forward, J/L lateral, U/O yaw rate (within the task's command ranges, shown in the window and
 printed), P back to the middle of the ranges, C follow / free camera, R reset, G the CPG's next gait

@@ -501,3 +501,23 @@ def test_a_flat_task_matches_rows_of_any_heightfield_contact_mode_and_a_rough_on
     assert protocol.find_rate(rows[:1], "hexapod_flat", 4, flat, "card") is not None
     assert protocol.find_rate(rows, "hexapod_rough", 4, rough, "card").source == "hexapod_rough_direct"
     assert protocol.find_rate(rows[2:3], "hexapod_rough", 4, rough, "card") is None
+
+
+def test_a_bench_row_measured_before_a_setting_existed_prices_its_default_only() -> None:
+    """A row lacks the sim settings added after it was measured (it ran them at their defaults then): it prices
+    a config at those defaults, at any depth of the config, and not one that changes such a setting."""
+    from hexwarp.tasks import resolve_task
+
+    rough = protocol.physics_settings(resolve_task("hexapod_rough", num_envs=4).env)
+    older = json.loads(json.dumps(rough))
+    del older["contact"]["crease_rows"]
+    row = protocol.Measurement(task="hexapod_rough", num_envs=4, card="Card", source="older", date="2026-01-01",
+                               sim_cfg=older, train_rate=3.0, device_bytes_per_env=None)
+    assert protocol.find_rate([row], "hexapod_rough", 4, rough, "card") is row
+    other_dt = {**rough, "dt": rough["dt"] / 2}
+    assert protocol.find_rate([row], "hexapod_rough", 4, other_dt, "card") is None
+    creased = json.loads(json.dumps(rough))
+    creased["contact"]["crease_rows"] = True
+    row_creased = protocol.Measurement(task="hexapod_rough", num_envs=4, card="Card", source="creased",
+                                       date="2026-01-02", sim_cfg=creased, train_rate=2.0, device_bytes_per_env=None)
+    assert protocol.find_rate([row, row_creased], "hexapod_rough", 4, rough, "card") is row
