@@ -45,11 +45,14 @@ def run_main(main: Callable[[], Any], prog: str) -> None:
     line on stderr and exit status 2."""
     try:
         main()
-    except user_errors() as error:
+    except (CliError, CheckpointNotFoundError) as error:  # answered without importing the runner (torch)
         print(f"{prog}: error: {error}", file=sys.stderr)
         raise SystemExit(2) from None
-    except OSError as error:
-        if error.errno not in FILE_SYSTEM_FAULTS:
+    except Exception as error:
+        if isinstance(error, user_errors()):
+            print(f"{prog}: error: {error}", file=sys.stderr)
+            raise SystemExit(2) from None
+        if not isinstance(error, OSError) or error.errno not in FILE_SYSTEM_FAULTS:
             raise
         where = f"{error.filename}: " if error.filename else ""
         print(f"{prog}: error: {where}{error.strerror}", file=sys.stderr)

@@ -13,10 +13,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hexwarp.config_check import checked, iv, one_of
-from hexwarp.envs.actions import ACTION_TERMS, action_term_class
-from hexwarp.envs.config import REWARD_SETS, ActionCfg, EnvCfg, HeightScanCfg, RewardCfg, with_overrides
+from hexwarp.envs.config import (ACTION_MODE_FACTS, REWARD_SETS, ActionCfg, EnvCfg, HeightScanCfg, RewardCfg,
+                                 with_overrides)
 from hexwarp.files import folder_name_problem
-from hexwarp.terrain import TerrainCfg
+from hexwarp.terrain.config import TerrainCfg
 
 # rsl-rl-lib 5.5.1's activation names (rsl_rl.utils.resolve_nn_activation) and PPO learning-rate schedules
 ACTIVATIONS = ("elu", "selu", "relu", "crelu", "lrelu", "tanh", "sigmoid", "softplus", "gelu", "swish", "mish",
@@ -129,7 +129,7 @@ class Task:
 
     @property
     def trainable(self) -> bool:
-        return action_term_class(self.env.action.mode).uses_policy
+        return ACTION_MODE_FACTS[self.env.action.mode].uses_policy
 
 
 def _variant(name: str, mode: str, rough: bool, reward: str) -> Task:
@@ -137,7 +137,7 @@ def _variant(name: str, mode: str, rough: bool, reward: str) -> Task:
                  terrain=TerrainCfg() if rough else None, curriculum=rough)
     train = TrainCfg(max_iterations=1500 if rough else 1000, experiment_name=name)
     ground = "rough-terrain curriculum" if rough else "flat ground"
-    what = action_term_class(mode).description
+    what = ACTION_MODE_FACTS[mode].description
     return Task(name=name, env=env, train=train, description=f"{what}, {ground}, {reward}")
 
 
@@ -145,7 +145,7 @@ def _build_registry() -> dict[str, Task]:
     tasks = {}
     for rough in (False, True):
         ground = "rough" if rough else "flat"
-        for mode, term in ACTION_TERMS.items():
+        for mode, term in ACTION_MODE_FACTS.items():
             if not term.paper_method:
                 continue  # beyond the paper: named tasks of their own below
             for reward in ("reward1", "reward2"):

@@ -43,8 +43,6 @@ import json  # noqa: E402
 import os  # noqa: E402
 import sys  # noqa: E402
 
-import torch  # noqa: E402
-
 from hexwarp import files  # noqa: E402
 from hexwarp.cli import (  # noqa: E402
     CliError, check_folder_name, check_logger, check_writable_folder, checked_resume, checkpoint_number, choose_device,
@@ -201,6 +199,11 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
     for flag, name in (("--experiment_name", args.experiment_name), ("--run_name", args.run_name)):
         if name is not None:
             check_folder_name(flag, name)
+    agent = _agent_overrides(args)
+    env_overrides = parse_overrides(args.env)
+    # the task's name, keys and values, before torch is imported (choose_device) and the CPU defaults applied
+    resolve_task(args.task, num_envs=args.num_envs, max_iterations=args.max_iterations,
+                 seed=seeds[0] if seeds else args.seed, env_overrides=env_overrides, agent_overrides=agent)
     device = choose_device(args.device)
     rank, world = int(os.getenv("RANK", "0")), int(os.getenv("WORLD_SIZE", "1"))
     if world > 1 and not args.distributed:
@@ -211,10 +214,9 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
     if on_cpu:
         configure_cpu_threads()
     num_envs = args.num_envs or (CPU_DEFAULT_NUM_ENVS if on_cpu else None)
-    agent = _agent_overrides(args)
     max_it = args.max_iterations or (CPU_DEFAULT_MAX_ITERATIONS if on_cpu and "max_iterations" not in agent else None)
     task = resolve_task(args.task, num_envs=num_envs, max_iterations=max_it,
-                        seed=seeds[0] if seeds else args.seed, env_overrides=parse_overrides(args.env),
+                        seed=seeds[0] if seeds else args.seed, env_overrides=env_overrides,
                         agent_overrides=agent)
     if args.print_config:
         print_config(task, device=device)
@@ -249,6 +251,8 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
                                         remedy=_resume_remedy(path, seeds))
     iterations, requested = _iterations(args, task.train.max_iterations, checkpoint, resume_paths[0])
     del checkpoint  # the runner reads it again onto its device
+
+    import torch
 
     from hexwarp.envs.hexapod_env import HexapodEnv
     from hexwarp.rl.runner import EnvGroupView, HexwarpRunner, learn_together

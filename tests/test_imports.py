@@ -8,7 +8,11 @@ folders' order but not as cycles (a module may name a type of the module that bu
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
+
+import pytest
 
 import hexwarp
 
@@ -158,3 +162,94 @@ def test_the_checks_catch_a_deferred_cycle_and_a_layer_jump(tmp_path: Path) -> N
     assert cycles(graph) == [["pkg.low.a", "pkg.low.b"]]
     full = {n: {t for t, _ in imports_of(n, p, modules)} for n, p in modules.items()}
     assert sorted(map(sorted, cycles(full))) == [["pkg.low.a", "pkg.low.b"], ["pkg.low.c", "pkg.low.d"]]
+
+
+# What a command must not import before it has checked its flags: the simulators and torch (seconds each).
+HEAVY = {"torch", "warp", "newton", "mujoco", "mujoco_warp", "tensordict", "rsl_rl"}  # the last two import torch
+LIGHT_ENTRY_POINTS = ("hexwarp.envs.config", "hexwarp.tasks", "hexwarp.cli", "hexwarp.__main__")
+
+
+def module_level_imports(tree: ast.Module) -> list[str]:
+    """Every module an import statement names that runs when the module is imported: not inside a function
+    (deferred) and not under ``if TYPE_CHECKING:`` (annotations); class bodies and top-level ``if``/``try`` count."""
+    type_only = _type_only_nodes(tree)
+    found: list[str] = []
+
+    def visit(node: ast.AST) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)) or id(child) in type_only:
+                continue
+            if isinstance(child, ast.Import):
+                found.extend(alias.name for alias in child.names)
+            elif isinstance(child, ast.ImportFrom) and child.level == 0 and child.module:
+                found.extend([child.module] + [f"{child.module}.{alias.name}" for alias in child.names])
+            visit(child)
+
+    visit(tree)
+    return found
+
+
+def import_time_reach(start: str, modules: dict[str, Path]) -> dict[str, str]:
+    """Outside module -> the package module that imports it, over every module that importing ``start``
+    runs (its parent packages included: ``import a.b.c`` runs a/__init__ and a/b/__init__ first)."""
+    outside: dict[str, str] = {}
+    seen: set[str] = set()
+    todo, root = [start], start.split(".")[0]
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        seen.add(name)
+        parts = name.split(".")
+        todo += [".".join(parts[:i]) for i in range(1, len(parts))]
+        for target in module_level_imports(ast.parse(modules[name].read_text())):
+            if target in modules:
+                todo.append(target)
+            elif target.split(".")[0] != root:  # `from pkg.x import name`: pkg.x itself is in modules
+                outside.setdefault(target.split(".")[0], name)
+    return outside
+
+
+@pytest.mark.parametrize("start", LIGHT_ENTRY_POINTS)
+def test_configs_tasks_and_command_line_checks_import_no_simulator_and_no_torch(start: str) -> None:
+    reached = import_time_reach(start, module_names())
+    heavy = sorted(f"{package} (imported by {by})" for package, by in reached.items() if package in HEAVY)
+    assert not heavy, f"importing {start} imports: {', '.join(heavy)}"
+
+
+def test_the_import_walk_sees_a_heavy_import_behind_a_package_init(tmp_path: Path) -> None:
+    """A module that imports a light submodule still runs its package's __init__, and what that imports counts;
+    an import inside a function or under TYPE_CHECKING does not."""
+    package = tmp_path / "pkg"
+    (package / "sub").mkdir(parents=True)
+    (package / "__init__.py").write_text("")
+    (package / "sub" / "__init__.py").write_text("from pkg.sub.heavy import x\n")
+    (package / "sub" / "heavy.py").write_text("import torch\nx = 1\n")
+    (package / "sub" / "light.py").write_text("import json\n")
+    (package / "lazy.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import warp\n"
+                                     "def f():\n    import torch\n")
+    (package / "top.py").write_text("from pkg.sub.light import json\n")
+    modules = module_names(package)
+    assert import_time_reach("pkg.top", modules) == {"json": "pkg.sub.light", "torch": "pkg.sub.heavy"}
+    assert import_time_reach("pkg.lazy", modules) == {"typing": "pkg.lazy"}
+
+
+def _run_command(module: str, argv: list[str]) -> tuple[str, str]:
+    """Run ``module.cli(argv)`` in a fresh interpreter: (its stderr, the heavy packages it had imported when it exited)."""
+    code = (f"import sys\nfrom {module} import cli\ntry:\n    cli({argv!r})\nexcept SystemExit as e:\n"
+            f"    print('exit', e.code, *sorted(m for m in {sorted(HEAVY)!r} if m in sys.modules))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    return done.stderr, done.stdout.strip()
+
+
+def test_a_bad_task_name_is_answered_before_torch_and_warp_are_imported() -> None:
+    stderr, exited = _run_command("hexwarp.train", ["--task", "hexapod_nope"])
+    assert exited == "exit 2", (exited, stderr[-2000:])
+    assert stderr.startswith("hexwarp train: error: unknown task 'hexapod_nope'; valid tasks: ") and \
+        stderr.count("\n") == 1, stderr
+
+
+def test_a_bad_play_flag_is_answered_before_torch_and_warp_are_imported() -> None:
+    stderr, exited = _run_command("hexwarp.tools.play", ["--bogus"])
+    assert exited == "exit 2", (exited, stderr[-2000:])
+    assert stderr.splitlines()[-1] == "hexwarp play: error: unrecognized arguments: --bogus"

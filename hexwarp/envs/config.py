@@ -21,9 +21,27 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from hexwarp.config_check import check_low_high, checked, iv, one_of
-from hexwarp.terrain import TerrainCfg
+from hexwarp.terrain.config import TerrainCfg
 
-ACTION_MODES = ("cpg_rl", "foot_rl", "cpg", "cpg_rl_freq")
+
+@dataclass(frozen=True)
+class ActionModeFacts:
+    """What an action mode is, for the task registry and the command line, without the action terms
+    (hexwarp.envs.actions, which need torch): the terms' class attributes of the same names agree
+    (tests/envs/test_actions.py checks it), so a task name is checked before torch is imported."""
+
+    description: str
+    uses_policy: bool = True  # a policy produces the actions (the task is trainable)
+    paper_method: bool = True  # one of the paper's three methods (the task registry's grid)
+
+
+ACTION_MODE_FACTS: dict[str, ActionModeFacts] = {
+    "cpg_rl": ActionModeFacts("CPG + RL (the paper's method)"),
+    "foot_rl": ActionModeFacts("RL baseline outputting 18 foot positions"),
+    "cpg": ActionModeFacts("plain CPG with fixed parameters (evaluation only)", uses_policy=False),
+    "cpg_rl_freq": ActionModeFacts("CPG + RL with the oscillator frequency as a 9th action", paper_method=False),
+}
+ACTION_MODES = tuple(ACTION_MODE_FACTS)
 SIM_BACKENDS = ("mujoco_warp", "mujoco_c")
 
 
@@ -395,6 +413,15 @@ REWARD2: tuple[tuple[str, float], ...] = (
 REWARD_SETS = {"reward1": REWARD1, "reward2": REWARD2}
 
 
+# The names of hexwarp.envs.rewards.REWARD_TERMS, in its order (a config names its terms without torch;
+# tests/envs/test_rewards.py checks that the two agree).
+REWARD_TERM_NAMES: tuple[str, ...] = ("tracking_lin_vel", "tracking_ang_vel", "lin_vel_z", "ang_vel_xy", "hip_rotation",
+                                      "joint_vel", "joint_acc", "action_rate", "torques", "collision", "feet_air_time")
+# The terms that sum over a joint set (`RewardCfg.joint_set`): Table I writes the first three over the
+# hip joints (q_hip, q̇_hip, q̈_hip) and the torque over all joints.
+JOINT_TERMS = ("hip_rotation", "joint_vel", "joint_acc", "torques")
+
+
 @dataclass(frozen=True)
 @checked("rewards", terms=(None, iv("[-1000, 1000]")), tracking_sigma=iv("(0, 100]"), air_time_target=iv("[0, 10]"),
          joints=one_of(*JOINT_SETS), joint_sets=(None, one_of(*JOINT_SETS)), contact_threshold=iv("[0, 10000]"))
@@ -420,12 +447,10 @@ class RewardCfg:
     only_positive_rewards: bool = False
 
     def __post_init__(self) -> None:
-        from hexwarp.envs.rewards import JOINT_TERMS, REWARD_TERMS  # the registry validates names at build time
-
-        unknown = [n for n, _ in self.terms if n not in REWARD_TERMS]
-        _check(not unknown, f"rewards.terms: unknown reward terms {unknown}; valid: {sorted(REWARD_TERMS)}")
-        unknown = [n for n, _ in self.joint_sets if n not in REWARD_TERMS]  # a typo would silently use `joints`
-        _check(not unknown, f"rewards.joint_sets: unknown reward terms {unknown}; valid: {sorted(REWARD_TERMS)}")
+        unknown = [n for n, _ in self.terms if n not in REWARD_TERM_NAMES]
+        _check(not unknown, f"rewards.terms: unknown reward terms {unknown}; valid: {sorted(REWARD_TERM_NAMES)}")
+        unknown = [n for n, _ in self.joint_sets if n not in REWARD_TERM_NAMES]  # a typo would silently use `joints`
+        _check(not unknown, f"rewards.joint_sets: unknown reward terms {unknown}; valid: {sorted(REWARD_TERM_NAMES)}")
         other = [n for n, _ in self.joint_sets if n not in JOINT_TERMS]
         _check(not other, f"rewards.joint_sets: {other} sum over no joints; joint terms: {list(JOINT_TERMS)}")
         names = [n for n, _ in self.joint_sets]  # two entries for one term: which one counts is not obvious

@@ -30,16 +30,13 @@ class RewardInputs:
     collision_contacts: torch.Tensor  # (N, B) bool: base, coxa and femur bodies touching
     first_contact: torch.Tensor  # (N, 6) bool: foot touched down this step
     last_air_time: torch.Tensor  # (N, 6) air time that just ended (valid where first_contact)
-    joint_masks: dict[str, torch.Tensor]  # JOINT_TERMS name -> (18,) float mask of its joint set
+    joint_masks: dict[str, torch.Tensor]  # hexwarp.envs.config.JOINT_TERMS name -> (18,) float mask of its joint set
     tracking_sigma: float
     air_time_target: float
 
 
 Term = Callable[[RewardInputs], torch.Tensor]
 
-# The terms that sum over a joint set (`RewardCfg.joint_set`): Table I writes the first three over the
-# hip joints (q_hip, q̇_hip, q̈_hip) and the torque over all joints.
-JOINT_TERMS = ("hip_rotation", "joint_vel", "joint_acc", "torques")
 
 
 def _masked_sq(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

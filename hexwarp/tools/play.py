@@ -41,9 +41,8 @@ from typing import TYPE_CHECKING
 
 from hexwarp.cli import (CliError, check_folder_name, check_writable_folder, choose_device, configure_cpu_threads,
                          nonnegative_int, parse_agent_overrides, parse_overrides, positive_float, positive_int,
-                         print_config, run_main)
+                         print_config, resolve_task, run_main)
 from hexwarp.files import atomic_write, claim_run_folders, run_stamp
-from hexwarp.tools.rollout import PlaySummary, rollout
 from hexwarp.tools.trained import add_checkpoint_arguments, checkpoint_and_config, load_runner, output_folder
 
 if TYPE_CHECKING:
@@ -110,6 +109,7 @@ def open_viewer(args: argparse.Namespace, env: HexapodEnv) -> InteractiveViewer 
 def main(argv: list[str] | None = None, prog: str = PROG) -> dict:
     """Replay as the command line says; returns the summary written to play_summary.json."""
     args = parse_args(argv, prog=prog)
+    resolve_task(args.task)  # an unknown task is answered before torch is imported (choose_device)
     device = choose_device(args.device)
     if device == "cpu":
         configure_cpu_threads()
@@ -172,6 +172,7 @@ def play_folder(args: argparse.Namespace, out_dir: str) -> str:
 def _play(args: argparse.Namespace, task, env: HexapodEnv, policy, ckpt: str | None, device: str, steps: int,
           out_dir: str, files: dict[str, str]) -> dict:
     """Roll the policy out (headless or in the viewer) and write the summary and the figures into ``out_dir``."""
+    from hexwarp.tools.rollout import PlaySummary, rollout  # torch: imported once the flags are checked
     recorder = video = None
     if not args.no_plots:
         from hexwarp.tools.rollout_plots import RolloutRecorder

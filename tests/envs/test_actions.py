@@ -19,7 +19,7 @@ import pytest
 import torch
 
 from hexwarp.envs.actions import ACTION_TERMS, make_action_term
-from hexwarp.envs.config import ACTION_MODES, ActionCfg, EnvCfg, with_overrides
+from hexwarp.envs.config import ACTION_MODE_FACTS, ACTION_MODES, ActionCfg, EnvCfg, with_overrides
 from hexwarp.envs.hexapod_env import HexapodEnv
 
 # sha256 of joint_q after 20 steps of seeded random actions (4 envs, seed 3), per action mode
@@ -94,6 +94,15 @@ def test_every_config_mode_has_a_term_of_the_configs_size():
     assert [m for m, t in ACTION_TERMS.items() if t.modulates_frequency] == ["cpg_rl_freq"]
     assert [m for m, t in ACTION_TERMS.items() if t.paper_method] == ["cpg_rl", "foot_rl", "cpg"]
     assert [m for m, t in ACTION_TERMS.items() if not t.uses_policy] == ["cpg"]
+
+
+def test_the_torch_free_action_mode_table_agrees_with_the_terms():
+    """The task registry reads ACTION_MODE_FACTS (no torch); each term class says the same of its mode."""
+    assert list(ACTION_MODE_FACTS) == list(ACTION_TERMS)
+    for mode, term in ACTION_TERMS.items():
+        facts = ACTION_MODE_FACTS[mode]
+        assert (facts.description, facts.uses_policy, facts.paper_method) == \
+            (term.description, term.uses_policy, term.paper_method), mode
 
 
 def test_the_env_and_sim_hold_the_term_of_their_mode():

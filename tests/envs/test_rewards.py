@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from hexwarp.envs.config import REWARD1, REWARD2, RewardCfg
+from hexwarp.envs.config import JOINT_TERMS, REWARD1, REWARD2, REWARD_TERM_NAMES, RewardCfg
 from hexwarp.envs.rewards import REWARD_TERMS, RewardInputs, compute_rewards
 
 
@@ -162,3 +162,9 @@ def test_joint_sets_name_only_joint_terms_and_joints_only_joint_sets():
         RewardCfg(joint_sets=(("joint_vel", "tibia"), ("torques", "all"), ("joint_vel", "coxa")))
     with pytest.raises(ValueError, match=r"^rewards.joints = 'hip': must be one of"):
         RewardCfg(joints="hip")
+
+
+def test_the_configs_reward_names_are_the_registrys():
+    """RewardCfg checks names against REWARD_TERM_NAMES (no torch): the same names as the registry, in order."""
+    assert REWARD_TERM_NAMES == tuple(REWARD_TERMS)
+    assert set(JOINT_TERMS) <= set(REWARD_TERMS)
