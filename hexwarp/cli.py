@@ -122,6 +122,27 @@ def configure_cpu_threads() -> None:
     torch.set_num_threads(max(1, (os.cpu_count() or 2) // 2))
 
 
+# ------------------------------------------------------------------------------ Warp's messages
+VERBOSE_ENV = "HEXWARP_VERBOSE"  # "1": --verbose for every command a parent (hexwarp protocol --verbose) starts
+
+
+def add_verbose_flag(p: argparse.ArgumentParser) -> None:
+    """``--verbose``: Warp's lines of every kernel module it loads, which a command hides by default."""
+    p.add_argument("--verbose", action="store_true",
+                   help="print Warp's 'Module ... load on device ... took ...' line of every kernel module "
+                        "(about 60 in a short training, 150 in a play; hidden by default)")
+
+
+def configure_warp(verbose: bool = False) -> None:
+    """Once per command, after its checks and before its first env: Warp's log level. Quiet by default
+    (warnings and errors only): one line per kernel module buries the command's own output.
+    (warp-lang 1.19 has no ``config.quiet``; ``config.log_level`` is what silences these lines.)"""
+    import warp as wp
+
+    verbose = verbose or os.environ.get(VERBOSE_ENV) == "1"
+    wp.config.log_level = wp.LOG_INFO if verbose else wp.LOG_WARNING
+
+
 # ------------------------------------------------------------------------------ tasks and overrides
 def parse_overrides(pairs: list[str]) -> dict:
     """--env KEY=VALUE pairs (see hexwarp.envs.config.parse_override_pairs); a bad pair is a CliError."""

@@ -44,10 +44,10 @@ import os  # noqa: E402
 import sys  # noqa: E402
 
 from hexwarp import files  # noqa: E402
-from hexwarp.cli import (  # noqa: E402
-    CliError, check_folder_name, check_logger, check_writable_folder, checked_resume, checkpoint_number, choose_device,
-    configure_cpu_threads, experiment_dir, holds_tracked_files, parse_agent_overrides, parse_overrides, positive_float,
-    positive_int, print_config, resolve_task, run_main)
+from hexwarp.cli import (CliError, add_verbose_flag, check_folder_name, check_logger,  # noqa: E402
+                         check_writable_folder, checked_resume, checkpoint_number, choose_device, configure_cpu_threads,
+                         configure_warp, experiment_dir, holds_tracked_files, parse_agent_overrides, parse_overrides,
+                         positive_float, positive_int, print_config, resolve_task, run_main)
 from hexwarp.config_check import field_ranges  # noqa: E402
 from hexwarp.envs.config import EnvCfg, to_dict  # noqa: E402
 from hexwarp.files import MAX_FOLDER_CLAIMS, atomic_write, claim_run_folders, remove_orphan_temp_files  # noqa: E402
@@ -136,6 +136,7 @@ def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Name
                         "project: --agent wandb_project=NAME, default the experiment name)")
     p.add_argument("--print_config", action="store_true",
                    help="print the resolved env and agent config as JSON and exit, building nothing")
+    add_verbose_flag(p)
     return p.parse_args(argv)
 
 
@@ -252,6 +253,7 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
     iterations, requested = _iterations(args, task.train.max_iterations, checkpoint, resume_paths[0])
     del checkpoint  # the runner reads it again onto its device
 
+    configure_warp(args.verbose)
     import torch
 
     from hexwarp.envs.hexapod_env import HexapodEnv

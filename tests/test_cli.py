@@ -377,3 +377,87 @@ def test_a_checkpoint_played_as_another_task_is_labelled_with_the_task_it_plays(
     with pytest.raises(EnvBuilt):
         play.main(argv)
     assert no_env[-1].rewards == resolve_task("hexapod_flat").env.rewards  # what plays is the stored task's
+
+
+# ------------------------------------------------------------------------------ Warp's module lines
+@pytest.fixture
+def warp_log_level(monkeypatch):
+    """Warp's log level as the test found it, restored afterwards (conftest keeps the suite quiet)."""
+    import warp as wp
+
+    monkeypatch.setattr(wp.config, "log_level", wp.config.log_level)
+    monkeypatch.delenv("HEXWARP_VERBOSE", raising=False)
+    return wp
+
+
+@pytest.mark.parametrize("verbose", [False, True])
+@pytest.mark.parametrize("command", [
+    lambda tmp, v: train.main(["--task", "hexapod_flat", "--num_envs", "2", "--max_iterations", "1", "--device", "cpu",
+                               "--log_root", str(tmp)] + v),
+    lambda tmp, v: play.main(["--task", "hexapod_flat_cpg", "--num_envs", "2", "--device", "cpu", "--headless",
+                              "--out", str(tmp)] + v),
+], ids=["train", "play"])
+def test_a_command_quiets_warp_before_its_env_unless_verbose(command, verbose, no_env, warp_log_level, tmp_path):
+    wp = warp_log_level
+    wp.config.log_level = wp.LOG_INFO if not verbose else wp.LOG_WARNING  # the opposite of what the command sets
+    with pytest.raises(EnvBuilt):
+        command(tmp_path, ["--verbose"] if verbose else [])
+    assert wp.config.log_level == (wp.LOG_INFO if verbose else wp.LOG_WARNING)
+
+
+def test_quiet_warp_prints_no_module_line_and_verbose_does(warp_log_level, capfd, monkeypatch):
+    """A kernel module new to this process: its 'Module ... load on device ...' line only with --verbose
+    (or HEXWARP_VERBOSE=1, what hexwarp protocol --verbose gives the commands it starts)."""
+    from hexwarp.cli import configure_warp
+
+    wp = warp_log_level
+    printed = []
+    for case, (verbose, env) in enumerate(((False, None), (True, None), (False, "1"))):
+        if env:
+            monkeypatch.setenv("HEXWARP_VERBOSE", env)
+        configure_warp(verbose)
+        value = 0.5 + case  # a constant of the kernel: a module of its own each time
+
+        @wp.kernel(module="unique")
+        def fill(a: wp.array(dtype=float)):
+            a[wp.tid()] = value
+
+        out = wp.zeros(2, dtype=float, device="cpu")
+        capfd.readouterr()
+        wp.launch(fill, dim=2, inputs=[out], device="cpu")
+        printed.append("Module " in capfd.readouterr().out)
+        assert out.numpy().tolist() == [value, value]
+    assert printed == [False, True, True]
+
+
+@pytest.mark.parametrize("module, argv", [
+    ("hexwarp.train", []), ("hexwarp.tools.play", []), ("hexwarp.tools.export", []), ("hexwarp.tools.bench", []),
+    ("hexwarp.tools.sim2sim", ["--task", "hexapod_flat_cpg"])])
+def test_every_command_takes_verbose(module, argv):
+    import importlib
+
+    assert importlib.import_module(module).parse_args(argv + ["--verbose"]).verbose is True
+    assert importlib.import_module(module).parse_args(argv).verbose is False
+
+
+@pytest.mark.parametrize("module", ["hexwarp.tools.contact_report", "hexwarp.tools.longrun"])
+def test_the_tools_that_parse_in_main_take_verbose(module, capsys):
+    """--verbose is known (an unknown flag would be named); the bad count after it is the error."""
+    import importlib
+
+    with pytest.raises(SystemExit):
+        importlib.import_module(module).main(["--verbose", "--num_envs", "0"])
+    err = capsys.readouterr().err
+    assert "--num_envs" in err and "unrecognized" not in err
+
+
+def test_the_evaluations_and_the_protocol_take_verbose():
+    from hexwarp.experiments import protocol
+    from hexwarp.experiments.__main__ import build_parser
+
+    for command in ("success-eval", "gait-eval", "gait-switch"):
+        extra = ["--robots_per_cell", "2"] if command == "success-eval" else []
+        args = build_parser().parse_args([command, "--methods", "cpg=hexapod_flat_cpg", "--out", "x", "--verbose"]
+                                         + extra)
+        assert args.verbose is True, command
+    assert protocol.parse_args(["--dry_run", "--verbose"]).verbose is True

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from hexwarp.analysis.stats import AIRBORNE_HEIGHT_M
+from hexwarp.cli import add_verbose_flag
 from hexwarp.experiments.maps import EVAL_TERRAIN_TYPES, TERRAIN_LABELS
 from hexwarp.experiments.methods import EvalCliError, MethodSpec, parse_method_spec, resolve_checkpoint
 from hexwarp.experiments.success_eval import DEFAULT_MIN_PROGRESS
@@ -32,13 +33,12 @@ def parse_env_overrides(pairs: Sequence[str]) -> dict[str, Any]:
         raise EvalCliError(str(error)) from None
 
 
-def setup_device(device: str | None) -> str:
-    """The device to simulate on (checked), quiet Warp module loading, and CPU threads left to Warp."""
-    import warp as wp
+def setup_device(device: str | None, verbose: bool = False) -> str:
+    """The device to simulate on (checked), quiet Warp module loading (unless --verbose), and CPU threads
+    left to Warp."""
+    from hexwarp.cli import CliError, choose_device, configure_cpu_threads, configure_warp
 
-    from hexwarp.cli import CliError, choose_device, configure_cpu_threads
-
-    wp.config.log_level = wp.LOG_WARNING  # per-module load lines would drown the progress lines
+    configure_warp(verbose)  # per-module load lines would drown the progress lines
     try:
         device = choose_device(device)
     except CliError as error:
@@ -93,7 +93,7 @@ def run_success_eval(args: argparse.Namespace) -> None:
 
     specs = [parse_method_spec(entry) for entry in args.methods]
     overrides = parse_env_overrides(args.env)
-    device = setup_device(args.device)
+    device = setup_device(args.device, args.verbose)
     sources = [policy_source(spec, args.log_root) for spec in specs]  # fail on a bad checkpoint before simulating
     # entries of one task and one config (a task's seeds) share one env and its map: one build for them all
     groups: dict[str, list[int]] = {}
@@ -148,7 +148,7 @@ def run_gait_eval(args: argparse.Namespace) -> None:
     if len({spec.method for spec in specs}) != len(specs):
         raise EvalCliError("gait-eval: each method name may appear once in --methods")
     overrides = parse_env_overrides(args.env)
-    device = setup_device(args.device)
+    device = setup_device(args.device, args.verbose)
     sources = [policy_source(spec, args.log_root) for spec in specs]
     prefix = Path(args.out)
     metrics: dict[str, dict[str, Any]] = {}
@@ -191,7 +191,7 @@ def run_gait_switch(args: argparse.Namespace) -> None:
                            f"= {2 * args.window:g} s")
     specs = [parse_method_spec(entry) for entry in args.methods]
     overrides = parse_env_overrides(args.env)
-    device = setup_device(args.device)
+    device = setup_device(args.device, args.verbose)
     sources = [policy_source(spec, args.log_root) for spec in specs]
     rows: list[dict[str, Any]] = []
     for spec, source in zip(specs, sources, strict=True):
@@ -229,6 +229,7 @@ def _add_common(parser: argparse.ArgumentParser) -> None:
                         help="env config override (JSON value), repeatable, e.g. --env terrain.seed=3 or "
                              "--env sim.dt=0.0005 --env sim.substeps=10 for 2 kHz physics")
     parser.add_argument("--note", default="", help="extra text for the figure's scale note")
+    add_verbose_flag(parser)
 
 
 def add_success_eval_command(subparsers: argparse._SubParsersAction) -> None:

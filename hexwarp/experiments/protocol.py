@@ -67,6 +67,7 @@ from functools import partial  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import IO  # noqa: E402
 
+from hexwarp.cli import VERBOSE_ENV  # noqa: E402
 from hexwarp.experiments.groups import SeedGroup, group_trainings  # noqa: E402
 # the protocol's data and its plan, also importable from here (the command's module)
 from hexwarp.experiments.paper import (GROUNDS, HELD_OUT_TERRAIN_SEED, PAPER_SCALE, REWARD_SETS,  # noqa: E402
@@ -358,6 +359,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                         help="accepted for older command lines: finished trainings are always skipped and "
                              "unfinished ones resumed from their newest checkpoint")
     parser.add_argument("--dry_run", action="store_true", help="print the plan and the commands, run nothing")
+    parser.add_argument("--verbose", action="store_true",
+                        help="Warp's line of every kernel module it loads, in every command this runs (hidden by "
+                             f"default; the commands get {VERBOSE_ENV}=1)")
     args = parser.parse_args(argv)
     args.seeds_together_given = args.seeds_together is not None  # the clamp to the seeds is said only then
     if args.seeds_together is None:
@@ -377,6 +381,8 @@ def main(argv: Sequence[str] | None = None, started: float | None = None) -> int
     ``--max_wall_time`` counts from ``started`` (time.monotonic(); default: now)."""
     started = time.monotonic() if started is None else started
     args = parse_args(argv)
+    if args.verbose:  # every command started from here (training and evaluation alike) reads it
+        os.environ[VERBOSE_ENV] = "1"
     try:
         scale = make_scale(args.seeds, args.iterations, num_envs=args.num_envs, robots_per_cell=args.robots_per_cell,
                            env=args.env, agent=args.agent)

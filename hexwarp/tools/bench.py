@@ -39,7 +39,7 @@ from typing import Any, Callable
 import torch
 import warp as wp
 
-from hexwarp.cli import error_message
+from hexwarp.cli import add_verbose_flag, configure_warp, error_message
 from hexwarp.envs.config import parse_override_pairs, to_dict
 from hexwarp.files import atomic_write
 from hexwarp.tasks import TASKS, Task, resolve_task
@@ -526,6 +526,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--agent", action="append", default=[], metavar="KEY=VALUE",
                    help="PPO setting (a TrainCfg field), e.g. --agent fast_update=false (repeatable)")
     p.add_argument("--out", default=DEFAULT_OUT, help="JSON results file")
+    add_verbose_flag(p)
     return p.parse_args(argv)
 
 
@@ -540,7 +541,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         device = torch.device("cuda", 0)
     if device.type == "cpu":
         torch.set_num_threads(1)  # torch threads would fight Warp's kernels for the cores
-    wp.config.log_level = wp.LOG_WARNING
+    configure_warp(args.verbose)
     overrides = parse_overrides(args.env)
     agent = parse_overrides(args.agent)
     report: dict[str, Any] = {

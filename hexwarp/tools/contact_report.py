@@ -125,6 +125,7 @@ def make_actor(kind: str, env, checkpoint: str | None, device: str, seed: int, t
 
 
 def main(argv: list[str] | None = None) -> dict:
+    from hexwarp.cli import add_verbose_flag, configure_warp
     from hexwarp.envs.config import parse_override_pairs
     from hexwarp.envs.hexapod_env import HexapodEnv
     from hexwarp.tasks import resolve_task
@@ -142,6 +143,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--device", default="cpu")
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--out", default=None, help="also write the JSON here")
+    add_verbose_flag(p)
     args = p.parse_args(argv)
     if args.num_envs < 1 or args.steps < 1:
         p.error(f"--num_envs and --steps must be >= 1, got {args.num_envs} and {args.steps}")
@@ -155,6 +157,7 @@ def main(argv: list[str] | None = None) -> dict:
         env_cfg = ground_variant(task.env, args.ground)
     except (KeyError, ValueError) as e:
         p.error(str(e.args[0]) if e.args else str(e))
+    configure_warp(args.verbose)
     env = HexapodEnv(env_cfg, device=args.device)
     if args.level is not None:
         try:

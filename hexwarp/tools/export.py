@@ -479,7 +479,7 @@ config is restored; a plain-CPG task (*_cpg) needs no checkpoint.
 def parse_args(argv: list[str] | None = None) -> Any:
     import argparse
 
-    from hexwarp.cli import positive_int
+    from hexwarp.cli import add_verbose_flag, positive_int
     from hexwarp.tools.trained import add_checkpoint_arguments
 
     p = argparse.ArgumentParser(prog=PROG, description=CLI_DOC, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -491,12 +491,13 @@ def parse_args(argv: list[str] | None = None) -> Any:
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="env config override")
     p.add_argument("--allow_config_change", action="store_true",
                    help="export with --env values other than the checkpoint was trained with")
+    add_verbose_flag(p)
     return p.parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> dict[str, str]:
     """Export as the command line says; returns the two paths written."""
-    from hexwarp.cli import CliError, check_folder_name, check_writable_folder, parse_overrides
+    from hexwarp.cli import CliError, check_folder_name, check_writable_folder, configure_warp, parse_overrides
     from hexwarp.tools.trained import checkpoint_and_config, load_runner, output_folder
 
     args = parse_args(argv)
@@ -510,6 +511,7 @@ def main(argv: list[str] | None = None) -> dict[str, str]:
     out_dir = args.out or os.path.join(output_folder(args, task.train.experiment_name or task.name, ckpt, slim),
                                        "exported")
     check_writable_folder("--out" if args.out else "the output folder", out_dir)
+    configure_warp(args.verbose)
     runner = None
     if ckpt is not None:  # rsl_rl builds the actor from an env's observation sizes: one world on the CPU
         from hexwarp.envs.hexapod_env import HexapodEnv

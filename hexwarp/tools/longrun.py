@@ -19,7 +19,7 @@ import time
 import torch
 import warp as wp
 
-from hexwarp.cli import error_message
+from hexwarp.cli import add_verbose_flag, configure_warp, error_message
 from hexwarp.envs.config import parse_override_pairs
 from hexwarp.tools.bench import write_json
 from hexwarp.tools.rollout import Observer, Step, rollout
@@ -115,6 +115,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--out", default=os.path.join("logs", "longrun.json"))
     p.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                    help="env config override, e.g. --env sim.capture_env_step=false (repeatable; JSON values)")
+    add_verbose_flag(p)
     args = p.parse_args(argv)
     if args.num_envs < 1 or args.steps < 1 or args.warmup < 0 or args.sample_every < 1:
         p.error(f"--num_envs, --steps and --sample_every must be >= 1 and --warmup >= 0, got {args.num_envs}, "
@@ -128,6 +129,7 @@ def main(argv: list[str] | None = None) -> dict:
         resolve_task(args.task, num_envs=args.num_envs, env_overrides=overrides)  # a bad task or value: one line
     except (KeyError, ValueError) as e:
         p.error(error_message(e))
+    configure_warp(args.verbose)
     result = run(args.task, args.num_envs, args.steps, args.device, args.warmup, args.sample_every,
                  env_overrides=overrides, progress_path=args.out)
     write_json(args.out, result)

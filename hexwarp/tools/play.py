@@ -39,9 +39,9 @@ import json
 import os
 from typing import TYPE_CHECKING
 
-from hexwarp.cli import (CliError, check_folder_name, check_writable_folder, choose_device, configure_cpu_threads,
-                         nonnegative_int, parse_agent_overrides, parse_overrides, positive_float, positive_int,
-                         print_config, resolve_task, run_main)
+from hexwarp.cli import (CliError, add_verbose_flag, check_folder_name, check_writable_folder, choose_device,
+                         configure_cpu_threads, configure_warp, nonnegative_int, parse_agent_overrides, parse_overrides,
+                         positive_float, positive_int, print_config, resolve_task, run_main)
 from hexwarp.files import atomic_write, claim_run_folders, run_stamp
 from hexwarp.tools.trained import add_checkpoint_arguments, checkpoint_and_config, load_runner, output_folder
 
@@ -84,6 +84,7 @@ def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Name
                    help="PPO/network setting (TrainCfg field); a run's own params/train.json is restored without them")
     p.add_argument("--print_config", action="store_true",
                    help="print the resolved env and agent config as JSON and exit, building nothing")
+    add_verbose_flag(p)
     return p.parse_args(argv)
 
 
@@ -135,6 +136,7 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> dict:
     out_dir = output_folder(args, task.train.experiment_name or task.name, ckpt, slim)
     check_writable_folder("--out" if args.out else "the output folder", out_dir)
 
+    configure_warp(args.verbose)
     from hexwarp.envs.hexapod_env import HexapodEnv
 
     env = HexapodEnv(task.env, device=device)

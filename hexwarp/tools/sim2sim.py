@@ -45,7 +45,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hexwarp.cli import CliError, check_writable_folder, error_message, positive_int, run_main
+from hexwarp.cli import (CliError, add_verbose_flag, check_writable_folder, configure_warp, error_message, positive_int,
+                         run_main)
 from hexwarp.envs.config import SIM_BACKENDS, parse_override_pairs
 from hexwarp.envs.energy import THROWN_ENERGY_J_PER_KG, EnergyAudit
 from hexwarp.envs.hexapod_env import FOOT_BODIES, HexapodEnv
@@ -281,6 +282,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="MuJoCo-Warp on MuJoCo's prism heightfield contacts too (default: the task's own, direct), "
                         "so both engines collide the same way")
     p.add_argument("--out", default=None, help="also write the table's numbers and per-robot values as JSON")
+    add_verbose_flag(p)
     return p.parse_args(argv)
 
 
@@ -288,9 +290,7 @@ def main(argv: list[str] | None = None) -> dict:
     """Compare as the command line says; a bad argument is a CliError (one line, exit status 2 from
     the command line, as every hexwarp command), found before an env is built."""
     args = parse_args(argv)
-    import warp as wp
-
-    wp.config.log_level = wp.LOG_WARNING  # per-module load lines would bury the table
+    configure_warp(args.verbose)  # per-module load lines would bury the table
     if args.out:
         check_writable_folder("--out", os.path.dirname(os.path.abspath(args.out)))
     try:
