@@ -30,15 +30,20 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import datetime
 import errno
+import io
 import os
+import re
 import shutil
+import sys
 import signal
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import torch
@@ -55,6 +60,54 @@ from hexwarp.rl.ppo import FastPPO, GroupUpdate
 
 META_KEY = "hexwarp_meta"
 META_FORMAT = 1
+
+
+def eta_seconds(iteration_times: Sequence[float], remaining: int) -> float | None:
+    """Seconds the ``remaining`` iterations take at the mean pace of this command's iterations after its
+    first; None while only the first has run. The first compiles Warp's kernels and captures the graphs
+    (seconds to minutes), so rsl_rl's estimate from all of them said 32 min for a 5 min training."""
+    if remaining <= 0:
+        return 0.0
+    steady = list(iteration_times)[1:]
+    if not steady:
+        return None
+    return sum(steady) / len(steady) * remaining
+
+
+def eta_text(iteration_times: Sequence[float], remaining: int) -> str:
+    """What the log's ETA line says: h:mm:ss, or when an estimate comes (after the first iteration)."""
+    eta = eta_seconds(iteration_times, remaining)
+    if eta is None:
+        return "after the second iteration (the first one compiles the kernels)"
+    return str(datetime.timedelta(seconds=int(eta)))
+
+
+_ETA_LINE = re.compile(r"^( *ETA:) .*$", re.M)
+
+
+def _log_with_eta(log: Callable[..., None], before: Callable[[], None] | None = None) -> Callable[..., None]:
+    """rsl_rl's ``Logger.log`` (``before`` called first), its printed ETA line replaced by :func:`eta_text`:
+    rsl_rl divides all the time since the start, the first iteration's warm-up and a resumed run's earlier
+    time included, by this command's iterations."""
+    times: list[float] = []
+
+    def log_then_fix_eta(*args: Any, **kwargs: Any) -> None:
+        if before is not None:
+            before()
+        it, start_it, total_it = kwargs["it"], kwargs["start_it"], kwargs["total_it"]
+        if it == start_it:
+            times.clear()  # a new learn call: its first iteration warms up again
+        times.append(kwargs["collect_time"] + kwargs["learn_time"])
+        printed = io.StringIO()
+        try:
+            with contextlib.redirect_stdout(printed):
+                log(*args, **kwargs)
+        finally:
+            text = printed.getvalue()
+            sys.stdout.write(_ETA_LINE.sub(lambda m: f"{m.group(1)} {eta_text(times, total_it - it - 1)}", text))
+            sys.stdout.flush()
+
+    return log_then_fix_eta
 
 
 class CheckpointSaveError(OSError):
@@ -282,16 +335,12 @@ class HexwarpRunner(OnPolicyRunner):
 
     def __init__(self, env, train_cfg: dict, log_dir: str | None = None, device: str = "cpu") -> None:
         super().__init__(env, train_cfg, log_dir=log_dir, device=device)
+        flush = None
         if self.DEVICE_EPISODE_LOG and not self.cfg["algorithm"].get("rnd_cfg"):
             book = DeviceEpisodeBook(self.logger, capacity=max(env.num_envs, 128))
             self.logger.process_env_step = book.process_env_step
-            log = self.logger.log
-
-            def flush_then_log(*args, **kwargs):
-                book.flush()
-                return log(*args, **kwargs)
-
-            self.logger.log = flush_then_log
+            flush = book.flush
+        self.logger.log = _log_with_eta(self.logger.log, before=flush)
         self.task_name: str | None = None
         self.env_cfg_dict: dict | None = to_dict(getattr(env, "cfg", None))
         self.num_obs = {k: int(v.shape[-1]) for k, v in env.get_observations().items()}

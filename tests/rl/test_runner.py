@@ -202,3 +202,38 @@ def test_checkpoints_are_written_0644_and_orphan_temp_files_are_removed(tmp_path
         [files["killed"], files["old_unnamed"], f".tmp_{int(gone.stdout)}_e5.onnx", f".tmp_{int(gone.stdout)}_f6"])
     assert sorted(os.listdir(run)) == sorted([files["live"], files["new_unnamed"], files["checkpoint"], "exported"])
     assert os.listdir(run / "exported") == []
+
+
+def test_the_eta_leaves_out_the_first_iterations_warm_up():
+    from hexwarp.rl.runner import eta_seconds, eta_text
+
+    # a 60 s first iteration (kernels compiled, graphs captured), then 2 s each: rsl_rl said 64/2*98 = 52 min
+    assert eta_seconds([60.0], 99) is None
+    assert eta_text([60.0], 99) == "after the second iteration (the first one compiles the kernels)"
+    assert eta_seconds([60.0, 2.0, 4.0], 97) == pytest.approx(3.0 * 97)
+    assert eta_text([60.0, 2.0, 2.0], 98) == "0:03:16"
+    assert eta_seconds([60.0], 0) == 0.0 and eta_text([60.0, 2.0], 0) == "0:00:00"
+
+
+def test_the_logged_eta_line_is_the_estimate_from_after_the_first_iteration(capsys):
+    """rsl_rl's printed block keeps every line but the ETA one, which counts from the second iteration
+    of each learn call (a resumed command warms up again)."""
+    from hexwarp.rl.runner import _log_with_eta
+
+    flushed = []
+
+    def rsl_rl_log(**kw):  # the footer of rsl_rl 5.5.1's Logger.log
+        print(f"{'Iteration time:':>40} {kw['collect_time'] + kw['learn_time']:.2f}s\n{'ETA:':>40} 0:52:16\n")
+
+    log = _log_with_eta(rsl_rl_log, before=lambda: flushed.append(True))
+    etas = []
+    for it, seconds in zip(range(10, 13), (60.0, 2.0, 4.0)):  # a resume at iteration 10, to 110
+        log(it=it, start_it=10, total_it=110, collect_time=seconds - 1.0, learn_time=1.0)
+        out = capsys.readouterr().out
+        assert f"{'Iteration time:':>40} {seconds:.2f}s" in out
+        etas.append(out.splitlines()[1])
+    assert etas == [f"{'ETA:':>40} after the second iteration (the first one compiles the kernels)",
+                    f"{'ETA:':>40} 0:03:16", f"{'ETA:':>40} 0:04:51"]  # 2 s x 98, then 3 s x 97
+    assert len(flushed) == 3
+    log(it=0, start_it=0, total_it=5, collect_time=30.0, learn_time=1.0)  # a new learn call starts over
+    assert "after the second iteration" in capsys.readouterr().out
