@@ -6,10 +6,12 @@
 the nominal stance). After every ``env.step`` each observer's ``observe(step)`` gets a :class:`Step`
 (the step's outputs and, read on first use, ``env.signals()``). The loop ends after ``steps`` steps,
 or earlier once every observer that has a ``done`` flag says it is done (a video of a set length).
+A rollout that runs longer than 10 s of wall time prints a progress line every 10 s (:class:`ProgressLine`).
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -83,19 +85,53 @@ def policy_step(env: HexapodEnv, policy: Policy | None, obs: TensorDict, index: 
     return obs
 
 
-def rollout(env: HexapodEnv, policy: Policy | None, steps: int, observers: Sequence[Any] = ()) -> int:
+PROGRESS_EVERY_S = 10.0
+
+
+class ProgressLine:
+    """A line at most every ``every_s`` seconds of wall time: simulated seconds done of the total, robots,
+    and the rate; nothing at all for a rollout that ends sooner (a long play printed nothing for minutes)."""
+
+    def __init__(self, steps: int, num_envs: int, policy_dt: float, *, every_s: float = PROGRESS_EVERY_S,
+                 clock: Callable[[], float] | None = None, write: Callable[[str], None] = print) -> None:
+        self.steps, self.num_envs, self.policy_dt = steps, num_envs, policy_dt
+        self.every_s, self.clock, self.write = every_s, clock or time.monotonic, write
+        self.started = self.last = self.clock()
+
+    def line(self, done: int, now: float) -> str:
+        wall = max(now - self.started, 1e-9)
+        simulated, total = done * self.policy_dt, self.steps * self.policy_dt
+        return (f"[hexwarp] rollout: {simulated:.1f} / {total:.1f} s simulated ({100 * done / self.steps:.0f} %), "
+                f"{self.num_envs} robots, {simulated / wall:.2f} x real time "
+                f"({done * self.num_envs / wall:.0f} robot-steps/s)")
+
+    def stepped(self, done: int) -> None:
+        """After ``done`` steps of the rollout."""
+        now = self.clock()
+        if now - self.last >= self.every_s:
+            self.last = now
+            self.write(self.line(done, now))
+
+
+def rollout(env: HexapodEnv, policy: Policy | None, steps: int, observers: Sequence[Any] = (),
+            progress: ProgressLine | bool = True) -> int:
     """Step ``env`` with ``policy`` up to ``steps`` times, from its current observations; returns the
-    number of steps run. Runs under ``torch.inference_mode``."""
+    number of steps run. Runs under ``torch.inference_mode``. ``progress``: the progress line (True: one
+    every 10 s of wall time; False: none)."""
     if steps < 0:
         raise ValueError(f"rollout steps must be >= 0, got {steps}")
     stoppable = [o for o in observers if hasattr(o, "done")]
     with torch.inference_mode():
         start_observers(env, observers)
+        if progress is True:
+            progress = ProgressLine(steps, env.num_envs, env.policy_dt)
         obs = env.get_observations()
         for i in range(steps):
             if stoppable and all(o.done for o in stoppable):
                 return i
             obs = policy_step(env, policy, obs, i, observers)
+            if progress:
+                progress.stepped(i + 1)
     return steps
 
 

@@ -60,3 +60,52 @@ def test_a_done_observer_ends_the_rollout_early(env) -> None:
     assert rollout(env, None, 5, [PlaySummary()]) == 5  # no `done` flag: all the steps
     with pytest.raises(ValueError, match="steps must be >= 0"):
         rollout(env, None, -1)
+
+
+class FakeEnv:
+    """The rollout loop's view of an env, stepping instantly (the fake clock says how long each step took)."""
+
+    num_envs, num_actions, device, policy_dt = 16, 8, "cpu", 0.02
+
+    def __init__(self, clock: list[float], step_s: float) -> None:
+        self.clock, self.step_s, self.steps = clock, step_s, 0
+
+    def get_observations(self):
+        return None
+
+    def step(self, actions):
+        self.clock[0] += self.step_s
+        self.steps += 1
+        zeros = torch.zeros(self.num_envs, dtype=torch.bool)
+        return None, torch.zeros(self.num_envs), zeros, {"time_outs": zeros}
+
+
+@pytest.mark.parametrize("step_s, expected_lines", [(2 ** -7, 0), (2 ** -4, 6)])  # exact in binary
+def test_a_long_rollout_prints_progress_every_10_s_and_a_short_one_nothing(step_s, expected_lines) -> None:
+    """16 robots x 20 s (1000 steps): at 7.8 ms a step (7.8 s in all) no line; at 62.5 ms (62.5 s) one every
+    10 s (after 160, 320, ... 960 steps)."""
+    from hexwarp.tools.rollout import ProgressLine
+
+    clock, lines = [100.0], []
+    env = FakeEnv(clock, step_s)
+    progress = ProgressLine(1000, env.num_envs, env.policy_dt, clock=lambda: clock[0], write=lines.append)
+    assert rollout(env, None, 1000, progress=progress) == 1000 and env.steps == 1000
+    assert len(lines) == expected_lines
+    if expected_lines:
+        assert lines[0] == ("[hexwarp] rollout: 3.2 / 20.0 s simulated (16 %), 16 robots, 0.32 x real time "
+                            "(256 robot-steps/s)")
+        assert lines[-1].startswith("[hexwarp] rollout: 19.2 / 20.0 s simulated (96 %)")
+
+
+def test_the_progress_line_is_on_by_default_and_can_be_left_out(monkeypatch, capsys) -> None:
+    from types import SimpleNamespace
+
+    from hexwarp.tools import rollout as rollout_module
+
+    clock = [0.0]
+    monkeypatch.setattr(rollout_module, "time", SimpleNamespace(monotonic=lambda: clock[0]))
+    env = FakeEnv(clock, 11.0)  # 11 s a step: a line after each
+    rollout_module.rollout(env, None, 3)
+    assert capsys.readouterr().out.count("[hexwarp] rollout: ") == 3
+    rollout_module.rollout(env, None, 3, progress=False)
+    assert capsys.readouterr().out == ""
