@@ -296,7 +296,10 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
                               seconds=args.video_length, title=task.name)
     learn_together(runners, env, iterations, init_at_random_ep_len=not resume_paths[0], deadline=deadline)
     _report_stop(runners[0], args, started)
-    return runners, claim.folders or log_dirs
+    folders = claim.folders or log_dirs
+    if rank == 0 and runners[0].stop_reason is None:
+        print(done_message(args, task.name, folders, iterations, runners[0].current_learning_iteration))
+    return runners, folders
 
 
 def _check_folders(args: argparse.Namespace, task: Task, task_dir: str, suffixes: list[str]) -> None:
@@ -354,6 +357,35 @@ def _agent_overrides(args: argparse.Namespace) -> dict:
     flags = {"save_interval": args.save_interval, "experiment_name": args.experiment_name, "logger": args.logger}
     overrides.update({k: v for k, v in flags.items() if v is not None})
     return overrides
+
+
+def done_message(args: argparse.Namespace, task_name: str, folders: list[str], iterations: int,
+                 last_iteration: int) -> str:
+    """What a finished training says last: where its checkpoints are, and the commands that play it and
+    resume it (with the log root, experiment name and config flags this command was given, which a resume
+    checks and play would otherwise not find)."""
+    import shlex
+
+    where = [f"--experiment_name {shlex.quote(args.experiment_name)}"] if args.experiment_name else []
+    if args.log_root != "logs":
+        where.append(f"--log_root {shlex.quote(args.log_root)}")
+    config = [f"--num_envs {args.num_envs}"] if args.num_envs else []
+    config += [f"--env {shlex.quote(pair)}" for pair in args.env]
+    task = f"--task {task_name}"
+    runs = [os.path.basename(folder) for folder in folders]
+    saved = f"model_{last_iteration}.pt"
+    if args.seeds:
+        seeds = " ".join(map(str, args.seeds))
+        plays = "; ".join(" ".join(["hexwarp play", task, f"--load_run {shlex.quote(run)}", *where]) for run in runs)
+        resume = " ".join(["hexwarp train", task, f"--seeds {seeds}", "--resume", *config, *where])
+        return (f"[hexwarp] done: {iterations} iterations x {len(runs)} seeds in "
+                f"{', '.join(f + os.sep for f in folders)} ({saved} each); play: {plays}; resume: {resume}")
+    if args.seed is not None:
+        config.insert(0, f"--seed {args.seed}")
+    load = f"--load_run {shlex.quote(runs[0])}"
+    play = " ".join(["hexwarp play", task, load, *where])
+    resume = " ".join(["hexwarp train", task, "--resume", load, *config, *where])
+    return f"[hexwarp] done: {iterations} iterations in {folders[0]}{os.sep} ({saved}); play: {play}; resume: {resume}"
 
 
 def _report_stop(runner, args: argparse.Namespace, started: float) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -40,12 +41,17 @@ def _actor(path: Path) -> dict[str, torch.Tensor]:
     return torch.load(path, weights_only=False)["actor_state_dict"]
 
 
-def test_train_writes_checkpoints_and_play_loads_the_newest(tmp_path):
+def test_train_writes_checkpoints_and_play_loads_the_newest(tmp_path, capsys):
     run = _train(tmp_path, "--max_iterations", "2", "--seed", "5")
     assert {"model_0.pt", "model_1.pt"} <= set(os.listdir(run))
     assert (run / "params" / "env.json").is_file() and any(f.startswith("events.out") for f in os.listdir(run))
-    summary = play.main(["--task", "hexapod_flat", "--num_envs", "2", "--seconds", "0.1", "--device", "cpu",
-                         "--log_root", str(tmp_path)])
+    done = capsys.readouterr().out.strip().splitlines()[-1]
+    play_command = f"hexwarp play --task hexapod_flat --load_run {run.name} --log_root {tmp_path}"
+    assert done == (f"[hexwarp] done: 2 iterations in {run}/ (model_1.pt); play: {play_command}; resume: hexwarp "
+                    f"train --task hexapod_flat --resume --load_run {run.name} --seed 5 --num_envs 4 "
+                    f"--log_root {tmp_path}")
+    # the printed play command is one that plays this run
+    summary = play.main(shlex.split(play_command)[2:] + ["--num_envs", "2", "--seconds", "0.1", "--device", "cpu"])
     assert summary["checkpoint"].endswith("model_1.pt")
     assert (run / "exported" / "policy.pt").is_file() and (run / "exported" / "policy.onnx").is_file()
     assert summary["steps"] == 20 and summary["mean_distance_m"] >= 0
@@ -119,3 +125,15 @@ def test_unknown_task_and_missing_checkpoint_are_clear_errors(tmp_path):
         train.main(["--task", "hexapod_nope", "--log_root", str(tmp_path)])
     with pytest.raises(CheckpointNotFoundError, match="no run with a checkpoint under"):
         play.main(["--task", "hexapod_flat", "--device", "cpu", "--num_envs", "1", "--log_root", str(tmp_path)])
+
+
+def test_a_finished_group_of_seeds_lists_each_folder_and_one_resume_command():
+    args = train.parse_args(["--task", "hexapod_rough", "--seeds", "1", "2", "--num_envs", "8", "--env",
+                             "sim.dt=0.002", "--experiment_name", "rough two", "--log_root", "/tmp/runs"])
+    folders = [f"/tmp/runs/rough two/{STAMP}_seed1", f"/tmp/runs/rough two/{STAMP}_seed2"]
+    where = "--experiment_name 'rough two' --log_root /tmp/runs"
+    assert train.done_message(args, "hexapod_rough", folders, 1500, 1499) == (
+        f"[hexwarp] done: 1500 iterations x 2 seeds in {folders[0]}/, {folders[1]}/ (model_1499.pt each); "
+        f"play: hexwarp play --task hexapod_rough --load_run {STAMP}_seed1 {where}; "
+        f"hexwarp play --task hexapod_rough --load_run {STAMP}_seed2 {where}; "
+        f"resume: hexwarp train --task hexapod_rough --seeds 1 2 --resume --num_envs 8 --env sim.dt=0.002 {where}")
