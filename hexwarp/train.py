@@ -43,13 +43,11 @@ import json  # noqa: E402
 import os  # noqa: E402
 import sys  # noqa: E402
 
-import torch  # noqa: E402
-
 from hexwarp import files  # noqa: E402
-from hexwarp.cli import (  # noqa: E402
-    CliError, check_folder_name, check_logger, check_writable_folder, checked_resume, checkpoint_number, choose_device,
-    configure_cpu_threads, experiment_dir, holds_tracked_files, parse_agent_overrides, parse_overrides, positive_float,
-    positive_int, print_config, resolve_task, run_main)
+from hexwarp.cli import (CliError, add_verbose_flag, check_folder_name, check_logger,  # noqa: E402
+                         check_writable_folder, checked_resume, checkpoint_number, choose_device, configure_cpu_threads,
+                         configure_warp, experiment_dir, holds_tracked_files, parse_agent_overrides, parse_overrides,
+                         positive_float, positive_int, print_config, resolve_task, run_main)
 from hexwarp.config_check import field_ranges  # noqa: E402
 from hexwarp.envs.config import EnvCfg, to_dict  # noqa: E402
 from hexwarp.files import MAX_FOLDER_CLAIMS, atomic_write, claim_run_folders, remove_orphan_temp_files  # noqa: E402
@@ -138,6 +136,7 @@ def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Name
                         "project: --agent wandb_project=NAME, default the experiment name)")
     p.add_argument("--print_config", action="store_true",
                    help="print the resolved env and agent config as JSON and exit, building nothing")
+    add_verbose_flag(p)
     return p.parse_args(argv)
 
 
@@ -201,6 +200,11 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
     for flag, name in (("--experiment_name", args.experiment_name), ("--run_name", args.run_name)):
         if name is not None:
             check_folder_name(flag, name)
+    agent = _agent_overrides(args)
+    env_overrides = parse_overrides(args.env)
+    # the task's name, keys and values, before torch is imported (choose_device) and the CPU defaults applied
+    resolve_task(args.task, num_envs=args.num_envs, max_iterations=args.max_iterations,
+                 seed=seeds[0] if seeds else args.seed, env_overrides=env_overrides, agent_overrides=agent)
     device = choose_device(args.device)
     rank, world = int(os.getenv("RANK", "0")), int(os.getenv("WORLD_SIZE", "1"))
     if world > 1 and not args.distributed:
@@ -211,10 +215,9 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
     if on_cpu:
         configure_cpu_threads()
     num_envs = args.num_envs or (CPU_DEFAULT_NUM_ENVS if on_cpu else None)
-    agent = _agent_overrides(args)
     max_it = args.max_iterations or (CPU_DEFAULT_MAX_ITERATIONS if on_cpu and "max_iterations" not in agent else None)
     task = resolve_task(args.task, num_envs=num_envs, max_iterations=max_it,
-                        seed=seeds[0] if seeds else args.seed, env_overrides=parse_overrides(args.env),
+                        seed=seeds[0] if seeds else args.seed, env_overrides=env_overrides,
                         agent_overrides=agent)
     if args.print_config:
         print_config(task, device=device)
@@ -249,6 +252,9 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
                                         remedy=_resume_remedy(path, seeds))
     iterations, requested = _iterations(args, task.train.max_iterations, checkpoint, resume_paths[0])
     del checkpoint  # the runner reads it again onto its device
+
+    configure_warp(args.verbose)
+    import torch
 
     from hexwarp.envs.hexapod_env import HexapodEnv
     from hexwarp.rl.runner import EnvGroupView, HexwarpRunner, learn_together
@@ -290,7 +296,10 @@ def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[l
                               seconds=args.video_length, title=task.name)
     learn_together(runners, env, iterations, init_at_random_ep_len=not resume_paths[0], deadline=deadline)
     _report_stop(runners[0], args, started)
-    return runners, claim.folders or log_dirs
+    folders = claim.folders or log_dirs
+    if rank == 0 and runners[0].stop_reason is None:
+        print(done_message(args, task.name, folders, iterations, runners[0].current_learning_iteration))
+    return runners, folders
 
 
 def _check_folders(args: argparse.Namespace, task: Task, task_dir: str, suffixes: list[str]) -> None:
@@ -348,6 +357,35 @@ def _agent_overrides(args: argparse.Namespace) -> dict:
     flags = {"save_interval": args.save_interval, "experiment_name": args.experiment_name, "logger": args.logger}
     overrides.update({k: v for k, v in flags.items() if v is not None})
     return overrides
+
+
+def done_message(args: argparse.Namespace, task_name: str, folders: list[str], iterations: int,
+                 last_iteration: int) -> str:
+    """What a finished training says last: where its checkpoints are, and the commands that play it and
+    resume it (with the log root, experiment name and config flags this command was given, which a resume
+    checks and play would otherwise not find)."""
+    import shlex
+
+    where = [f"--experiment_name {shlex.quote(args.experiment_name)}"] if args.experiment_name else []
+    if args.log_root != "logs":
+        where.append(f"--log_root {shlex.quote(args.log_root)}")
+    config = [f"--num_envs {args.num_envs}"] if args.num_envs else []
+    config += [f"--env {shlex.quote(pair)}" for pair in args.env]
+    task = f"--task {task_name}"
+    runs = [os.path.basename(folder) for folder in folders]
+    saved = f"model_{last_iteration}.pt"
+    if args.seeds:
+        seeds = " ".join(map(str, args.seeds))
+        plays = "; ".join(" ".join(["hexwarp play", task, f"--load_run {shlex.quote(run)}", *where]) for run in runs)
+        resume = " ".join(["hexwarp train", task, f"--seeds {seeds}", "--resume", *config, *where])
+        return (f"[hexwarp] done: {iterations} iterations x {len(runs)} seeds in "
+                f"{', '.join(f + os.sep for f in folders)} ({saved} each); play: {plays}; resume: {resume}")
+    if args.seed is not None:
+        config.insert(0, f"--seed {args.seed}")
+    load = f"--load_run {shlex.quote(runs[0])}"
+    play = " ".join(["hexwarp play", task, load, *where])
+    resume = " ".join(["hexwarp train", task, "--resume", load, *config, *where])
+    return f"[hexwarp] done: {iterations} iterations in {folders[0]}{os.sep} ({saved}); play: {play}; resume: {resume}"
 
 
 def _report_stop(runner, args: argparse.Namespace, started: float) -> None:
