@@ -91,7 +91,57 @@ class RunFolderClaim:
         return self.folders[member]
 
 
-def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Namespace:
+@dataclasses.dataclass(frozen=True)
+class TrainRequest:
+    """One training command as parsed, the only thing the pipeline's stages read (argparse's namespace is
+    not passed on). The --env/--agent pairs are kept as given (a printed resume command repeats them) and
+    parsed in :func:`prepare`, where a bad pair is the command's first error."""
+
+    task: str
+    num_envs: int | None
+    max_iterations: int | None
+    seed: int | None
+    seeds: tuple[int, ...] | None
+    device: str | None
+    resume: bool
+    load_run: str
+    checkpoint: int
+    allow_config_change: bool
+    run_name: str | None
+    experiment_name: str | None
+    log_root: str
+    save_interval: int | None
+    max_wall_time: float | None
+    distributed: bool
+    video: bool
+    video_interval: int
+    video_length: float
+    env: tuple[str, ...]
+    agent: tuple[str, ...]
+    logger: str | None
+    print_config: bool
+    verbose: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainingPlan:
+    """What :func:`prepare` made of a request before anything is built: the task, where it runs, one member
+    per seed (its env config and run-folder suffix) and what each resumes from."""
+
+    task: Task
+    device: str
+    rank: int
+    world: int
+    task_dir: str
+    seeds: list[int] | None
+    members: list[tuple[EnvCfg, str]]
+    resume_paths: list[str | None]
+    iterations: int
+    requested: int
+    deadline: float | None
+
+
+def parse_args(argv: list[str] | None = None, prog: str = PROG) -> TrainRequest:
     p = argparse.ArgumentParser(prog=prog, description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="hexapod_flat", help=f"one of: {', '.join(sorted(TASKS))}")
@@ -137,7 +187,10 @@ def parse_args(argv: list[str] | None = None, prog: str = PROG) -> argparse.Name
     p.add_argument("--print_config", action="store_true",
                    help="print the resolved env and agent config as JSON and exit, building nothing")
     add_verbose_flag(p)
-    return p.parse_args(argv)
+    args = vars(p.parse_args(argv))
+    del args["headless"]  # accepted for legged_gym's command lines; always headless
+    return TrainRequest(**{**args, "seeds": tuple(args["seeds"]) if args["seeds"] else None,
+                           "env": tuple(args["env"]), "agent": tuple(args["agent"])})
 
 
 def main(argv: list[str] | None = None, started: float | None = None, prog: str = PROG) -> str:
@@ -153,166 +206,190 @@ def main(argv: list[str] | None = None, started: float | None = None, prog: str 
     return log_dir
 
 
-def _iterations(args: argparse.Namespace, default: int, checkpoint: dict | None,
+def _iterations(request: TrainRequest, default: int, checkpoint: dict | None,
                 path: str | None) -> tuple[int, int]:
     """(iterations this command runs, the count its command asked for); see the module docstring."""
     if checkpoint is None or not path.endswith(INTERRUPTED_SUFFIX):
         return default, default
     plan = ((checkpoint.get("infos") or {}).get("hexwarp") or {}).get("plan")
-    if not plan or (args.max_iterations is not None and args.max_iterations != plan["requested"]):
+    if not plan or (request.max_iterations is not None and request.max_iterations != plan["requested"]):
         return default, default
     left = plan["end"] - (checkpoint["iter"] + 1)
     print(f"[hexwarp] continuing the interrupted command to its final iteration {plan['end'] - 1} ({left} left)")
     return left, plan["requested"]
 
 
-def check_seeds(args: argparse.Namespace) -> list[int] | None:
+def check_seeds(request: TrainRequest) -> list[int] | None:
     """The --seeds list, checked: distinct, in the seed range, and none of the options one process of
     one seed needs."""
-    if args.seeds is None:
+    if request.seeds is None:
         return None
-    if len(set(args.seeds)) != len(args.seeds):
-        raise CliError(f"--seeds {' '.join(map(str, args.seeds))}: each seed once")
-    outside = [s for s in args.seeds if s not in SEEDS]
+    if len(set(request.seeds)) != len(request.seeds):
+        raise CliError(f"--seeds {' '.join(map(str, request.seeds))}: each seed once")
+    outside = [s for s in request.seeds if s not in SEEDS]
     if outside:
-        raise CliError(f"--seeds {' '.join(map(str, args.seeds))}: {outside[0]} is not a seed (an int in {SEEDS})")
-    for flag, given in (("--seed", args.seed is not None), ("--distributed", args.distributed),
-                        ("--video", args.video), ("--load_run", args.load_run not in ("-1", ""))):
+        raise CliError(f"--seeds {' '.join(map(str, request.seeds))}: {outside[0]} is not a seed (an int in {SEEDS})")
+    for flag, given in (("--seed", request.seed is not None), ("--distributed", request.distributed),
+                        ("--video", request.video), ("--load_run", request.load_run not in ("-1", ""))):
         if given:
             raise CliError(f"--seeds with {flag}: not supported (--seeds names every seed and resumes each "
                            f"from its own newest <stamp>_seed<S> folder)")
-    return list(args.seeds)
+    return list(request.seeds)
 
 
-def run(args: argparse.Namespace, started: float | None = None):
+def run(request: TrainRequest, started: float | None = None):
     """Build env + runner, train, and return (runner, log_dir) (tests and torchrun workers use this);
     with --print_config, print the resolved config and return (None, None); with --seeds, the first
     seed's runner and folder (:func:`run_seeds` returns all)."""
-    runners, log_dirs = run_seeds(args, started)
+    runners, log_dirs = run_seeds(request, started)
     return (runners[0], log_dirs[0]) if runners else (None, None)
 
 
-def run_seeds(args: argparse.Namespace, started: float | None = None) -> tuple[list, list[str]]:
-    """What :func:`run` does, returning every seed's runner and log folder (one unless --seeds)."""
+def run_seeds(request: TrainRequest, started: float | None = None) -> tuple[list, list[str]]:
+    """What :func:`run` does, returning every seed's runner and log folder (one unless --seeds): the pipeline
+    request -> plan (task, checks, resume: no torch yet) -> env -> runners -> learn -> report."""
     started = time.monotonic() if started is None else started
-    deadline = started + args.max_wall_time - exit_reserve_s(args.max_wall_time) if args.max_wall_time else None
-    seeds = check_seeds(args)
-    for flag, name in (("--experiment_name", args.experiment_name), ("--run_name", args.run_name)):
+    plan = prepare(request, started)
+    if plan is None:  # --print_config
+        return [], []
+    env, runners, claim = build(request, plan)
+    from hexwarp.rl.runner import learn_together  # torch: only once the plan holds
+
+    learn_together(runners, env, plan.iterations, init_at_random_ep_len=not plan.resume_paths[0],
+                   deadline=plan.deadline)
+    _report_stop(runners[0], request, started)
+    folders = claim.folders or claim.wanted
+    if plan.rank == 0 and runners[0].stop_reason is None:
+        print(done_message(request, plan.task.name, folders, plan.iterations, runners[0].current_learning_iteration))
+    return runners, folders
+
+
+def prepare(request: TrainRequest, started: float) -> TrainingPlan | None:
+    """Every check a training can fail before it builds anything: the seeds, the names, the task with its
+    overrides (before torch is imported), the device and processes, the folders, the checkpoints to resume and
+    their configs. None with --print_config (printed here)."""
+    deadline = (started + request.max_wall_time - exit_reserve_s(request.max_wall_time)
+                if request.max_wall_time else None)
+    seeds = check_seeds(request)
+    for flag, name in (("--experiment_name", request.experiment_name), ("--run_name", request.run_name)):
         if name is not None:
             check_folder_name(flag, name)
-    agent = _agent_overrides(args)
-    env_overrides = parse_overrides(args.env)
+    agent = _agent_overrides(request)
+    env_overrides = parse_overrides(list(request.env))
     # the task's name, keys and values, before torch is imported (choose_device) and the CPU defaults applied
-    resolve_task(args.task, num_envs=args.num_envs, max_iterations=args.max_iterations,
-                 seed=seeds[0] if seeds else args.seed, env_overrides=env_overrides, agent_overrides=agent)
-    device = choose_device(args.device)
+    resolve_task(request.task, num_envs=request.num_envs, max_iterations=request.max_iterations,
+                 seed=seeds[0] if seeds else request.seed, env_overrides=env_overrides, agent_overrides=agent)
+    device = choose_device(request.device)
     rank, world = int(os.getenv("RANK", "0")), int(os.getenv("WORLD_SIZE", "1"))
-    if world > 1 and not args.distributed:
+    if world > 1 and not request.distributed:
         raise CliError("WORLD_SIZE > 1 (torchrun?) but --distributed was not given")
-    if args.distributed and world > 1 and device.startswith("cuda"):
+    if request.distributed and world > 1 and device.startswith("cuda"):
         device = f"cuda:{int(os.getenv('LOCAL_RANK', '0'))}"
     on_cpu = device == "cpu"
     if on_cpu:
         configure_cpu_threads()
-    num_envs = args.num_envs or (CPU_DEFAULT_NUM_ENVS if on_cpu else None)
-    max_it = args.max_iterations or (CPU_DEFAULT_MAX_ITERATIONS if on_cpu and "max_iterations" not in agent else None)
-    task = resolve_task(args.task, num_envs=num_envs, max_iterations=max_it,
-                        seed=seeds[0] if seeds else args.seed, env_overrides=env_overrides,
+    num_envs = request.num_envs or (CPU_DEFAULT_NUM_ENVS if on_cpu else None)
+    max_it = request.max_iterations or (CPU_DEFAULT_MAX_ITERATIONS if on_cpu and "max_iterations" not in agent
+                                        else None)
+    task = resolve_task(request.task, num_envs=num_envs, max_iterations=max_it,
+                        seed=seeds[0] if seeds else request.seed, env_overrides=env_overrides,
                         agent_overrides=agent)
-    if args.print_config:
+    if request.print_config:
         print_config(task, device=device)
-        return [], []
+        return None
     if not task.trainable:
         raise CliError(f"task {task.name!r} is the plain CPG (nothing to train); replay it with hexwarp play")
 
     check_logger(task.train.logger)
-    task_dir = experiment_dir(args.log_root, task)
+    task_dir = experiment_dir(request.log_root, task)
     # one member per seed: its env config (its seed, its share of the robots) and run-folder suffix
     member_seeds = seeds or [task.env.seed + rank]  # distinct per rank: different commands, spawn and terrain start
     if member_seeds[0] not in SEEDS:  # rank r trains seed + r
         raise CliError(f"--seed {task.env.seed} with {world} processes: process {rank}'s seed {member_seeds[0]} is "
                        f"not in {SEEDS}; give a smaller --seed")
-    suffix = f"_{args.run_name}" if args.run_name else ""
+    suffix = f"_{request.run_name}" if request.run_name else ""
     members = [(dataclasses.replace(task.env, seed=s), f"{suffix}_seed{s}" if seeds else suffix) for s in member_seeds]
-    _check_folders(args, task, task_dir, [m[1] for m in members])
+    _check_folders(request, task, task_dir, [m[1] for m in members])
     if rank == 0:
         for path in remove_orphan_temp_files(task_dir):
             print(f"[hexwarp] removed {path}, left by a save that did not finish")
     resume_paths: list[str | None] = [None] * len(members)
     checkpoint = None
-    if args.resume:
+    if request.resume:
         if seeds:
-            _, resume_paths = find_group_checkpoints(task_dir, [m[1].lstrip("_") for m in members], args.checkpoint)
+            _, resume_paths = find_group_checkpoints(task_dir, [m[1].lstrip("_") for m in members],
+                                                     request.checkpoint)
         else:
-            resume_paths = [find_checkpoint(task_dir, args.load_run, args.checkpoint)]
+            resume_paths = [find_checkpoint(task_dir, request.load_run, request.checkpoint)]
         for (cfg, _), path in zip(members, resume_paths):
             print(f"[hexwarp] resuming from run {os.path.basename(os.path.dirname(path))}, "
                   f"checkpoint {os.path.basename(path)}")
-            checkpoint = checked_resume(path, task.name, cfg if seeds else task.env, args.allow_config_change,
+            checkpoint = checked_resume(path, task.name, cfg if seeds else task.env, request.allow_config_change,
                                         remedy=_resume_remedy(path, seeds))
-    iterations, requested = _iterations(args, task.train.max_iterations, checkpoint, resume_paths[0])
-    del checkpoint  # the runner reads it again onto its device
+    iterations, requested = _iterations(request, task.train.max_iterations, checkpoint, resume_paths[0])
+    return TrainingPlan(task=task, device=device, rank=rank, world=world, task_dir=task_dir, seeds=seeds,
+                        members=members, resume_paths=resume_paths, iterations=iterations, requested=requested,
+                        deadline=deadline)
 
-    configure_warp(args.verbose)
+
+def build(request: TrainRequest, plan: TrainingPlan):
+    """The env of every member's robots and one runner per member, resumed where the plan says; returns
+    (env, runners, the run-folder claim they log through)."""
+    configure_warp(request.verbose)
     import torch
 
     from hexwarp.envs.hexapod_env import HexapodEnv
-    from hexwarp.rl.runner import EnvGroupView, HexwarpRunner, learn_together
+    from hexwarp.rl.runner import EnvGroupView, HexwarpRunner
 
-    torch.manual_seed(member_seeds[0])
-    claim = RunFolderClaim(task_dir, files.run_stamp(), [m[1] for m in members])
+    task, members, seeds, rank = plan.task, plan.members, plan.seeds, plan.rank
+    torch.manual_seed(members[0][0].seed)
+    claim = RunFolderClaim(plan.task_dir, files.run_stamp(), [m[1] for m in members])
     wide_cfg = dataclasses.replace(members[0][0], num_envs=members[0][0].num_envs * len(members))
-    env = HexapodEnv(wide_cfg, device=device, num_groups=len(members))
+    env = HexapodEnv(wide_cfg, device=plan.device, num_groups=len(members))
     train_cfg = task.train.rsl_rl_dict()
-    train_cfg["run_name"] = args.run_name or ""
-    runners, log_dirs = [], []
-    for group, ((cfg, _), resume_path) in enumerate(zip(members, resume_paths)):
-        log_dir = claim.wanted[group]
+    train_cfg["run_name"] = request.run_name or ""
+    runners = []
+    for group, ((cfg, _), resume_path) in enumerate(zip(members, plan.resume_paths)):
         if seeds:
             torch.manual_seed(cfg.seed)  # each seed's own initial weights
         view = EnvGroupView(env, group, cfg) if seeds else env
-        runner = HexwarpRunner(view, dict(train_cfg), log_dir=log_dir if rank == 0 else None, device=device)
+        runner = HexwarpRunner(view, dict(train_cfg), log_dir=claim.wanted[group] if rank == 0 else None,
+                               device=plan.device)
         if rank == 0:
             runner.claim_run_folder = functools.partial(claim.folder, group)
         # rank 0's config: every rank resumes from rank 0's checkpoints
         runner.describe(task.name, cfg if seeds else task.env)
-        runner.requested_iterations = requested
+        runner.requested_iterations = plan.requested
         runner.run_folder_callbacks.append(
-            _params_writer(task, cfg, device, world, train_cfg, resume_path, seeds))
+            _params_writer(task, cfg, plan.device, plan.world, train_cfg, resume_path, seeds))
         runners.append(runner)
-        log_dirs.append(log_dir)
     if rank == 0:
         together = f" x {len(seeds)} seeds in one env" if seeds else ""
-        print(f"[hexwarp] task {task.name}: {members[0][0].num_envs} envs{together} x {world} process(es) on "
-              f"{device}, {iterations} iterations, logging to {', '.join(log_dirs)}")
-    for runner, resume_path in zip(runners, resume_paths):
+        print(f"[hexwarp] task {task.name}: {members[0][0].num_envs} envs{together} x {plan.world} process(es) on "
+              f"{plan.device}, {plan.iterations} iterations, logging to {', '.join(claim.wanted)}")
+    for runner, resume_path in zip(runners, plan.resume_paths):
         if resume_path:
             runner.load(resume_path)
             print(f"[hexwarp] resumed from {resume_path} (iteration {runner.current_learning_iteration})")
-    if args.video and rank == 0:
+    if request.video and rank == 0:
         from hexwarp.tools.video import attach_training_video
 
-        attach_training_video(runners[0], members[0][0], log_dirs[0], args.video_interval,
-                              seconds=args.video_length, title=task.name)
-    learn_together(runners, env, iterations, init_at_random_ep_len=not resume_paths[0], deadline=deadline)
-    _report_stop(runners[0], args, started)
-    folders = claim.folders or log_dirs
-    if rank == 0 and runners[0].stop_reason is None:
-        print(done_message(args, task.name, folders, iterations, runners[0].current_learning_iteration))
-    return runners, folders
+        attach_training_video(runners[0], members[0][0], claim.wanted[0], request.video_interval,
+                              seconds=request.video_length, title=task.name)
+    return env, runners, claim
 
 
-def _check_folders(args: argparse.Namespace, task: Task, task_dir: str, suffixes: list[str]) -> None:
+def _check_folders(request: TrainRequest, task: Task, task_dir: str, suffixes: list[str]) -> None:
     """Before an env is built: the experiment and run folder names fit the file system (with the
     stamp, a same-second tag and the seed suffix), and the log root is a folder this command can write in."""
-    check_folder_name("--experiment_name", task.train.experiment_name or task.name, args.log_root)
-    if args.run_name:
+    check_folder_name("--experiment_name", task.train.experiment_name or task.name, request.log_root)
+    if request.run_name:
         longest = max((f"{files.run_stamp()}-{MAX_FOLDER_CLAIMS}{suffix}" for suffix in suffixes), key=len)
-        check_folder_name("--run_name", args.run_name, task_dir, longest=longest)
-    if holds_tracked_files(args.log_root):
-        raise CliError(f"--log_root {args.log_root} holds files kept in git (kept policies?): "
+        check_folder_name("--run_name", request.run_name, task_dir, longest=longest)
+    if holds_tracked_files(request.log_root):
+        raise CliError(f"--log_root {request.log_root} holds files kept in git (kept policies?): "
                        f"train into another folder, e.g. --log_root logs")
-    check_writable_folder("--log_root", task_dir, given=args.log_root)
+    check_writable_folder("--log_root", task_dir, given=request.log_root)
 
 
 def _resume_remedy(path: str, seeds: list[int] | None) -> str:
@@ -351,53 +428,53 @@ def _params_writer(task, env_cfg, device: str, world: int, train_cfg: dict, resu
     return write_params
 
 
-def _agent_overrides(args: argparse.Namespace) -> dict:
+def _agent_overrides(request: TrainRequest) -> dict:
     """--agent pairs, then the dedicated flags (which win: they are the documented way to set them)."""
-    overrides = parse_agent_overrides(args.agent)
-    flags = {"save_interval": args.save_interval, "experiment_name": args.experiment_name, "logger": args.logger}
+    overrides = parse_agent_overrides(list(request.agent))
+    flags = {"save_interval": request.save_interval, "experiment_name": request.experiment_name, "logger": request.logger}
     overrides.update({k: v for k, v in flags.items() if v is not None})
     return overrides
 
 
-def done_message(args: argparse.Namespace, task_name: str, folders: list[str], iterations: int,
+def done_message(request: TrainRequest, task_name: str, folders: list[str], iterations: int,
                  last_iteration: int) -> str:
     """What a finished training says last: where its checkpoints are, and the commands that play it and
     resume it (with the log root, experiment name and config flags this command was given, which a resume
     checks and play would otherwise not find)."""
     import shlex
 
-    where = [f"--experiment_name {shlex.quote(args.experiment_name)}"] if args.experiment_name else []
-    if args.log_root != "logs":
-        where.append(f"--log_root {shlex.quote(args.log_root)}")
-    config = [f"--num_envs {args.num_envs}"] if args.num_envs else []
-    config += [f"--env {shlex.quote(pair)}" for pair in args.env]
+    where = [f"--experiment_name {shlex.quote(request.experiment_name)}"] if request.experiment_name else []
+    if request.log_root != "logs":
+        where.append(f"--log_root {shlex.quote(request.log_root)}")
+    config = [f"--num_envs {request.num_envs}"] if request.num_envs else []
+    config += [f"--env {shlex.quote(pair)}" for pair in request.env]
     task = f"--task {task_name}"
     runs = [os.path.basename(folder) for folder in folders]
     saved = f"model_{last_iteration}.pt"
-    if args.seeds:
-        seeds = " ".join(map(str, args.seeds))
+    if request.seeds:
+        seeds = " ".join(map(str, request.seeds))
         plays = "; ".join(" ".join(["hexwarp play", task, f"--load_run {shlex.quote(run)}", *where]) for run in runs)
         resume = " ".join(["hexwarp train", task, f"--seeds {seeds}", "--resume", *config, *where])
         return (f"[hexwarp] done: {iterations} iterations x {len(runs)} seeds in "
                 f"{', '.join(f + os.sep for f in folders)} ({saved} each); play: {plays}; resume: {resume}")
-    if args.seed is not None:
-        config.insert(0, f"--seed {args.seed}")
+    if request.seed is not None:
+        config.insert(0, f"--seed {request.seed}")
     load = f"--load_run {shlex.quote(runs[0])}"
     play = " ".join(["hexwarp play", task, load, *where])
     resume = " ".join(["hexwarp train", task, "--resume", load, *config, *where])
     return f"[hexwarp] done: {iterations} iterations in {folders[0]}{os.sep} ({saved}); play: {play}; resume: {resume}"
 
 
-def _report_stop(runner, args: argparse.Namespace, started: float) -> None:
+def _report_stop(runner, request: TrainRequest, started: float) -> None:
     if runner.stop_reason is None:
         return
     saved = f"saved {runner.stopped_checkpoint}" if runner.stopped_checkpoint else "nothing saved on this rank"
     if runner.stop_reason == "wall time":
         elapsed = time.monotonic() - started
-        over = (f"; the limit was passed by {elapsed - args.max_wall_time:.0f} s (one iteration always runs): "
-                f"give more time" if elapsed > args.max_wall_time else "")
+        over = (f"; the limit was passed by {elapsed - request.max_wall_time:.0f} s (one iteration always runs): "
+                f"give more time" if elapsed > request.max_wall_time else "")
         print(f"[hexwarp] stopped after iteration {runner.current_learning_iteration} before the wall-time limit "
-              f"of {args.max_wall_time:g} s ({elapsed:.0f} s used); {saved}; the same command with --resume "
+              f"of {request.max_wall_time:g} s ({elapsed:.0f} s used); {saved}; the same command with --resume "
               f"continues{over}")
     else:
         print(f"[hexwarp] stopped by {runner.stop_reason} after iteration {runner.current_learning_iteration}; "

@@ -67,7 +67,7 @@ def test_headless_is_chosen_for_each_reason_and_the_viewer_only_with_a_display()
 
 
 def test_play_without_a_display_stays_headless_says_why_and_imports_no_gl(tmp_path) -> None:
-    code = ("import sys; from hexwarp import play; "
+    code = ("import sys; from hexwarp.tools import play; "
             f"s = play.main(['--task', 'hexapod_flat_cpg', '--num_envs', '1', '--seconds', '0.05', '--device', 'cpu', "
             f"'--no_plots', '--out', {str(tmp_path)!r}]); "
             "assert s['steps'] > 0, s; print('pyglet imported:', 'pyglet' in sys.modules)")
