@@ -147,17 +147,22 @@ def test_the_layers_themselves_form_no_cycle() -> None:
     assert not cycles({name: allowed - {name} for name, allowed in ALLOWED.items()})
 
 
+def made_up_package(root: Path, sources: dict[str, str]) -> dict[str, Path]:
+    """Write a package ``pkg`` of these module sources (relative paths) under ``root``; its module names."""
+    for relative, source in {"__init__.py": "", **sources}.items():
+        path = root / "pkg" / relative
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(source)
+    return module_names(root / "pkg")
+
+
 def test_the_checks_catch_a_deferred_cycle_and_a_layer_jump(tmp_path: Path) -> None:
     """On a made-up package: a cycle closed by an import inside a function is found, a type-only one is not."""
-    package = tmp_path / "pkg"
-    (package / "low").mkdir(parents=True)
-    (package / "__init__.py").write_text("")
-    (package / "low" / "__init__.py").write_text("")
-    (package / "low" / "a.py").write_text("def f():\n    from pkg.low import b\n")
-    (package / "low" / "b.py").write_text("from pkg.low.a import f\n")
-    (package / "low" / "c.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg.low import d\n")
-    (package / "low" / "d.py").write_text("from pkg.low import c\n")
-    modules = module_names(package)
+    modules = made_up_package(tmp_path, {
+        "low/__init__.py": "", "low/a.py": "def f():\n    from pkg.low import b\n",
+        "low/b.py": "from pkg.low.a import f\n",
+        "low/c.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg.low import d\n",
+        "low/d.py": "from pkg.low import c\n"})
     graph = {n: {t for t, type_only in imports_of(n, p, modules) if not type_only} for n, p in modules.items()}
     assert cycles(graph) == [["pkg.low.a", "pkg.low.b"]]
     full = {n: {t for t, _ in imports_of(n, p, modules)} for n, p in modules.items()}
@@ -220,22 +225,18 @@ def test_configs_tasks_and_command_line_checks_import_no_simulator_and_no_torch(
 def test_the_import_walk_sees_a_heavy_import_behind_a_package_init(tmp_path: Path) -> None:
     """A module that imports a light submodule still runs its package's __init__, and what that imports counts;
     an import inside a function or under TYPE_CHECKING does not."""
-    package = tmp_path / "pkg"
-    (package / "sub").mkdir(parents=True)
-    (package / "__init__.py").write_text("")
-    (package / "sub" / "__init__.py").write_text("from pkg.sub.heavy import x\n")
-    (package / "sub" / "heavy.py").write_text("import torch\nx = 1\n")
-    (package / "sub" / "light.py").write_text("import json\n")
-    (package / "lazy.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import warp\n"
-                                     "def f():\n    import torch\n")
-    (package / "top.py").write_text("from pkg.sub.light import json\n")
-    modules = module_names(package)
+    modules = made_up_package(tmp_path, {
+        "sub/__init__.py": "from pkg.sub.heavy import x\n", "sub/heavy.py": "import torch\nx = 1\n",
+        "sub/light.py": "import json\n", "top.py": "from pkg.sub.light import json\n",
+        "lazy.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import warp\n"
+                   "def f():\n    import torch\n"})
     assert import_time_reach("pkg.top", modules) == {"json": "pkg.sub.light", "torch": "pkg.sub.heavy"}
     assert import_time_reach("pkg.lazy", modules) == {"typing": "pkg.lazy"}
 
 
 def _run_command(module: str, argv: list[str]) -> tuple[str, str]:
-    """Run ``module.cli(argv)`` in a fresh interpreter: (its stderr, the heavy packages it had imported when it exited)."""
+    """Run ``module.cli(argv)`` in a fresh interpreter: (its stderr, the heavy packages it had imported when it
+    exited)."""
     code = (f"import sys\nfrom {module} import cli\ntry:\n    cli({argv!r})\nexcept SystemExit as e:\n"
             f"    print('exit', e.code, *sorted(m for m in {sorted(HEAVY)!r} if m in sys.modules))\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
