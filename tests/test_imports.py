@@ -1,8 +1,8 @@
 """The package's layers import one way: no import cycle between modules, and no folder importing one above it.
 
 Read from the source (an ``ast`` walk of every module), so a deferred import inside a function counts as much
-as one at the top. Imports under ``if TYPE_CHECKING:`` are annotations, not dependencies: they count for the
-folders' order but not as cycles (a module may name a type of the module that builds it).
+as one at the top, and so does one under ``if TYPE_CHECKING:``: a module that names a type of the module that
+builds it belongs below it, with the type in a module of its own.
 """
 
 from __future__ import annotations
@@ -60,15 +60,11 @@ def _type_only_nodes(tree: ast.AST) -> set[int]:
     return found
 
 
-def imports_of(name: str, path: Path, modules: dict[str, Path]) -> list[tuple[str, bool]]:
-    """(imported module of the package, type-only?) for every import statement of one module."""
-    return imports_of_tree(name, path, ast.parse(path.read_text(), filename=str(path)), modules)
-
-
-def imports_of_tree(name: str, path: Path, tree: ast.AST, modules: dict[str, Path]) -> list[tuple[str, bool]]:
-    type_only = _type_only_nodes(tree)
+def imports_of(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
+    """The modules of the package that one module imports, anywhere in it."""
+    tree = ast.parse(path.read_text(), filename=str(path))
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-    found = []
+    found = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             targets = [alias.name for alias in node.names]
@@ -81,15 +77,13 @@ def imports_of_tree(name: str, path: Path, tree: ast.AST, modules: dict[str, Pat
             targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base for alias in node.names]
         else:
             continue
-        found += [(target, id(node) in type_only) for target in targets if target in modules]
+        found |= {target for target in targets if target in modules and target != name}
     return found
 
 
-def import_graph(runtime_only: bool) -> dict[str, set[str]]:
-    modules = module_names()
-    return {name: {target for target, type_only in imports_of(name, path, modules)
-                   if target != name and not (runtime_only and type_only)}
-            for name, path in modules.items()}
+def import_graph(modules: dict[str, Path] | None = None) -> dict[str, set[str]]:
+    modules = module_names() if modules is None else modules
+    return {name: imports_of(name, path, modules) for name, path in modules.items()}
 
 
 def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
@@ -131,12 +125,12 @@ def layer(module: str) -> str:
 
 
 def test_no_import_cycle_inside_the_package() -> None:
-    found = cycles(import_graph(runtime_only=True))
-    assert not found, "import cycles (deferred imports count too):\n" + "\n".join(" <-> ".join(c) for c in found)
+    found = cycles(import_graph())
+    assert not found, "import cycles (deferred and type-only imports count too):\n" + "\n".join(" <-> ".join(c) for c in found)
 
 
 def test_every_layer_imports_only_the_layers_below_it() -> None:
-    graph = import_graph(runtime_only=False)
+    graph = import_graph()
     assert {layer(m) for m in graph} <= set(ALLOWED), sorted({layer(m) for m in graph} - set(ALLOWED))
     wrong = sorted(f"{module} imports {target}" for module, targets in graph.items() for target in targets
                    if layer(target) != layer(module) and layer(target) not in ALLOWED[layer(module)])
@@ -156,17 +150,15 @@ def made_up_package(root: Path, sources: dict[str, str]) -> dict[str, Path]:
     return module_names(root / "pkg")
 
 
-def test_the_checks_catch_a_deferred_cycle_and_a_layer_jump(tmp_path: Path) -> None:
-    """On a made-up package: a cycle closed by an import inside a function is found, a type-only one is not."""
+def test_the_checks_catch_a_deferred_cycle_and_a_type_only_one(tmp_path: Path) -> None:
+    """On a made-up package: a cycle closed by an import inside a function is found, and one closed by an
+    import under TYPE_CHECKING."""
     modules = made_up_package(tmp_path, {
         "low/__init__.py": "", "low/a.py": "def f():\n    from pkg.low import b\n",
         "low/b.py": "from pkg.low.a import f\n",
         "low/c.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg.low import d\n",
         "low/d.py": "from pkg.low import c\n"})
-    graph = {n: {t for t, type_only in imports_of(n, p, modules) if not type_only} for n, p in modules.items()}
-    assert cycles(graph) == [["pkg.low.a", "pkg.low.b"]]
-    full = {n: {t for t, _ in imports_of(n, p, modules)} for n, p in modules.items()}
-    assert sorted(map(sorted, cycles(full))) == [["pkg.low.a", "pkg.low.b"], ["pkg.low.c", "pkg.low.d"]]
+    assert sorted(cycles(import_graph(modules))) == [["pkg.low.a", "pkg.low.b"], ["pkg.low.c", "pkg.low.d"]]
 
 
 # What a command must not import before it has checked its flags: the simulators and torch (seconds each).

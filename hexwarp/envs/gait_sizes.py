@@ -19,7 +19,7 @@ from hexwarp.robot.layout import LEGS, PARTS
 from hexwarp.robot.rules import COMMAND_FIELDS, CONTROL_FIELDS, GAIT_FIELDS, commands_from_rules
 
 if TYPE_CHECKING:
-    from hexwarp.robot.spec import RobotSpec
+    from hexwarp.robot.model import RobotSpec
 
 
 def resolve_gait(cfg: Any, spec: RobotSpec) -> Any:

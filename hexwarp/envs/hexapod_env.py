@@ -35,6 +35,7 @@ from hexwarp.envs.sim import (BODIES_PER_WORLD, COLLISION_BODIES, COORDS_PER_WOR
                               HexapodSim)
 from hexwarp.kernels.observations import assemble_observation, base_state
 from hexwarp.kernels.resets import reset_envs
+from hexwarp.kernels.signals import robot_signals
 from hexwarp.robot.layout import NUM_JOINTS, NUM_LEGS
 
 JOINT_SET_INDEX = {"all": list(range(NUM_JOINTS)), "coxa": list(range(0, NUM_JOINTS, 3)),
@@ -345,8 +346,6 @@ class HexapodEnv(VecEnv):
         buffers are made on the first call, so call it once before capturing a graph that calls it."""
         reader = self.__dict__.get("_signal_reader")
         if reader is None:
-            from hexwarp.envs.signals import SignalReader
-
             reader = self._signal_reader = SignalReader(self)
         return reader.read()
 
@@ -658,3 +657,40 @@ class HexapodEnv(VecEnv):
             self.randomizer.load_state_dict(d["randomization"], block)
         if self.curriculum is not None and "curriculum" in d:
             self.curriculum.load_state_dict(d["curriculum"], block)
+
+
+class SignalReader:
+    """The signal kernel's buffers and its packed launch, made once per env."""
+
+    def __init__(self, env: HexapodEnv) -> None:
+        n, d, sim = env.num_envs, env.sim.device, env.sim
+        self.env = env
+        self._attitude = wp.zeros(n, dtype=wp.vec3, device=d)
+        self._foot_pos = wp.zeros((n, NUM_LEGS), dtype=wp.vec3, device=d)
+        self._foot_height = wp.zeros((n, NUM_LEGS), dtype=wp.float32, device=d)
+        self._foot_force = wp.zeros((n, NUM_LEGS), dtype=wp.float32, device=d)
+        self._foot_contact = wp.zeros((n, NUM_LEGS), dtype=wp.bool, device=d)
+        self._foot_bodies = wp.array(FOOT_BODIES, dtype=wp.int32, device=d)
+        self._foot_point = wp.array(sim.spec.foot_point.astype("float32"), dtype=wp.vec3, device=d)
+        state = env._wp_state
+        self._launch = robot_signals(
+            sim.state.joint_q, sim.state.body_q, state["contact_norm"], self._foot_bodies, self._foot_point,
+            COORDS_PER_WORLD, BODIES_PER_WORLD, float(sim.spec.foot_radius), float(env.cfg.rewards.contact_threshold),
+            env._terrain_wp, self._attitude, self._foot_pos, self._foot_height, self._foot_force, self._foot_contact,
+            record_cmd=True)
+        attitude = wp.to_torch(self._attitude)
+        v, views = env.v, env._state_views
+        self.signals = Signals(
+            base_pos=v.joint_q[:, :3], base_quat=v.joint_q[:, 3:7], base_lin_vel=views["lin_vel"],
+            base_ang_vel=views["ang_vel"], base_lin_vel_world=v.joint_qd[:, :3], base_ang_vel_world=v.joint_qd[:, 3:6],
+            gravity=views["gravity"], roll=attitude[:, 0], pitch=attitude[:, 1], yaw=attitude[:, 2],
+            joint_pos=views["joint_pos"], joint_vel=views["joint_vel"], torque=v.torque,
+            foot_pos=wp.to_torch(self._foot_pos), foot_height=wp.to_torch(self._foot_height),
+            foot_force=wp.to_torch(self._foot_force), foot_contact=wp.to_torch(self._foot_contact),
+            cpg_x=v.cpg_x, cpg_y=v.cpg_y)
+
+    def read(self) -> Signals:
+        """Refresh the buffers from the current state (two launches) and return the views."""
+        self.env.read_state()
+        self._launch.launch()
+        return self.signals

@@ -5,7 +5,7 @@ quantities (base pose and velocities, attitude, feet, torques, oscillators). The
 env's state kernel plus one kernel of their own (hexwarp.kernels.signals), with no host sync, so
 reading them works on a CPU, on CUDA and inside a CUDA graph capture. The tensors are the env's
 reused buffers or views of the sim's state: the next step (or call) overwrites them, so clone what
-must outlive a step.
+must outlive a step. The env fills them (hexwarp.envs.hexapod_env.SignalReader).
 """
 
 from __future__ import annotations
@@ -13,15 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-import torch
-import warp as wp
-
-from hexwarp.envs.sim import BODIES_PER_WORLD, COORDS_PER_WORLD, FOOT_BODIES
-from hexwarp.kernels.signals import robot_signals
-from hexwarp.robot.layout import NUM_LEGS
-
 if TYPE_CHECKING:
-    from hexwarp.envs.hexapod_env import HexapodEnv
+    import torch
 
 
 @dataclass(frozen=True)
@@ -47,40 +40,3 @@ class Signals:
     foot_contact: torch.Tensor  # (N, 6) bool: foot_force above rewards.contact_threshold
     cpg_x: torch.Tensor  # (N, 6) oscillator states (unused by foot_rl)
     cpg_y: torch.Tensor  # (N, 6)
-
-
-class SignalReader:
-    """The signal kernel's buffers and its packed launch, made once per env."""
-
-    def __init__(self, env: HexapodEnv) -> None:
-        n, d, sim = env.num_envs, env.sim.device, env.sim
-        self.env = env
-        self._attitude = wp.zeros(n, dtype=wp.vec3, device=d)
-        self._foot_pos = wp.zeros((n, NUM_LEGS), dtype=wp.vec3, device=d)
-        self._foot_height = wp.zeros((n, NUM_LEGS), dtype=wp.float32, device=d)
-        self._foot_force = wp.zeros((n, NUM_LEGS), dtype=wp.float32, device=d)
-        self._foot_contact = wp.zeros((n, NUM_LEGS), dtype=wp.bool, device=d)
-        self._foot_bodies = wp.array(FOOT_BODIES, dtype=wp.int32, device=d)
-        self._foot_point = wp.array(sim.spec.foot_point.astype("float32"), dtype=wp.vec3, device=d)
-        state = env._wp_state
-        self._launch = robot_signals(
-            sim.state.joint_q, sim.state.body_q, state["contact_norm"], self._foot_bodies, self._foot_point,
-            COORDS_PER_WORLD, BODIES_PER_WORLD, float(sim.spec.foot_radius), float(env.cfg.rewards.contact_threshold),
-            env._terrain_wp, self._attitude, self._foot_pos, self._foot_height, self._foot_force, self._foot_contact,
-            record_cmd=True)
-        attitude = wp.to_torch(self._attitude)
-        v, views = env.v, env._state_views
-        self.signals = Signals(
-            base_pos=v.joint_q[:, :3], base_quat=v.joint_q[:, 3:7], base_lin_vel=views["lin_vel"],
-            base_ang_vel=views["ang_vel"], base_lin_vel_world=v.joint_qd[:, :3], base_ang_vel_world=v.joint_qd[:, 3:6],
-            gravity=views["gravity"], roll=attitude[:, 0], pitch=attitude[:, 1], yaw=attitude[:, 2],
-            joint_pos=views["joint_pos"], joint_vel=views["joint_vel"], torque=v.torque,
-            foot_pos=wp.to_torch(self._foot_pos), foot_height=wp.to_torch(self._foot_height),
-            foot_force=wp.to_torch(self._foot_force), foot_contact=wp.to_torch(self._foot_contact),
-            cpg_x=v.cpg_x, cpg_y=v.cpg_y)
-
-    def read(self) -> Signals:
-        """Refresh the buffers from the current state (two launches) and return the views."""
-        self.env.read_state()
-        self._launch.launch()
-        return self.signals

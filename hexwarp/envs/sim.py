@@ -11,7 +11,6 @@ from __future__ import annotations
 import gc
 import warnings
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import newton
 import numpy as np
@@ -22,6 +21,7 @@ from newton.sensors import SensorContact
 
 from hexwarp.envs.actions import ActionTerm, make_action_term
 from hexwarp.envs.config import ContactCfg, EnvCfg
+from hexwarp.envs.views import TorchViews
 from hexwarp.envs.gait_sizes import check_stride, resolve_gait
 from hexwarp.kernels import (cpg_reset, cpg_step, foot_mapping, gait_blend, gait_settle, inverse_kinematics, pd_torque,
                              phase_table)
@@ -33,7 +33,8 @@ from hexwarp.kernels.terrain_contacts import (MJ_CAPSULE, MJ_HFIELD, MJ_SPHERE, 
                                               surface_hfield_contacts)
 from hexwarp.robot.builder import add_hexapod
 from hexwarp.robot.layout import NUM_JOINTS, NUM_LEGS
-from hexwarp.robot.spec import RobotSpec, spec_for
+from hexwarp.robot.model import RobotSpec
+from hexwarp.robot.spec import spec_for
 from hexwarp.terrain import TerrainMap, add_terrain_to_builder, generate_terrain
 
 COORDS_PER_WORLD = 7 + NUM_JOINTS
@@ -41,32 +42,6 @@ DOFS_PER_WORLD = 6 + NUM_JOINTS
 BODIES_PER_WORLD = 1 + NUM_JOINTS
 FOOT_BODIES = [3 + 3 * leg for leg in range(NUM_LEGS)]  # tibia links, per world
 COLLISION_BODIES = [0] + [b for leg in range(NUM_LEGS) for b in (1 + 3 * leg, 2 + 3 * leg)]  # base, coxa, femur
-
-
-@dataclass
-class TorchViews:
-    """Zero-copy torch views of the Warp arrays the env reads and writes each step."""
-
-    joint_q: torch.Tensor  # (N, 25) base pos, quat xyzw, 18 joints
-    joint_qd: torch.Tensor  # (N, 24) base lin vel (world, COM), ang vel (world), 18 joints
-    contact_force: torch.Tensor  # (N, 19, 3) net contact force per body, world frame
-    torque: torch.Tensor  # (N, 18) PD torque of the last physics step
-    q_target: torch.Tensor  # (N, 18)
-    foot_targets: torch.Tensor  # (N, 6, 3) hip frame
-    cpg_x: torch.Tensor  # (N, 6)
-    cpg_y: torch.Tensor
-    phases: torch.Tensor  # (N, 6) the phase table the CPG's coupling reads now, rad (hexwarp.kernels.cpg)
-    phase_from: torch.Tensor  # (N, 6) a gait change blends the table from this one ...
-    phase_to: torch.Tensor  # (N, 6) ... to this one (the robot's gait; equal to phases once the blend is done)
-    gait_progress: torch.Tensor  # (N,) fraction of the blend done, 1 = in the gait of phase_to
-    k1: torch.Tensor  # (N, 6)
-    d_step: torch.Tensor  # (N,)
-    phi: torch.Tensor  # (N,)
-    omega_scale: torch.Tensor  # (N,) per-world factor on cpg.omega (read only by frequency-modulating action terms)
-    overflow: torch.Tensor  # (N,) int32 bitmask ORed over the substeps of the last policy step
-    ik_clamped: torch.Tensor  # (N,) int32 targets the IK clamped, over legs and substeps of the last policy step
-    gain_scale: torch.Tensor  # (N, 3) per-world kp scale, kd scale, motor strength of the PD law (1 unless randomised)
-    joint_work: torch.Tensor  # (N,) J the joint torques did over the last policy step (hexwarp.envs.energy)
 
 
 def share_cuda_stream(device: wp.Device) -> None:

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 from hexwarp.rl.checkpoints import CheckpointNotFoundError, find_group_checkpoints, newest_member_checkpoint
 
 if TYPE_CHECKING:
-    from hexwarp.experiments.paper import TrainingRun
+    from hexwarp.experiments.trainings import TrainingRun
 
 
 def seed_progress(log_root: str, run: TrainingRun) -> int | None:

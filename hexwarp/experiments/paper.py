@@ -18,24 +18,11 @@ from pathlib import Path
 from hexwarp.analysis.curves import DEFAULT_TAGS, TAG_MEAN_REWARD, TAG_TERRAIN_LEVEL, episode_tag
 from hexwarp.experiments.groups import SeedGroup, group_trainings, with_iterations_left
 from hexwarp.experiments.records import curves_path
+from hexwarp.experiments.trainings import GROUNDS, REWARD_SETS, TRAINED_METHODS, TrainingRun, flag_pairs, task_name
 from hexwarp.rl.checkpoints import newest_member_checkpoint
 
-TRAINED_METHODS: tuple[str, ...] = ("cpg_rl", "foot_rl")
-REWARD_SETS: tuple[str, ...] = ("reward1", "reward2")
-GROUNDS: tuple[str, ...] = ("flat", "rough")
 EVALUATED_TASKS: tuple[str, ...] = ("hexapod_rough_cpg", "hexapod_flat_cpg")
 """The plain-CPG tasks the figures evaluate beside the trained ones (no training of their own)."""
-
-
-def task_name(method: str, ground: str, reward: str = "reward1") -> str:
-    """Registry name of a (method, ground, reward set), as hexwarp.tasks builds it."""
-    from hexwarp.tasks import TASKS
-
-    parts = ["hexapod", ground] + ([] if method == "cpg_rl" else [method]) + ([] if reward == "reward1" else [reward])
-    name = "_".join(parts)
-    if name not in TASKS:
-        raise ValueError(f"no task for method={method!r}, ground={ground!r}, reward={reward!r} (looked for {name!r})")
-    return name
 
 
 def method_label(method: str, reward: str) -> str:
@@ -140,11 +127,6 @@ def scale_suffix(env: Sequence[str] = (), agent: Sequence[str] = ()) -> str:
     return "".join(f"_{kind}{_digest(values)}" for kind, values in parts if values)
 
 
-def _flag_pairs(flag: str, pairs: Sequence[str]) -> list[str]:
-    """``[flag, pair]`` for every pair: how ``--env`` / ``--agent`` pairs are passed on to a command."""
-    return [arg for pair in pairs for arg in (flag, pair)]
-
-
 def override_notes(scale: Scale) -> list[str]:
     """The scale's ``--env`` and ``--agent`` pairs in words, for headers and figure notes."""
     return [f"{kind} {' '.join(pairs)}" for kind, pairs in (("env", scale.env), ("agent", scale.agent)) if pairs]
@@ -179,37 +161,6 @@ def make_scale(seeds: int | None = None, iterations: int | None = None, *, num_e
     return Scale(name + suffix, seed_list, flat, rough, num_envs,
                  scale.robots_per_cell if robots_per_cell is None else robots_per_cell,
                  scale.gait_robots, scale.gait_seconds, env, agent)
-
-
-@dataclass(frozen=True)
-class TrainingRun:
-    """One training: a (method, reward set, ground, seed) at a number of iterations."""
-
-    method: str
-    reward: str
-    ground: str
-    seed: int
-    iterations: int
-    env: tuple[str, ...] = ()  # train.py --env KEY=VALUE pairs
-    agent: tuple[str, ...] = ()  # train.py --agent KEY=VALUE pairs
-
-    @property
-    def task(self) -> str:
-        return task_name(self.method, self.ground, self.reward)
-
-    @property
-    def run_name(self) -> str:
-        return f"seed{self.seed}"
-
-    def argv(self, python: str, log_root: str, num_envs: int | None, device: str | None) -> list[str]:
-        cmd = [python, "-m", "hexwarp.train", "--task", self.task, "--seed", str(self.seed),
-               "--run_name", self.run_name, "--max_iterations", str(self.iterations), "--log_root", log_root,
-               "--headless"]
-        if num_envs is not None:
-            cmd += ["--num_envs", str(num_envs)]
-        if device is not None:
-            cmd += ["--device", device]
-        return cmd + _flag_pairs("--env", self.env) + _flag_pairs("--agent", self.agent)
 
 
 @dataclass(frozen=True)
@@ -293,7 +244,7 @@ def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, l
     cli = [python, "-m", "hexwarp.experiments"]
     dev = ["--device", device] if device else []
     note = "; ".join([f"scale {scale.name}: seeds {','.join(map(str, scale.seeds))}", *override_notes(scale)])
-    env = _flag_pairs("--env", scale.env)  # no --agent: the settings it may set do not change how a policy acts
+    env = flag_pairs("--env", scale.env)  # no --agent: the settings it may set do not change how a policy acts
     steps: list[Step] = []
 
     def curves(label: str, ground: str, series: Sequence[tuple[str, str]], tags: Sequence[str], title: str) -> None:

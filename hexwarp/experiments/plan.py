@@ -14,8 +14,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hexwarp.experiments.paper import (Protocol, TrainingRun, _flag_pairs, agent_settings, check_agent_overrides,
-                                       check_env_overrides, format_command, newest_checkpoint)
+from hexwarp.experiments.paper import (Protocol, agent_settings, check_agent_overrides, check_env_overrides,
+                                       format_command, newest_checkpoint)
+from hexwarp.experiments.trainings import TrainingRun, flag_pairs
 
 # ------------------------------------------------------------------------- measured rates and memory
 DEFAULT_RATES = Path(__file__).resolve().parents[2] / "docs" / "perf"
@@ -293,7 +294,7 @@ def _bench_hint(missing: Sequence[PlanRow]) -> str:
             ["hexwarp", "bench", "--task", *sorted({r.run.task for r in group_rows}), "--num_envs",
              *sorted({str(r.num_envs) for r in group_rows}, key=int),
              *(["--seeds_together", str(size)] if size > 1 else []),
-             *_flag_pairs("--env", run.env), *_flag_pairs("--agent", run.agent)]))
+             *flag_pairs("--env", run.env), *flag_pairs("--agent", run.agent)]))
     return "; ".join(commands)
 
 

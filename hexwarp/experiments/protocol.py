@@ -70,10 +70,10 @@ from typing import IO  # noqa: E402
 from hexwarp.cli import VERBOSE_ENV  # noqa: E402
 from hexwarp.experiments.groups import SeedGroup, group_trainings  # noqa: E402
 # the protocol's data and its plan, also importable from here (the command's module)
-from hexwarp.experiments.paper import (GROUNDS, HELD_OUT_TERRAIN_SEED, PAPER_SCALE, REWARD_SETS,  # noqa: E402
-                                       TRAINED_METHODS, Protocol, TrainingRun, build_protocol, format_command,
+from hexwarp.experiments.paper import (HELD_OUT_TERRAIN_SEED, PAPER_SCALE, Protocol, build_protocol, format_command,  # noqa: E402
                                        has_finished_run, make_scale, newest_checkpoint, override_notes, resume_argv,
-                                       task_name, training_runs)
+                                       training_runs)
+from hexwarp.experiments.trainings import GROUNDS, REWARD_SETS, TRAINED_METHODS, TrainingRun, task_name
 from hexwarp.experiments.plan import (DEFAULT_CARD, DEFAULT_RATES, PROCESS_OVERHEAD_BYTES,  # noqa: E402
                                       UNMEASURED_BYTES_PER_ENV, DeviceInfo, Measurement, PlanRow, choose_concurrency,
                                       concurrent_hours, find_rate, format_plan, load_measurements, physics_settings,

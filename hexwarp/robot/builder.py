@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 from hexwarp.robot.urdf import RobotFileError
 
 if TYPE_CHECKING:
-    from hexwarp.robot.spec import RobotSpec
+    from hexwarp.robot.model import RobotSpec
 
 
 def add_hexapod(builder, spec: RobotSpec, xform, *, armature: float = 0.01, contact_gap: float | None = None) -> None:

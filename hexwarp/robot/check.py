@@ -17,7 +17,7 @@ import numpy as np
 
 from hexwarp.robot.builder import add_hexapod
 from hexwarp.robot.layout import NUM_JOINTS
-from hexwarp.robot.spec import RobotSpec
+from hexwarp.robot.model import RobotSpec
 
 STAND_MAX_SPEED = 1.5  # m/s: no body of a robot settling onto its feet from 1-2 cm moves this fast
 STAND_MAX_ENERGY_GAIN = 0.5  # J/kg the joints did not supply (hexwarp.envs.energy's throws start at 1 J/kg)

@@ -12,15 +12,12 @@ checks every action mode with it at build time (hexwarp.envs.gait_sizes).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from hexwarp.robot.layout import PARTS
-
-if TYPE_CHECKING:
-    from hexwarp.robot.spec import RobotSpec
+from hexwarp.robot.model import ControlDefaults, RobotSpec
 
 # ------------------------------------------------------------------------------------------ gait sizes
 # Fractions of the leg reach L = femur + tibia (the shortest leg's), chosen so that they reproduce the
@@ -46,22 +43,6 @@ STRIDE_FIELDS = ("d_step_range", "k1_range", "fixed_d_step", "fixed_k1")
 GAIT_FIELDS: dict[str, str] = {  # gait field -> the config section that holds it
     "stance_radius": "robot", "stance_height": "robot", "d_step_range": "action", "k1_range": "action",
     "fixed_d_step": "action", "fixed_k1": "action", "foot_offset_scale": "action"}
-
-
-@dataclass(frozen=True)
-class GaitDefaults:
-    """Stance and stride sizes of one robot (m): stated by its description, else from GAIT_RULES."""
-
-    stance_radius: float
-    stance_height: float
-    d_step_range: tuple[float, float]
-    k1_range: tuple[float, float]
-    fixed_d_step: float
-    fixed_k1: float
-    foot_offset_scale: tuple[float, float, float]
-    from_rules: tuple[str, ...] = ()  # the fields the description did not state
-    stride_factor: float | None = None  # the common factor the rule-made stride sizes were shrunk by (None: none made)
-    stride_bound: str | None = None  # what bound that factor (a joint and its limit, or a leg's reach); None: nothing
 
 
 def gait_from_rules(coxa: np.ndarray, femur: np.ndarray, tibia: np.ndarray, coxa_limit: float) -> dict[str, Any]:
@@ -103,17 +84,6 @@ DEFAULT_RULES: dict[str, str] = {
 }
 CONTROL_FIELDS = ("kp", "kd", "armature")  # robot.* fields DEFAULT_RULES sets
 COMMAND_FIELDS = ("lin_vel_x", "ang_vel_yaw")  # commands.* fields DEFAULT_RULES sets
-
-
-@dataclass(frozen=True)
-class ControlDefaults:
-    """PD gains and armature of one robot from DEFAULT_RULES, and the numbers they come from."""
-
-    kp: float  # N m / rad
-    kd: float  # N m s / rad
-    armature: float  # kg m^2
-    effort: float  # N m, the weakest joint's limit
-    leg_inertia: float  # kg m^2, I_leg of DEFAULT_RULES (mean over the legs)
 
 
 def control_from_rules(spec: RobotSpec, leg_inertia: float) -> ControlDefaults:

@@ -45,7 +45,8 @@ from hexwarp.files import atomic_path, atomic_write
 from hexwarp.kernels.cpg import R_EPS
 from hexwarp.kernels.ik import _TINY, IK_EPS
 from hexwarp.robot.layout import JOINT_NAMES, LEGS, NUM_JOINTS, NUM_LEGS
-from hexwarp.robot.spec import RobotSpec, spec_for
+from hexwarp.robot.model import RobotSpec
+from hexwarp.robot.spec import spec_for
 
 __all__ = [
     "CONTROLLER_FILENAME",

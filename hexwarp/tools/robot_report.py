@@ -18,7 +18,8 @@ from hexwarp.envs.gait_sizes import (check_stride, derived_commands, resolve_gai
 from hexwarp.robot.layout import NUM_LEGS
 from hexwarp.robot.rules import (ARMATURE_PER_LEG_INERTIA, COMMAND_FIELDS, COMMAND_SPEED_SHARE, COMMAND_YAW_FOOT_SPEED,
                                  CONTROL_FIELDS, GAIT_FIELDS, PD_DAMPING_RATIO, PD_SATURATION_RAD)
-from hexwarp.robot.spec import DEFAULT_URDF, RobotSpec, load_robot_spec, oversized_shapes
+from hexwarp.robot.model import RobotSpec
+from hexwarp.robot.spec import DEFAULT_URDF, load_robot_spec, oversized_shapes
 from hexwarp.robot.urdf import RobotFileError
 
 PROG = "hexwarp robot"
