@@ -19,11 +19,11 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 import torch
 
-from hexwarp.envs.config import ActionCfg
+from hexwarp.envs.config import ACTION_MODE_FACTS, ActionCfg
 from hexwarp.robot.rules import cpg_rl_envelope, locked_cycle
 
 if TYPE_CHECKING:
-    from hexwarp.envs.sim import TorchViews
+    from hexwarp.envs.views import TorchViews
 
 
 class ActionTerm:
@@ -33,12 +33,20 @@ class ActionTerm:
     """
 
     mode: ClassVar[str]
-    description: ClassVar[str]
+    description: ClassVar[str]  # this and the next two: the mode's ACTION_MODE_FACTS (hexwarp.envs.config)
+    uses_policy: ClassVar[bool]  # a policy produces the actions (the task is trainable)
+    paper_method: ClassVar[bool]  # one of the paper's three methods (the task registry's grid)
     num_actions: ClassVar[int]
     uses_cpg: ClassVar[bool]  # the Hopf oscillators and the foot mapping run every substep
-    uses_policy: ClassVar[bool] = True  # a policy produces the actions (the task is trainable)
     modulates_frequency: ClassVar[bool] = False  # apply writes views.omega_scale (the CPG's per-robot omega factor)
-    paper_method: ClassVar[bool] = True  # one of the paper's three methods (the task registry's grid)
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        """A term that names its mode takes what the config's table says of that mode (one source for both)."""
+        super().__init_subclass__(**kwargs)
+        if "mode" in cls.__dict__:
+            facts = ACTION_MODE_FACTS[cls.mode]
+            cls.description, cls.uses_policy = facts.description, facts.uses_policy
+            cls.paper_method = facts.paper_method
 
     def __init__(self, cfg: ActionCfg, device: torch.device | str = "cpu") -> None:
         if cfg.mode != self.mode:
@@ -66,7 +74,6 @@ class ActionTerm:
 
 class CpgRlTerm(ActionTerm):
     mode = "cpg_rl"
-    description = "CPG + RL (the paper's method)"
     num_actions = 8
     uses_cpg = True
 
@@ -114,10 +121,8 @@ class CpgRlFreqTerm(CpgRlTerm):
     """
 
     mode = "cpg_rl_freq"
-    description = "CPG + RL with the oscillator frequency as a 9th action"
     num_actions = 9
     modulates_frequency = True
-    paper_method = False
 
     @classmethod
     def ranges(cls, cfg: ActionCfg) -> tuple[tuple[float, float], ...]:
@@ -134,7 +139,6 @@ class CpgRlFreqTerm(CpgRlTerm):
 
 class FootRlTerm(ActionTerm):
     mode = "foot_rl"
-    description = "RL baseline outputting 18 foot positions"
     num_actions = 18
     uses_cpg = False
 
@@ -158,10 +162,8 @@ class FootRlTerm(ActionTerm):
 
 class CpgTerm(ActionTerm):
     mode = "cpg"
-    description = "plain CPG with fixed parameters (evaluation only)"
     num_actions = 8  # the env keeps cpg_rl's action size; the actions are ignored
     uses_cpg = True
-    uses_policy = False
 
     @classmethod
     def stride_envelope(cls, cfg: ActionCfg) -> tuple[np.ndarray, ...]:

@@ -27,8 +27,8 @@ from hexwarp.terrain.config import TerrainCfg
 @dataclass(frozen=True)
 class ActionModeFacts:
     """What an action mode is, for the task registry and the command line, without the action terms
-    (hexwarp.envs.actions, which need torch): the terms' class attributes of the same names agree
-    (tests/envs/test_actions.py checks it), so a task name is checked before torch is imported."""
+    (hexwarp.envs.actions, which need torch, and take their attributes of the same names from here), so a
+    task name is checked before torch is imported."""
 
     description: str
     uses_policy: bool = True  # a policy produces the actions (the task is trainable)

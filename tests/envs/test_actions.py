@@ -97,7 +97,7 @@ def test_every_config_mode_has_a_term_of_the_configs_size():
 
 
 def test_the_torch_free_action_mode_table_agrees_with_the_terms():
-    """The task registry reads ACTION_MODE_FACTS (no torch); each term class says the same of its mode."""
+    """The task registry reads ACTION_MODE_FACTS (no torch); every mode has a term, which takes its facts from it."""
     assert list(ACTION_MODE_FACTS) == list(ACTION_TERMS)
     for mode, term in ACTION_TERMS.items():
         facts = ACTION_MODE_FACTS[mode]
