@@ -20,7 +20,9 @@ The checkpoint is found (the newest run that holds one, unless named) and checke
 built, and the env config it was trained with is restored: its --env overrides need no retyping
 (an --env value that contradicts it is an error unless --allow_config_change).
 
-Prints commanded vs measured forward speed, tracking errors, distance walked and falls, exports the
+Prints commanded vs measured forward speed, tracking errors, distance walked and falls, and a warning line
+for what must not pass unseen (non-finite actions, forced resets, dropped contacts, a path from the base's
+positions that disagrees with the one from its velocities; the summary's "warnings"), exports the
 policy into the run folder (exported/policy.pt, .onnx) and writes play_summary.json into a folder of
 this play's own, <run>/play_<stamp>/ (a second play never replaces the first one's; --out DIR writes
 into DIR itself). It also records one robot (--record_env) and writes gait_diagram.png,
@@ -224,6 +226,8 @@ def _play(args: argparse.Namespace, task, env: HexapodEnv, policy, ckpt: str | N
     with atomic_write(os.path.join(out_dir, "play_summary.json")) as f:
         json.dump(summary, f, indent=2)
     print(json.dumps(summary, indent=2))
+    for warning in summary["warnings"]:
+        print(f"[hexwarp] warning: {warning}")
     return summary
 
 

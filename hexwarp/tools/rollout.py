@@ -135,16 +135,26 @@ def rollout(env: HexapodEnv, policy: Policy | None, steps: int, observers: Seque
     return steps
 
 
+HEALTH_COUNTERS = ("nonfinite_actions", "nonfinite_resets", "thrown_resets", "contact_overflow_steps")
+DISTANCE_MISMATCH = 0.2  # relative gap between the two path lengths that play reports as a warning
+DISTANCE_CHECKED_FROM_M = 0.5  # paths shorter than this are not compared (a standing robot's jitter)
+
+
 class PlaySummary(Observer):
-    """Per-env forward speed, tracking errors, distance walked and falls: play's summary numbers."""
+    """Per-env forward speed, tracking errors, distance walked and falls: play's summary numbers, and the
+    warnings a user must not miss: non-finite actions (the env replaces them, so the robot still walks),
+    resets the physics forced (non-finite states, thrown robots), and a path length from the base's
+    positions that disagrees with the one from its velocities (the base moved without a velocity: contacts
+    popped it, or a velocity signal is wrong)."""
 
     def start(self, env: HexapodEnv) -> None:
         n, dev = env.num_envs, env.device
         self.env, self.steps = env, 0
         self.speed_sum, self.cmd_sum = torch.zeros(n, device=dev), torch.zeros(n, device=dev)
         self.lin_err_sum, self.yaw_err_sum = torch.zeros(n, device=dev), torch.zeros(n, device=dev)
-        self.dist, self.falls, self.episodes = (torch.zeros(n, device=dev) for _ in range(3))
+        self.dist, self.vel_dist, self.falls, self.episodes = (torch.zeros(n, device=dev) for _ in range(4))
         self.last_xy = env.signals().base_pos[:, :2].clone()
+        self.counters_at_start = {k: int(env.counters[k].sum()) for k in HEALTH_COUNTERS}
 
     def observe(self, step: Step) -> None:
         s, cmd = step.signals, self.env.commands
@@ -154,14 +164,23 @@ class PlaySummary(Observer):
         self.lin_err_sum += torch.linalg.vector_norm(s.base_lin_vel[:, :2] - cmd[:, :2], dim=1)
         self.yaw_err_sum += (s.base_ang_vel[:, 2] - cmd[:, 2]).abs()
         xy = s.base_pos[:, :2]
-        self.dist += torch.where(step.dones, torch.zeros_like(self.dist),
-                                 torch.linalg.vector_norm(xy - self.last_xy, dim=1))
+        walked = torch.linalg.vector_norm(xy - self.last_xy, dim=1)
+        from_velocity = torch.linalg.vector_norm(s.base_lin_vel_world[:, :2], dim=1) * self.env.policy_dt
+        zero = torch.zeros_like(self.dist)
+        self.dist += torch.where(step.dones, zero, walked)
+        self.vel_dist += torch.where(step.dones, zero, from_velocity)
         self.last_xy = xy.clone()
         self.falls += step.fell.float()
         self.episodes += step.dones.float()
 
+    def health(self) -> dict[str, int]:
+        """Robot-steps of each health counter since ``start`` (all zero in a sound play)."""
+        return {k: int(self.env.counters[k].sum()) - v for k, v in self.counters_at_start.items()}
+
     def summary(self) -> dict:
         steps = self.steps
+        health = self.health()
+        distance, from_velocity = float(self.dist.mean()), float(self.vel_dist.mean())
         return {
             "num_envs": self.env.num_envs, "steps": steps, "seconds": steps * self.env.policy_dt,
             "mean_forward_speed": float((self.speed_sum / steps).mean()),
@@ -169,7 +188,31 @@ class PlaySummary(Observer):
             "forward_speed_error": float(((self.speed_sum - self.cmd_sum) / steps).abs().mean()),
             "mean_lin_vel_tracking_error": float((self.lin_err_sum / steps).mean()),
             "mean_yaw_rate_tracking_error": float((self.yaw_err_sum / steps).mean()),
-            "mean_distance_m": float(self.dist.mean()),
+            "mean_distance_m": distance, "mean_distance_from_velocity_m": from_velocity,
             "falls": int(self.falls.sum()), "fall_rate_per_env": float(self.falls.mean()),
             "episodes_ended": int(self.episodes.sum()),
+            **health,
+            "warnings": play_warnings(health, distance, from_velocity),
         }
+
+
+def play_warnings(health: dict[str, int], distance_m: float, from_velocity_m: float) -> list[str]:
+    """One line per thing wrong with a play, for its summary and its console."""
+    warnings = []
+    if health.get("nonfinite_actions"):
+        warnings.append(f"{health['nonfinite_actions']} robot-steps had a non-finite action (NaN/inf; the env "
+                        "replaced it by 0 or the clip): the policy is broken, its numbers describe the fallback")
+    if health.get("nonfinite_resets"):
+        warnings.append(f"{health['nonfinite_resets']} robots were reset because their state went non-finite")
+    if health.get("thrown_resets"):
+        warnings.append(f"{health['thrown_resets']} robots were thrown (base speed beyond max_base_speed) and "
+                        "reset: check the contacts (hexwarp contacts) and the robot (hexwarp robot)")
+    if health.get("contact_overflow_steps"):
+        warnings.append(f"{health['contact_overflow_steps']} robot-steps overflowed the contact buffer "
+                        "(contacts were dropped)")
+    longer = max(distance_m, from_velocity_m)
+    if longer >= DISTANCE_CHECKED_FROM_M and abs(distance_m - from_velocity_m) > DISTANCE_MISMATCH * longer:
+        warnings.append(f"the base's path is {distance_m:.2f} m from its positions but {from_velocity_m:.2f} m "
+                        "from its velocities: it moved without a matching velocity (a contact pop or a "
+                        "teleport) or a velocity signal is wrong")
+    return warnings

@@ -109,3 +109,37 @@ def test_the_progress_line_is_on_by_default_and_can_be_left_out(monkeypatch, cap
     assert capsys.readouterr().out.count("[hexwarp] rollout: ") == 3
     rollout_module.rollout(env, None, 3, progress=False)
     assert capsys.readouterr().out == ""
+
+
+def test_a_sound_walk_has_no_warning_and_its_two_path_lengths_agree() -> None:
+    walker = make_env("hexapod_flat_cpg", device="cpu", num_envs=2)
+    sound = PlaySummary()
+    rollout(walker, None, 150, [sound])  # 0.75 s of the plain CPG's tripod
+    out = sound.summary()
+    assert out["warnings"] == [] and out["nonfinite_actions"] == 0 and out["thrown_resets"] == 0
+    assert out["mean_distance_m"] > 0.3, "the plain CPG walks"
+    assert out["mean_distance_from_velocity_m"] == pytest.approx(out["mean_distance_m"], rel=0.1), \
+        "the path from the base's positions and the one from its velocities agree on a sound walk"
+
+
+def test_the_summary_names_non_finite_actions(env) -> None:
+    broken = PlaySummary()
+    rollout(env, lambda obs: torch.full((env.num_envs, env.num_actions), float("nan")), 4, [broken])
+    out = broken.summary()
+    assert out["nonfinite_actions"] == 4 * env.num_envs, "one per robot and step, counted from this play on"
+    assert any("non-finite action" in w for w in out["warnings"])
+
+
+@pytest.mark.parametrize(("distance", "from_velocity", "warned"), [
+    (2.0, 2.1, False),  # within 20 %
+    (3.0, 2.0, True),  # moved without a velocity (a pop)
+    (0.3, 0.0, False),  # below the checked length: a standing robot's jitter
+    (0.0, 1.0, True),  # a velocity with no motion
+])
+def test_play_warns_when_positions_and_velocities_disagree(distance, from_velocity, warned) -> None:
+    from hexwarp.tools.rollout import play_warnings
+
+    warnings = play_warnings({k: 0 for k in ("nonfinite_actions", "thrown_resets")}, distance, from_velocity)
+    assert bool(warnings) is warned and all("from its velocities" in w for w in warnings)
+    assert play_warnings({"thrown_resets": 3}, 1.0, 1.0) == [
+        w for w in play_warnings({"thrown_resets": 3}, 1.0, 1.0) if "3 robots were thrown" in w] != []
