@@ -262,6 +262,8 @@ def run_seeds(request: TrainRequest, started: float | None = None) -> tuple[list
         env, runners, claim = build(request, plan)
     from hexwarp.rl.runner import learn_together  # torch: only once the plan holds
 
+    for runner in runners:  # Perf/elapsed_s counts from the command, the build and kernel compiles included
+        runner.command_started = started
     learn_together(runners, env, plan.iterations, init_at_random_ep_len=not plan.resume_paths[0],
                    deadline=plan.deadline)
     _report_stop(runners[0], request, started)

@@ -68,6 +68,13 @@ def test_resume_continues_bit_exactly(tmp_path):
     assert _losses(full, 2, curves) == _losses(resumed, 2, curves)
     a, b = _actor(full / "model_2.pt"), _actor(resumed / "model_2.pt")
     assert all(torch.equal(a[k], b[k]) for k in a)
+    # the time since the first command goes on across the resume, the build and the first compile included
+    elapsed = ("Perf/elapsed_s",)
+    first = _losses(full, 0, elapsed + ("Perf/collection_time", "Perf/learning_time"))
+    assert first["Perf/elapsed_s"] > first["Perf/collection_time"] + first["Perf/learning_time"]
+    saved = torch.load(full / "model_1.pt", weights_only=False)["infos"]["hexwarp"]["elapsed_s"]
+    assert first["Perf/elapsed_s"] < _losses(full, 1, elapsed)["Perf/elapsed_s"] <= saved
+    assert _losses(resumed, 2, elapsed)["Perf/elapsed_s"] > saved
 
 
 @pytest.fixture(scope="module", autouse=True)

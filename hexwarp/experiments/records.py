@@ -37,10 +37,11 @@ from hexwarp.files import atomic_path, atomic_write
 TAG_TOTAL_FPS = "Perf/total_fps"
 TAG_COLLECTION_TIME = "Perf/collection_time"
 TAG_LEARNING_TIME = "Perf/learning_time"
+TAG_ELAPSED = "Perf/elapsed_s"  # hexwarp.rl.runner's: since the first command, resumes summed
 TAG_THROWN = episode_tag("thrown_resets")
 TAG_NONFINITE = episode_tag("nonfinite_resets")
 RECORD_TAGS: tuple[str, ...] = (*DEFAULT_TAGS, TAG_TERRAIN_LEVEL, TAG_MEAN_EPISODE_LENGTH, TAG_TOTAL_FPS,
-                                TAG_COLLECTION_TIME, TAG_LEARNING_TIME, TAG_THROWN, TAG_NONFINITE)
+                                TAG_COLLECTION_TIME, TAG_LEARNING_TIME, TAG_ELAPSED, TAG_THROWN, TAG_NONFINITE)
 """The scalars a record keeps: the figures' curves, and what its runs.csv row is computed from. A tag a run
 did not log (terrain level on flat ground) is left out of its rows."""
 CURVES_NAME = "curves.csv.gz"
@@ -241,6 +242,35 @@ def _total(scalars: dict[str, Scalars], *tags: str) -> float | None:
     return float(sum(scalars[tag][1].sum() for tag in tags))
 
 
+WALKING_LEVEL = 8.0  # rough ground: the terrain level that counts as a walking robot
+WALKING_REWARD_SHARE = 0.95  # flat ground: this share of the final mean reward
+
+
+def time_to_walking(scalars: dict[str, Scalars]) -> str | None:
+    """When the seed first walked, as users count it: on rough ground the first iteration at terrain level 8,
+    on flat ground (no terrain level) the first at 95 % of the final mean reward, with the seconds since the
+    training's first command (Perf/elapsed_s); None for a run that did not log those or never got there."""
+    if TAG_ELAPSED not in scalars:
+        return None
+    if TAG_TERRAIN_LEVEL in scalars:
+        iterations, values = scalars[TAG_TERRAIN_LEVEL]
+        mark, target = f"terrain level {WALKING_LEVEL:g}", WALKING_LEVEL
+    elif TAG_MEAN_REWARD in scalars and scalars[TAG_MEAN_REWARD][1].size and scalars[TAG_MEAN_REWARD][1][-1] > 0:
+        iterations, values = scalars[TAG_MEAN_REWARD]
+        mark, target = f"{100 * WALKING_REWARD_SHARE:g} % of the final mean reward", WALKING_REWARD_SHARE * values[-1]
+    else:
+        return None
+    reached = np.flatnonzero(values >= target)
+    if not reached.size:
+        return None
+    iteration = int(iterations[reached[0]])
+    elapsed_iterations, elapsed = scalars[TAG_ELAPSED]
+    at = np.flatnonzero(elapsed_iterations == iteration)
+    if not at.size:
+        return None
+    return f"{mark} at iteration {iteration}, {float(elapsed[at[0]]):.0f} s after the first command"
+
+
 def runs_csv_row(record: SeedRecord, records_root: str | Path, figure: str = "") -> dict[str, str]:
     """The seed's docs/runs.csv row, every number computed from the record's own files.
 
@@ -266,6 +296,9 @@ def runs_csv_row(record: SeedRecord, records_root: str | Path, figure: str = "")
         notes.append(f"terrain level {s[TAG_TERRAIN_LEVEL][1][-1]:.2f} at {record.iteration}")
     if TAG_MEAN_REWARD in s:
         notes.append(f"mean reward {s[TAG_MEAN_REWARD][1][-1]:.1f} at {record.iteration}")
+    walked = time_to_walking(s)
+    if walked is not None:
+        notes.append(walked)
     for tag, what in ((TAG_THROWN, "thrown"), (TAG_NONFINITE, "non-finite resets")):
         if tag in s:
             notes.append(f"{what} {s[tag][1].max():g} (largest per-iteration mean)")

@@ -60,6 +60,7 @@ from hexwarp.rl.ppo import FastPPO, GroupUpdate
 
 META_KEY = "hexwarp_meta"
 META_FORMAT = 1
+TAG_ELAPSED = "Perf/elapsed_s"  # seconds since the training's first command, logged every iteration
 
 
 def eta_seconds(iteration_times: Sequence[float], remaining: int) -> float | None:
@@ -376,6 +377,14 @@ class HexwarpRunner(OnPolicyRunner):
         # creates it exclusively and returns it (train.py: never a folder another run has taken)
         self.claim_run_folder: Callable[[], str] | None = None
         self._last_save_s = 0.0
+        # when this command began (train.py: the process's start) and the seconds its resumed-from commands took
+        self.command_started = time.monotonic()
+        self.elapsed_before_s = 0.0
+
+    def elapsed_s(self) -> float:
+        """Seconds since the training's first command began, over every resume: the time to a result as a user
+        waits for it (builds, kernel compiles and saves included; the gaps between commands not)."""
+        return self.elapsed_before_s + time.monotonic() - self.command_started
 
     def describe(self, task: str, env_cfg: Any) -> None:
         """Name the task and env config that checkpoints store (the env's own cfg by default)."""
@@ -403,7 +412,8 @@ class HexwarpRunner(OnPolicyRunner):
         saved["iter"] = self.current_learning_iteration
         extra = dict(infos or {})
         extra["hexwarp"] = {"env_state": self.env.state_dict(), "learning_rate": self.alg.learning_rate,
-                            "rng": _rng_states(), "logger": self._logger_state(), "plan": self.plan}
+                            "rng": _rng_states(), "logger": self._logger_state(), "plan": self.plan,
+                            "elapsed_s": self.elapsed_s()}
         extra[META_KEY] = self.meta()
         saved["infos"] = extra
         atomic_torch_save(saved, path, last_good=self.last_checkpoint)
@@ -461,6 +471,7 @@ class HexwarpRunner(OnPolicyRunner):
             if "logger" in state:  # checkpoints from before it was saved resume without it
                 self._load_logger_state(state["logger"])
             self.loaded_plan = state.get("plan")
+            self.elapsed_before_s = float(state.get("elapsed_s", 0.0))  # 0: a checkpoint from before it was kept
             self.last_checkpoint = path
         return infos
 
@@ -682,6 +693,8 @@ def learn_together(runners: list[HexwarpRunner], env: Any, num_learning_iteratio
                 r.logger.log(it=it, start_it=start_it, total_it=total_it, collect_time=collect_time,
                              learn_time=learn_time, loss_dict=loss_dict, learning_rate=r.alg.learning_rate,
                              action_std=r.alg.get_policy().output_std, rnd_weight=r.alg.rnd.weight if rnd else None)
+                if w:
+                    r.logger.writer.add_scalar(TAG_ELAPSED, r.elapsed_s(), it)
                 if w and it % r.cfg["save_interval"] == 0:
                     r.save(os.path.join(r.logger.log_dir, f"model_{it}.pt"))
             if it == total_it - 1:

@@ -16,8 +16,9 @@ from torch.utils.tensorboard import SummaryWriter
 from hexwarp.analysis.curves import TAG_MEAN_REWARD, TAG_TERRAIN_LEVEL, read_curves_csv
 from hexwarp.experiments import protocol
 from hexwarp.experiments.__main__ import main
-from hexwarp.experiments.records import (RECORD_TAGS, RUNS_CSV_COLUMNS, RecordError, curves_path, portable_params,
-                                         record_runs, update_runs_csv)
+from hexwarp.experiments.records import (RECORD_TAGS, RUNS_CSV_COLUMNS, TAG_ELAPSED, RecordError, curves_path,
+                                         portable_params, record_runs, time_to_walking, update_runs_csv)
+from hexwarp.rl import runner
 from hexwarp.rl.runner import is_slim, read_checkpoint
 
 TASK = "hexapod_rough_foot_rl"
@@ -109,6 +110,8 @@ def test_a_record_keeps_the_actor_the_curves_and_a_row_and_names_no_machine(logs
     assert row["wall_s"] == f"{wall:.0f}" and row["steps_per_s"] == f"{fps:.0f}"
     assert row["gpu_shared_with"] == "seed2" and row["figure"] == "fig6" and row["commit"] == "0123456789ab"
     assert f"terrain level {_value(1, index[TAG_TERRAIN_LEVEL], ITERATIONS - 1):.2f} at 5" in row["notes"]
+    assert f"terrain level 8 at iteration 0, {_value(1, index['Perf/elapsed_s'], 0):.0f} s after the first command" \
+        in row["notes"]
 
     # recording again changes nothing; another training in a recorded folder is refused, not overwritten
     assert record_runs(sorted((logs / TASK).iterdir()), out, ITERATIONS, runs_csv=table)[0]
@@ -228,3 +231,15 @@ def test_a_record_made_by_a_subset_of_the_protocol_names_every_figure_its_task_f
     assert protocol.figures_of(plan, run.task) == ""
     protocol.record_trainings(plan, runs_csv=None)
     assert asked == ["fig8"]
+
+
+def test_time_to_walking_is_the_first_iteration_at_the_mark_with_the_time_since_the_command() -> None:
+    its = np.arange(6)
+    elapsed = (its, 40.0 + 10.0 * its)  # a 40 s build, then 10 s per iteration
+    rough = {TAG_TERRAIN_LEVEL: (its, np.array([0.0, 2.0, 4.0, 7.9, 8.0, 8.7])), TAG_ELAPSED: elapsed}
+    assert time_to_walking(rough) == "terrain level 8 at iteration 4, 80 s after the first command"
+    flat = {TAG_MEAN_REWARD: (its, np.array([1.0, 50.0, 94.0, 95.5, 99.0, 100.0])), TAG_ELAPSED: elapsed}
+    assert time_to_walking(flat) == "95 % of the final mean reward at iteration 3, 70 s after the first command"
+    assert time_to_walking({TAG_TERRAIN_LEVEL: rough[TAG_TERRAIN_LEVEL]}) is None  # logged before elapsed was
+    assert time_to_walking({**rough, TAG_TERRAIN_LEVEL: (its, np.full(6, 7.5))}) is None  # never got there
+    assert runner.TAG_ELAPSED == TAG_ELAPSED, "the record reads the tag the runner writes"
