@@ -254,6 +254,11 @@ class FastPPO(PPO):
         if not self.fast:
             with self._precision():
                 return super().update()
+        return self._mean_losses(self.launch_update())
+
+    def launch_update(self) -> torch.Tensor:
+        """The whole update queued on the device with no host read (on CUDA the host returns before the GPU is
+        done, so other work can be queued beside it); returns the loss sums :meth:`_mean_losses` reads."""
         with self._precision(), self._on_device():
             batches = self._begin_update()
             if self.cuda_graph and self._graph is None:
@@ -266,8 +271,7 @@ class FastPPO(PPO):
                     generator.set_offset(generator.get_offset() + self._draw_offset)  # the draw left out
                 else:
                     self._step(batch)
-            sums = self._end_update()
-        return self._mean_losses(sums)
+            return self._end_update()
 
     def compute_returns(self, obs: TensorDict) -> None:
         with self._precision():  # the critic's forward of the last observations
@@ -513,8 +517,14 @@ class GroupUpdate:
 
     def update(self) -> list[dict[str, float]]:
         """Every learner's update; returns each one's mean losses (one host read per learner, at the end)."""
+        return self.finish(self.launch())
+
+    def launch(self) -> list[torch.Tensor | dict[str, float]]:
+        """Every learner's update queued on the device, their losses not read yet: :meth:`finish` reads them.
+        A learner that cannot defer its read (rsl_rl's update) is updated whole here and gives its losses."""
         if not self.graphed:
-            return [alg.update() for alg in self.algs]
+            return [alg.launch_update() if isinstance(alg, FastPPO) and alg.fast else alg.update()
+                    for alg in self.algs]
         lead = self.algs[0]
         with lead._precision(), lead._on_device():
             generator = _cuda_generator()
@@ -536,8 +546,12 @@ class GroupUpdate:
                 for alg, batch in zip(self.algs, batches):
                     alg._idx.copy_(batch)
                 self._graph.replay()
-            sums = [alg._end_update() for alg in self.algs]
-        return [alg._mean_losses(s) for alg, s in zip(self.algs, sums)]
+            return [alg._end_update() for alg in self.algs]
+
+    def finish(self, launched: Sequence[torch.Tensor | dict[str, float]]) -> list[dict[str, float]]:
+        """Each learner's mean losses from :meth:`launch`'s result (the update's one host read per learner)."""
+        return [alg._mean_losses(sums) if isinstance(sums, torch.Tensor) else sums
+                for alg, sums in zip(self.algs, launched)]
 
     def _capture(self, first: list[torch.Tensor]) -> None:
         """One mini-batch step of every learner, each forked onto a stream of its own and joined again,

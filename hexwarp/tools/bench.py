@@ -16,6 +16,10 @@ For every (task, N), in one process and one after the other, it builds the task'
 - PPO end to end: `HexwarpRunner.learn` with log_dir=None, one untimed warm-up iteration first
   (`--seeds_together G`: G learners on one env of G x N robots, as `train.py --seeds` trains; the
   row's num_envs is then G x N and its training rate the sum over the G seeds);
+- with `--overlap_probe`, after the training: one rollout's env steps alone, one PPO update alone, and the
+  two queued together (the update on a side stream, the env on its own): whether the GPU runs an update
+  beside a collection faster than after it, the question that decides pipelining one half of the seeds'
+  updates behind the other half's collection (on a CPU they run in turn: the gain is ~1);
 - on CUDA, GPU time per kernel of the bare physics (Warp's activity timing, eager launches);
 - memory (torch peak, Warp's memory pool, whole-device use; host RSS on a CPU), contacts and
   constraint rows per world (to size nconmax/njmax), and, on CUDA, host syncs per env.step.
@@ -305,7 +309,8 @@ def _resident_bytes() -> int:
 # ------------------------------------------------------------------------- one (task, N)
 def bench_one(task: Task, device: torch.device, steps: int, repeats: int, warmup: int,
               train_iterations: int, check_for_nan: bool | None = None, train_log_dir: str | None = None,
-              log: Callable[[str], None] = print, seeds_together: int = 1) -> dict[str, Any]:
+              log: Callable[[str], None] = print, seeds_together: int = 1,
+              probe_overlap: bool = False) -> dict[str, Any]:
     """Every measurement of one task at one env count (the env of ``seeds_together`` groups); the env
     is freed before returning."""
     from hexwarp.envs.hexapod_env import HexapodEnv
@@ -364,8 +369,13 @@ def bench_one(task: Task, device: torch.device, steps: int, repeats: int, warmup
     training = {}
     if train_iterations > 0:
         log_dir = os.path.join(train_log_dir, f"{task.name}_{n}") if train_log_dir else None
-        training = bench_training(task, env, device, train_iterations, check_for_nan, log_dir)
+        training = bench_training(task, env, device, train_iterations, check_for_nan, log_dir,
+                                  probe_overlap=probe_overlap, repeats=repeats)
         training["train_seeds"] = seeds_together
+        if "overlap" in training:
+            o = training["overlap"]
+            log(f"  overlap: {o['env_steps']} env steps {1e3 * o['env_s']:.1f} ms, update {1e3 * o['update_s']:.1f} ms, "
+                f"queued together {1e3 * o['both_s']:.1f} ms: x{o['serial_over_both']:.2f} of the two in turn")
     memory.sample()
     result = {
         "task": task.name, "num_envs": n, "dt": cfg.sim.dt, "substeps": substeps, "sim_cfg": to_dict(cfg.sim),
@@ -397,8 +407,44 @@ def bench_one(task: Task, device: torch.device, steps: int, repeats: int, warmup
     return result
 
 
+def overlap_probe(env: Any, updates: Any, env_steps: int, repeats: int, device: torch.device) -> dict[str, Any]:
+    """Seconds of ``env_steps`` env steps alone, of one update of every learner alone (``updates``, a
+    :class:`hexwarp.rl.ppo.GroupUpdate` whose rollout is stored), and of both queued together: the update
+    on a side stream, launched first, the env steps on the env's stream, then one join (medians of
+    ``repeats``). The update reruns on the stored rollout, so its numbers are not a training's."""
+    actions = torch.zeros(env.num_envs, env.num_actions, device=env.device)
+
+    def physics() -> None:
+        for _ in range(env_steps):
+            env.step(actions)
+
+    concurrent = device.type == "cuda"
+    side = torch.cuda.Stream(device=device) if concurrent else None
+
+    def both() -> None:
+        if side is None:
+            updates.finish(updates.launch())
+            physics()
+            return
+        here = torch.cuda.current_stream(device)
+        side.wait_stream(here)
+        with torch.cuda.stream(side):
+            launched = updates.launch()
+        physics()
+        here.wait_stream(side)
+        updates.finish(launched)
+
+    both()  # a warm-up of the side stream's first use
+    env_s = statistics.median(seconds_per_call(physics, 1, repeats, device))
+    update_s = statistics.median(seconds_per_call(updates.update, 1, repeats, device))
+    both_s = statistics.median(seconds_per_call(both, 1, repeats, device))
+    return {"env_steps": env_steps, "concurrent": concurrent, "env_s": env_s, "update_s": update_s,
+            "both_s": both_s, "serial_over_both": (env_s + update_s) / both_s}
+
+
 def bench_training(task: Task, env: Any, device: torch.device, iterations: int,
-                   check_for_nan: bool | None = None, log_dir: str | None = None) -> dict[str, Any]:
+                   check_for_nan: bool | None = None, log_dir: str | None = None,
+                   probe_overlap: bool = False, repeats: int = 3) -> dict[str, Any]:
     """PPO end to end on the benchmark's env: `iterations` + 1 iterations in one `learn` call, timed
     from the end of the first PPO update (compiles, allocates) to the end of the last one, so the
     rate covers `iterations` whole collect + learn (+ log) cycles.
@@ -441,7 +487,11 @@ def bench_training(task: Task, env: Any, device: torch.device, iterations: int,
     wall = update_end[-1] - update_end[0]
     steps = iterations * train_cfg["num_steps_per_env"] * env.num_envs
     learning = sum(update_s[1:]) / iterations
-    return {"train_iterations": iterations, "train_env_steps_per_s": steps / wall,
+    probe = {}
+    if probe_overlap:
+        updates.update = group_update
+        probe["overlap"] = overlap_probe(env, updates, train_cfg["num_steps_per_env"], repeats, device)
+    return {**probe, "train_iterations": iterations, "train_env_steps_per_s": steps / wall,
             "train_s_per_iteration": wall / iterations, "train_learn_s_per_iteration": learning,
             "train_collect_s_per_iteration": wall / iterations - learning,
             "train_check_for_nan": bool(train_cfg.get("check_for_nan", True)), "train_logged": log_dir is not None}
@@ -510,6 +560,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="timed PPO iterations after one warm-up (0: skip)")
     p.add_argument("--seeds_together", type=positive_int, default=1, metavar="G",
                    help="train G seeds in one env of G x N robots, as train.py --seeds (rows: num_envs G x N)")
+    p.add_argument("--overlap_probe", action="store_true",
+                   help="after the training, time one rollout's env steps and one update alone and queued together "
+                        "on two streams (needs --train_iterations >= 1)")
     p.add_argument("--no_nan_check", action="store_true",
                    help="train with rsl_rl's check_for_nan off (it syncs the host four times per step)")
     p.add_argument("--train_log_dir", default=None,
@@ -529,6 +582,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Measure as the command line says; a bad argument (one line, exit status 2 from the command line) is
     found before any env is built, an unwritable --out included."""
     args = parse_args(argv)
+    if args.overlap_probe and args.train_iterations == 0:
+        raise CliError("--overlap_probe needs --train_iterations >= 1 (it times the update of a stored rollout)")
     if args.out:
         check_out_file("--out", args.out, os.path.basename(DEFAULT_OUT))
     device = torch.device(choose_device(args.device))
@@ -553,7 +608,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             print(f"[bench] {name} N={n * args.seeds_together}{together} on {report['device']}", flush=True)
             report["results"].append(bench_one(task, device, args.steps, args.repeats, args.warmup,
                                                args.train_iterations, False if args.no_nan_check else None,
-                                               args.train_log_dir, seeds_together=args.seeds_together))
+                                               args.train_log_dir, seeds_together=args.seeds_together,
+                                               probe_overlap=args.overlap_probe))
             if args.out:  # written after every N, so a run cut short keeps what it measured
                 write_json(args.out, report)
     report["scaling"] = scaling_summary(report["results"])

@@ -58,13 +58,13 @@ def test_seeds_together_trains_one_learner_per_group_on_the_wide_env(tmp_path, m
     from hexwarp.rl.ppo import FastPPO
 
     updates: list[int] = []
-    update = FastPPO.update
+    launch = FastPPO.launch_update  # what every update of a FastPPO learner queues, alone or in a group
 
     def counted(self, *args, **kwargs):
         updates.append(id(self))
-        return update(self, *args, **kwargs)
+        return launch(self, *args, **kwargs)
 
-    monkeypatch.setattr(FastPPO, "update", counted)
+    monkeypatch.setattr(FastPPO, "launch_update", counted)
     out = tmp_path / "bench.json"
     bench.main(["--device", "cpu", "--task", "hexapod_flat", "--num_envs", "2", "--steps", "2", "--repeats", "1",
                 "--warmup", "2", "--train_iterations", "1", "--seeds_together", "3", "--out", str(out)])
@@ -75,6 +75,20 @@ def test_seeds_together_trains_one_learner_per_group_on_the_wide_env(tmp_path, m
     with pytest.raises(SystemExit) as caught:
         bench.main(["--device", "cpu", "--seeds_together", "0", "--out", str(out)])
     assert caught.value.code == 2 and "argument --seeds_together: expected an integer >= 1, got 0" in capsys.readouterr().err
+
+
+def test_the_overlap_probe_times_the_env_steps_the_update_and_both(tmp_path, capsys) -> None:
+    out = tmp_path / "bench.json"
+    bench.main(["--device", "cpu", "--task", "hexapod_flat", "--num_envs", "2", "--steps", "2", "--repeats", "1",
+                "--warmup", "2", "--train_iterations", "1", "--seeds_together", "2", "--overlap_probe", "--out", str(out)])
+    (row,) = json.loads(out.read_text())["results"]
+    probe = row["overlap"]
+    assert probe["concurrent"] is False and probe["env_steps"] == 24  # a CPU queues nothing beside anything
+    for key in ("env_s", "update_s", "both_s", "serial_over_both"):
+        assert _finite_number(probe[key]) and probe[key] > 0, f"overlap.{key} = {probe[key]!r}"
+    assert "overlap: 24 env steps" in capsys.readouterr().out
+    with pytest.raises(CliError, match="--overlap_probe needs --train_iterations >= 1"):
+        bench.main(["--device", "cpu", "--train_iterations", "0", "--overlap_probe", "--out", str(out)])
 
 
 def test_contact_meter_matches_solver_contact_list() -> None:
