@@ -28,7 +28,9 @@ and trains on the run's own PPO and network settings (its params/train.json; --a
 robots (each seed its own block of num_envs), which uses a GPU far better than as many processes. Each
 seed logs to its own <stamp>[_<run_name>]_seed<S>/ folder; --resume continues every seed from the
 newest iteration all of them saved. The seeds share the env's random streams: seed S trained this way
-is an independent training, but not the numbers of --seed S alone.
+is an independent training, but not the numbers of --seed S alone. --pipeline splits the seeds into two
+halves, each on an env of its own, and queues each half's PPO update beside the other half's collection
+(bench --overlap_probe measures whether a GPU gains from it); a resume of such a group repeats --pipeline.
 """
 
 from __future__ import annotations
@@ -108,6 +110,7 @@ class TrainRequest:
     max_iterations: int | None
     seed: int | None
     seeds: tuple[int, ...] | None
+    pipeline: bool
     device: str | None
     resume: bool
     load_run: str
@@ -159,6 +162,9 @@ def parse_args(argv: list[str] | None = None, prog: str = PROG) -> TrainRequest:
     p.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
                    help="train one policy per seed in this process, each on its own --num_envs robots of one "
                         "shared env (folders <stamp>_seed<S>; not with --seed, --distributed, --video, --load_run)")
+    p.add_argument("--pipeline", action="store_true",
+                   help="with --seeds (2 or more): train them as two halves, each on an env of its own, each half's "
+                        "PPO update queued beside the other half's collection (on CUDA on a side stream)")
     p.add_argument("--device", default=None, help="cuda:0, cpu, ... (default: cuda if available)")
     p.add_argument("--headless", action="store_true", help="accepted for legged_gym compatibility (always headless)")
     p.add_argument("--resume", action="store_true", help="resume from --load_run/--checkpoint")
@@ -228,6 +234,9 @@ def _iterations(request: TrainRequest, default: int, checkpoint: dict | None,
 def check_seeds(request: TrainRequest) -> list[int] | None:
     """The --seeds list, checked: distinct, in the seed range, and none of the options one process of
     one seed needs."""
+    if request.seeds is None or len(request.seeds) < 2:
+        if request.pipeline:
+            raise CliError("--pipeline: needs --seeds with two seeds or more (it interleaves two halves of them)")
     if request.seeds is None:
         return None
     if len(set(request.seeds)) != len(request.seeds):
@@ -259,13 +268,17 @@ def run_seeds(request: TrainRequest, started: float | None = None) -> tuple[list
         plan = prepare(request, started)
         if plan is None:  # --print_config
             return [], []
-        env, runners, claim = build(request, plan)
-    from hexwarp.rl.runner import learn_together  # torch: only once the plan holds
+        cohorts, runners, claim = build(request, plan)
+    from hexwarp.rl.runner import learn_pipelined, learn_together  # torch: only once the plan holds
 
     for runner in runners:  # Perf/elapsed_s counts from the command, the build and kernel compiles included
         runner.command_started = started
-    learn_together(runners, env, plan.iterations, init_at_random_ep_len=not plan.resume_paths[0],
-                   deadline=plan.deadline)
+    fresh = not plan.resume_paths[0]
+    if len(cohorts) == 2:
+        learn_pipelined(cohorts, plan.iterations, init_at_random_ep_len=fresh, deadline=plan.deadline)
+    else:
+        learn_together(cohorts[0][0], cohorts[0][1], plan.iterations, init_at_random_ep_len=fresh,
+                       deadline=plan.deadline)
     _report_stop(runners[0], request, started)
     folders = claim.folders or claim.wanted
     if plan.rank == 0 and runners[0].stop_reason is None:
@@ -356,27 +369,36 @@ def build(request: TrainRequest, plan: TrainingPlan):
     task, members, seeds, rank = plan.task, plan.members, plan.seeds, plan.rank
     torch.manual_seed(members[0][0].seed)
     claim = RunFolderClaim(plan.task_dir, files.run_stamp(), [m[1] for m in members])
-    wide_cfg = dataclasses.replace(members[0][0], num_envs=members[0][0].num_envs * len(members))
-    env = HexapodEnv(wide_cfg, device=plan.device, num_groups=len(members))
+    # one env of every member's robots; with --pipeline one per half of the members
+    cuts = [0, (len(members) + 1) // 2, len(members)] if request.pipeline else [0, len(members)]
+    envs, home = [], []  # home[member] = (its env, its group there)
+    for lo, hi in zip(cuts, cuts[1:]):
+        wide_cfg = dataclasses.replace(members[lo][0], num_envs=members[lo][0].num_envs * (hi - lo))
+        envs.append(HexapodEnv(wide_cfg, device=plan.device, num_groups=hi - lo))
+        home += [(envs[-1], group) for group in range(hi - lo)]
     train_cfg = task.train.rsl_rl_dict()
     train_cfg["run_name"] = request.run_name or ""
     runners = []
-    for group, ((cfg, _), resume_path) in enumerate(zip(members, plan.resume_paths)):
+    for member, ((cfg, _), resume_path) in enumerate(zip(members, plan.resume_paths)):
         if seeds:
             torch.manual_seed(cfg.seed)  # each seed's own initial weights
+        env, group = home[member]
         view = EnvGroupView(env, group, cfg) if seeds else env
-        runner = HexwarpRunner(view, dict(train_cfg), log_dir=claim.wanted[group] if rank == 0 else None,
+        runner = HexwarpRunner(view, dict(train_cfg), log_dir=claim.wanted[member] if rank == 0 else None,
                                device=plan.device)
         if rank == 0:
-            runner.claim_run_folder = functools.partial(claim.folder, group)
+            runner.claim_run_folder = functools.partial(claim.folder, member)
         # rank 0's config: every rank resumes from rank 0's checkpoints
         runner.describe(task.name, cfg if seeds else task.env)
         runner.requested_iterations = plan.requested
         runner.run_folder_callbacks.append(
-            _params_writer(task, cfg, plan.device, plan.world, train_cfg, resume_path, seeds))
+            _params_writer(task, cfg, plan.device, plan.world, train_cfg, resume_path, seeds,
+                           halves=[seeds[lo:hi] for lo, hi in zip(cuts, cuts[1:])] if request.pipeline else None))
         runners.append(runner)
     if rank == 0:
         together = f" x {len(seeds)} seeds in one env" if seeds else ""
+        if request.pipeline:
+            together = f" x {len(seeds)} seeds in two pipelined envs ({cuts[1]} + {len(seeds) - cuts[1]})"
         print(f"[hexwarp] task {task.name}: {members[0][0].num_envs} envs{together} x {plan.world} process(es) on "
               f"{plan.device}, {plan.iterations} iterations, logging to {', '.join(claim.wanted)}")
     for runner, resume_path in zip(runners, plan.resume_paths):
@@ -388,7 +410,8 @@ def build(request: TrainRequest, plan: TrainingPlan):
 
         attach_training_video(runners[0], members[0][0], claim.wanted[0], request.video_interval,
                               seconds=request.video_length, title=task.name)
-    return env, runners, claim
+    cohorts = [(runners[lo:hi], env) for (lo, hi), env in zip(zip(cuts, cuts[1:]), envs)]
+    return cohorts, runners, claim
 
 
 def _check_flags(request: TrainRequest) -> None:
@@ -463,7 +486,7 @@ def _resume_remedy(path: str, seeds: list[int] | None) -> str:
 
 
 def _params_writer(task, env_cfg, device: str, world: int, train_cfg: dict, resume_path: str | None,
-                   seeds: list[int] | None):
+                   seeds: list[int] | None, halves: list[list[int]] | None = None):
     """The run-folder callback that writes params/{env,train,provenance}.json for one seed."""
     def write_params(folder: str) -> None:
         from hexwarp.rl.provenance import write_provenance
@@ -472,6 +495,8 @@ def _params_writer(task, env_cfg, device: str, world: int, train_cfg: dict, resu
         with atomic_write(os.path.join(params, "env.json")) as f:
             json.dump(to_dict(env_cfg), f, indent=2)
         together = {"seeds_together": seeds} if seeds else {}
+        if halves:
+            together["pipelined_halves"] = halves
         with atomic_write(os.path.join(params, "train.json")) as f:
             json.dump({"task": task.name, "device": device, "world_size": world,
                        "total_envs": env_cfg.num_envs * world * (len(seeds) if seeds else 1), **together,
@@ -509,7 +534,8 @@ def done_message(request: TrainRequest, task_name: str, folders: list[str], iter
     if request.seeds:
         seeds = " ".join(map(str, request.seeds))
         plays = "; ".join(" ".join(["hexwarp play", task, f"--load_run {shlex.quote(run)}", *where]) for run in runs)
-        resume = " ".join(["hexwarp train", task, f"--seeds {seeds}", "--resume", *config, *where])
+        layout = ["--pipeline"] if request.pipeline else []
+        resume = " ".join(["hexwarp train", task, f"--seeds {seeds}", *layout, "--resume", *config, *where])
         return (f"[hexwarp] done: {iterations} iterations x {len(runs)} seeds in "
                 f"{', '.join(f + os.sep for f in folders)} ({saved} each); play: {plays}; resume: {resume}")
     if request.seed is not None:

@@ -6,6 +6,8 @@ others byte for byte, and leave checkpoints that play and resume like a one-seed
 from __future__ import annotations
 
 import dataclasses
+import functools
+import json
 from pathlib import Path
 
 import pytest
@@ -71,6 +73,64 @@ def test_a_wall_time_stop_saves_every_seed_at_one_iteration_and_the_command_goes
         assert [k for k in ours if not torch.equal(ours[k], straight[k])] == []
 
 
+@pytest.fixture(scope="module")
+def pipelined(tmp_path_factory) -> Path:
+    """Seeds 1, 2 and 3 for 4 iterations with --pipeline: seeds 1 and 2 on one env, seed 3 on another."""
+    root = tmp_path_factory.mktemp("pipelined")
+    _run_seeds(root, "--seeds", "1", "2", "3", "--pipeline", "--max_iterations", "4")
+    return root
+
+
+def test_pipelined_halves_train_every_seed_on_an_env_of_its_half(pipelined, grouped):
+    for seed in (1, 2, 3):
+        for it in range(4):
+            assert _model(pipelined, seed, it).is_file()
+        train_json = _model(pipelined, seed, 3).parent / "params" / "train.json"
+        assert json.loads(train_json.read_text())["pipelined_halves"] == [[1, 2], [3]]
+        env_state = read_checkpoint(str(_model(pipelined, seed, 3)))["infos"]["hexwarp"]["env_state"]
+        assert env_state["tensors"]["joint_q"].shape[0] == N
+    weights = [read_checkpoint(str(_model(pipelined, s, 3)))["actor_state_dict"] for s in (1, 2, 3)]
+    assert all(any(not torch.equal(a[k], b[k]) for k in a) for a, b in ((weights[0], weights[1]),
+                                                                         (weights[1], weights[2])))
+    # another env layout, other numbers: seed 1 here is not seed 1 of the one-env group
+    one_env = read_checkpoint(str(_model(grouped, 1, 3)))["actor_state_dict"]
+    assert any(not torch.equal(weights[0][k], one_env[k]) for k in one_env)
+
+
+def test_a_pipelined_group_stopped_and_resumed_ends_byte_for_byte_where_the_straight_run_did(pipelined, tmp_path,
+                                                                                             capsys):
+    """The stop is decided before the first half collects its next rollout, so each half's interrupted
+    checkpoint holds its state after the same iteration; the resumes repeat --pipeline."""
+    command = ["--seeds", "1", "2", "3", "--pipeline", "--max_iterations", "4", "--max_wall_time", "0.001"]
+    _run_seeds(tmp_path, *command)
+    for resumed in range(1, 4):
+        for seed in (1, 2, 3):
+            assert any((tmp_path / "hexapod_flat").glob(f"*_seed{seed}/model_{resumed - 1}_interrupted.pt"))
+        _run_seeds(tmp_path, *command, "--resume")
+    for seed in (1, 2, 3):
+        ours, straight = _state(_model(tmp_path, seed, 3)), _state(_model(pipelined, seed, 3))
+        assert ours.keys() == straight.keys()
+        assert [k for k in ours if not torch.equal(ours[k], straight[k])] == []
+    assert "--seeds 1 2 3 --pipeline --resume" in capsys.readouterr().out
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="the side stream the updates are queued on is CUDA's")
+def test_updates_queued_beside_the_other_halfs_collection_train_the_numbers_of_the_halves_in_turn(tmp_path,
+                                                                                                  monkeypatch):
+    """Every draw is made in the same host order either way, so the overlap changes when the GPU works, not what."""
+    from hexwarp.rl import runner
+
+    argv = ["--task", "hexapod_flat", "--num_envs", "64", "--device", "cuda:0", "--seeds", "1", "2", "--pipeline",
+            "--max_iterations", "3"]
+    train.run_seeds(train.parse_args(argv + ["--log_root", str(tmp_path / "beside")]))
+    monkeypatch.setattr(runner, "learn_pipelined", functools.partial(runner.learn_pipelined, overlap=False))
+    train.run_seeds(train.parse_args(argv + ["--log_root", str(tmp_path / "in_turn")]))
+    for seed in (1, 2):
+        beside, in_turn = (read_checkpoint(str(_model(tmp_path / run, seed, 2)))["actor_state_dict"]
+                           for run in ("beside", "in_turn"))
+        assert [k for k in beside if not torch.equal(beside[k].cpu(), in_turn[k].cpu())] == []
+
+
 def test_a_seed_of_a_group_resumes_alone(grouped, tmp_path):
     """Its checkpoint holds its own robots' state: a one-seed command of that seed takes it up."""
     source = _model(grouped, 2, 3).parent
@@ -123,6 +183,8 @@ def test_group_resume_goes_back_to_the_iteration_every_seed_saved(tmp_path):
     (["--seeds", "1", "2", "--seed", "3"], "--seeds with --seed: not supported"),
     (["--seeds", "1", "2", "--load_run", "x"], "--seeds with --load_run: not supported"),
     (["--seeds", "1", "-2"], r"--seeds 1 -2: -2 is not a seed \(an int in \[0, 4294967295\]\)"),
+    (["--pipeline"], "--pipeline: needs --seeds with two seeds or more"),
+    (["--seeds", "4", "--pipeline"], "--pipeline: needs --seeds with two seeds or more"),
 ])
 def test_bad_seed_lists_are_one_line_errors(extra, message, tmp_path):
     with pytest.raises(CliError, match=message):

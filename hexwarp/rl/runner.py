@@ -618,6 +618,102 @@ def _group_extras(extras: dict, group: int, block: slice) -> dict:
     return {"time_outs": extras["time_outs"][block], "log": {k: v[group] for k, v in extras["log"].items()}}
 
 
+class _Cohort:
+    """The runners that train on one env in step (one, or one per group of the env): collection, logging,
+    checkpoints and the end of a learn call, as :func:`learn_together` runs them and
+    :func:`learn_pipelined` interleaves two of them."""
+
+    def __init__(self, runners: list[HexwarpRunner], env: Any, num_learning_iterations: int,
+                 init_at_random_ep_len: bool, updates: GroupUpdate | None) -> None:
+        lead = runners[0]
+        self.runners, self.env, self.lead = runners, env, lead
+        self.many = len(runners) > 1
+        if self.many and any(r.is_distributed for r in runners):
+            raise ValueError("several trainings on one env do not run distributed (torchrun)")
+        if len({r.current_learning_iteration for r in runners}) > 1:
+            raise ValueError(f"the runners are at different iterations: "
+                             f"{[r.current_learning_iteration for r in runners]}")
+        if updates is not None and updates.algs != [r.alg for r in runners]:
+            raise ValueError("learn_together: `updates` must update the runners' own learners, in the runners' order")
+        self.blocks = [r.env.block for r in runners] if self.many else [slice(None)]
+        for r in runners:
+            r.stop_reason = r.stopped_checkpoint = None
+        if init_at_random_ep_len:
+            env.episode_length_buf = torch.randint_like(env.episode_length_buf, high=int(env.max_episode_length))
+        self.obs = env.get_observations().to(lead.device)
+        for r in runners:
+            r.alg.train_mode()
+            if r.is_distributed:
+                print(f"Synchronizing parameters for rank {r.gpu_global_rank}...")
+                r.alg.broadcast_parameters()
+        self.writes = [r._start_logging() for r in runners]
+        self.start_it = lead.current_learning_iteration
+        self.total_it = self.start_it + num_learning_iterations
+        for r in runners:
+            r.plan = {"start": self.start_it, "end": self.total_it,
+                      "requested": r.requested_iterations or num_learning_iterations}
+        # on one GPU, the seeds' updates side by side
+        self.updates = updates if updates is not None else GroupUpdate([r.alg for r in runners])
+        self.steps, self.rnd = lead.cfg["num_steps_per_env"], bool(lead.cfg["algorithm"].get("rnd_cfg"))
+        self.check = lead.cfg.get("check_for_nan", True)
+
+    @property
+    def save_s(self) -> float:
+        return sum(r._last_save_s for r in self.runners)
+
+    def collect(self) -> float:
+        """One rollout of every runner and its returns; the seconds it took (the whole env's)."""
+        runners, blocks, many, env, lead = self.runners, self.blocks, self.many, self.env, self.lead
+        start = time.time()
+        with torch.inference_mode():
+            obs = self.obs
+            for _ in range(self.steps):
+                if many:
+                    actions = torch.cat([r.alg.act(obs[b]) for r, b in zip(runners, blocks)])
+                else:
+                    actions = lead.alg.act(obs)
+                obs, rewards, dones, extras = env.step(actions.to(env.device))
+                if self.check:
+                    check_nan(obs, rewards, dones)
+                obs, rewards, dones = (obs.to(lead.device), rewards.to(lead.device), dones.to(lead.device))
+                for g, (r, b) in enumerate(zip(runners, blocks)):
+                    part = (obs[b], rewards[b], dones[b], _group_extras(extras, g, b)) if many else \
+                        (obs, rewards, dones, extras)
+                    r.alg.process_env_step(*part)
+                    r.logger.process_env_step(*part[1:], r.alg.intrinsic_rewards if self.rnd else None)
+            collect_time = time.time() - start
+            for r, b in zip(runners, blocks):
+                r.alg.compute_returns(obs[b] if many else obs)
+        self.obs = obs
+        return collect_time
+
+    def log(self, it: int, collect_time: float, learn_time: float, losses: list[dict[str, float]]) -> None:
+        """Every runner's log line and scalars of iteration ``it``, and its checkpoint when one is due."""
+        for r, loss_dict, w in zip(self.runners, losses, self.writes):
+            r.current_learning_iteration = it
+            r.logger.log(it=it, start_it=self.start_it, total_it=self.total_it, collect_time=collect_time,
+                         learn_time=learn_time, loss_dict=loss_dict, learning_rate=r.alg.learning_rate,
+                         action_std=r.alg.get_policy().output_std, rnd_weight=r.alg.rnd.weight if self.rnd else None)
+            if w:
+                r.logger.writer.add_scalar(TAG_ELAPSED, r.elapsed_s(), it)
+            if w and it % r.cfg["save_interval"] == 0:
+                r.save(os.path.join(r.logger.log_dir, f"model_{it}.pt"))
+
+    def stop(self, it: int, reason: str) -> None:
+        """End every runner after iteration ``it`` for ``reason``, each with its interrupted checkpoint."""
+        for r, w in zip(self.runners, self.writes):
+            r.stop_reason = reason
+            if w:
+                path = os.path.join(r.logger.log_dir, f"model_{it}{INTERRUPTED_SUFFIX}")
+                r.save(path)
+                r.stopped_checkpoint = path
+
+    def finish(self) -> None:
+        for r, w in zip(self.runners, self.writes):
+            if w:
+                r._finish_logging()
+
+
 def learn_together(runners: list[HexwarpRunner], env: Any, num_learning_iterations: int,
                    init_at_random_ep_len: bool = False, *, deadline: float | None = None,
                    updates: GroupUpdate | None = None) -> None:
@@ -633,82 +729,93 @@ def learn_together(runners: list[HexwarpRunner], env: Any, num_learning_iteratio
     the runners' updates run side by side in one graph (``TrainCfg.overlap_updates``). ``updates``: the
     :class:`GroupUpdate` of the runners' learners to use (default: a new one), e.g. one whose update is timed.
     """
-    lead = runners[0]
-    many = len(runners) > 1
-    if many and any(r.is_distributed for r in runners):
-        raise ValueError("several trainings on one env do not run distributed (torchrun)")
-    if len({r.current_learning_iteration for r in runners}) > 1:
-        raise ValueError(f"the runners are at different iterations: {[r.current_learning_iteration for r in runners]}")
-    if updates is not None and updates.algs != [r.alg for r in runners]:
-        raise ValueError("learn_together: `updates` must update the runners' own learners, in the runners' order")
-    blocks = [r.env.block for r in runners] if many else [slice(None)]
-    for r in runners:
-        r.stop_reason = r.stopped_checkpoint = None
     with _StopSignals() as signals:
-        if init_at_random_ep_len:
-            env.episode_length_buf = torch.randint_like(env.episode_length_buf, high=int(env.max_episode_length))
-        obs = env.get_observations().to(lead.device)
-        for r in runners:
-            r.alg.train_mode()
-            if r.is_distributed:
-                print(f"Synchronizing parameters for rank {r.gpu_global_rank}...")
-                r.alg.broadcast_parameters()
-        writes = [r._start_logging() for r in runners]
-        start_it = lead.current_learning_iteration
-        total_it = start_it + num_learning_iterations
-        for r in runners:
-            r.plan = {"start": start_it, "end": total_it, "requested": r.requested_iterations or num_learning_iterations}
+        cohort = _Cohort(runners, env, num_learning_iterations, init_at_random_ep_len, updates)
         recent: deque[float] = deque(maxlen=5)
-        if updates is None:
-            updates = GroupUpdate([r.alg for r in runners])  # on one GPU, the seeds' updates side by side
-        steps, rnd = lead.cfg["num_steps_per_env"], bool(lead.cfg["algorithm"].get("rnd_cfg"))
-        check = lead.cfg.get("check_for_nan", True)
-        for it in range(start_it, total_it):
+        for it in range(cohort.start_it, cohort.total_it):
             began = time.monotonic()
+            collect_time = cohort.collect()
             start = time.time()
-            with torch.inference_mode():
-                for _ in range(steps):
-                    if many:
-                        actions = torch.cat([r.alg.act(obs[b]) for r, b in zip(runners, blocks)])
-                    else:
-                        actions = lead.alg.act(obs)
-                    obs, rewards, dones, extras = env.step(actions.to(env.device))
-                    if check:
-                        check_nan(obs, rewards, dones)
-                    obs, rewards, dones = (obs.to(lead.device), rewards.to(lead.device), dones.to(lead.device))
-                    for g, (r, b) in enumerate(zip(runners, blocks)):
-                        part = (obs[b], rewards[b], dones[b], _group_extras(extras, g, b)) if many else \
-                            (obs, rewards, dones, extras)
-                        r.alg.process_env_step(*part)
-                        r.logger.process_env_step(*part[1:], r.alg.intrinsic_rewards if rnd else None)
-                stop = time.time()
-                collect_time = stop - start
-                start = stop
-                for r, b in zip(runners, blocks):
-                    r.alg.compute_returns(obs[b] if many else obs)
-            losses = updates.update()
-            learn_time = time.time() - start
-            for r, loss_dict, w in zip(runners, losses, writes):
-                r.current_learning_iteration = it
-                r.logger.log(it=it, start_it=start_it, total_it=total_it, collect_time=collect_time,
-                             learn_time=learn_time, loss_dict=loss_dict, learning_rate=r.alg.learning_rate,
-                             action_std=r.alg.get_policy().output_std, rnd_weight=r.alg.rnd.weight if rnd else None)
-                if w:
-                    r.logger.writer.add_scalar(TAG_ELAPSED, r.elapsed_s(), it)
-                if w and it % r.cfg["save_interval"] == 0:
-                    r.save(os.path.join(r.logger.log_dir, f"model_{it}.pt"))
-            if it == total_it - 1:
+            losses = cohort.updates.update()
+            cohort.log(it, collect_time, time.time() - start, losses)
+            if it == cohort.total_it - 1:
                 break
             recent.append(time.monotonic() - began)
-            reason = lead._stop_requested(signals, deadline, recent, save_s=sum(r._last_save_s for r in runners))
+            reason = cohort.lead._stop_requested(signals, deadline, recent, save_s=cohort.save_s)
             if reason is not None:
-                for r, w in zip(runners, writes):
-                    r.stop_reason = reason
-                    if w:
-                        path = os.path.join(r.logger.log_dir, f"model_{it}{INTERRUPTED_SUFFIX}")
-                        r.save(path)
-                        r.stopped_checkpoint = path
+                cohort.stop(it, reason)
                 break
-        for r, w in zip(runners, writes):
-            if w:
-                r._finish_logging()
+        cohort.finish()
+
+
+def learn_pipelined(halves: Sequence[tuple[list[HexwarpRunner], Any]], num_learning_iterations: int,
+                    init_at_random_ep_len: bool = False, *, deadline: float | None = None,
+                    overlap: bool = True) -> None:
+    """:func:`learn_together` for two cohorts of runners, each on an env of its own, with each one's update
+    queued behind the other one's collection: on CUDA the updates run on a side stream while the other
+    env collects, so an iteration of both costs about max(collection, update) per half instead of their sum.
+
+    Each cohort's work runs in its own order (collect, update, log, save); the cohorts share the torch RNG,
+    so their numbers are not those of a cohort trained alone, and on a CPU (or with ``overlap`` off, the
+    baseline a benchmark compares with) the two take turns. A stop ends both after the same iteration. A
+    cohort's logged update time runs from its launch to its losses' read, across the other's collection.
+    """
+    if len(halves) != 2:
+        raise ValueError(f"learn_pipelined interleaves two cohorts (runners, env), got {len(halves)}")
+    if any(r.is_distributed for runners, _ in halves for r in runners):
+        raise ValueError("pipelined cohorts do not run distributed (torchrun)")
+    with _StopSignals() as signals:
+        cohorts = [_Cohort(runners, env, num_learning_iterations, init_at_random_ep_len, None)
+                   for runners, env in halves]
+        if len({(c.start_it, c.total_it) for c in cohorts}) > 1:
+            raise ValueError(f"the two cohorts are at different iterations: {[c.start_it for c in cohorts]}")
+        device = torch.device(cohorts[0].lead.device)
+        side = torch.cuda.Stream(device=device) if device.type == "cuda" and overlap else None
+        first, second = cohorts
+        recent: deque[float] = deque(maxlen=5)
+        collected, launched = {}, {}
+        collected[first] = first.collect()
+        for it in range(first.start_it, first.total_it):
+            began = time.monotonic()
+            launched[first] = (time.time(), _launch_update(first, side, device))
+            collected[second] = second.collect()  # beside the first cohort's update
+            launched[second] = (time.time(), _launch_update(second, side, device))
+            _read_update(first, launched, collected, it, device)
+            last, reason = it == first.total_it - 1, None
+            if not last:  # decided before the first cohort's next rollout: a stop leaves its env after iteration it
+                recent.append(time.monotonic() - began)
+                reason = first.lead._stop_requested(signals, deadline, recent, save_s=first.save_s + second.save_s)
+                if reason is None:
+                    collected[first] = first.collect()  # beside the second cohort's update
+            _read_update(second, launched, collected, it, device)
+            if reason is not None:
+                for cohort in cohorts:
+                    cohort.stop(it, reason)
+            if last or reason is not None:
+                break
+        for cohort in cohorts:
+            cohort.finish()
+
+
+def _launch_update(cohort: _Cohort, side: torch.cuda.Stream | None,
+                   device: torch.device) -> tuple[list, torch.cuda.Event | None]:
+    """Queue the cohort's update, on ``side`` after everything queued so far (its rollout) when on CUDA;
+    returns what :meth:`GroupUpdate.finish` reads and the event of the update's end (None: done in turn)."""
+    if side is None:
+        return cohort.updates.launch(), None
+    side.wait_stream(torch.cuda.current_stream(device))
+    with torch.cuda.stream(side):
+        pending = cohort.updates.launch()
+        done = torch.cuda.Event()
+        done.record(side)
+    return pending, done
+
+
+def _read_update(cohort: _Cohort, launched: dict, collected: dict, it: int, device: torch.device) -> None:
+    """Wait for the cohort's update (later work on the env's stream too, but not for an update queued after
+    it), read its losses, log and save."""
+    started, (pending, done) = launched[cohort]
+    if done is not None:
+        torch.cuda.current_stream(device).wait_event(done)
+    losses = cohort.updates.finish(pending)
+    cohort.log(it, collected[cohort], time.time() - started, losses)

@@ -20,6 +20,9 @@ For every (task, N), in one process and one after the other, it builds the task'
   two queued together (the update on a side stream, the env on its own): whether the GPU runs an update
   beside a collection faster than after it, the question that decides pipelining one half of the seeds'
   updates behind the other half's collection (on a CPU they run in turn: the gain is ~1);
+- with `--pipeline` (and `--seeds_together G`, G >= 2): the G seeds trained as `train.py --pipeline` trains
+  them, two halves on an env each, first with each half's update after the other's collection in turn,
+  then queued beside it (the rates of both, in one process after the one-env training above);
 - on CUDA, GPU time per kernel of the bare physics (Warp's activity timing, eager launches);
 - memory (torch peak, Warp's memory pool, whole-device use; host RSS on a CPU), contacts and
   constraint rows per world (to size nconmax/njmax), and, on CUDA, host syncs per env.step.
@@ -31,6 +34,7 @@ both sides of each block. docs/performance.md explains the method and holds the 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import gc
 import json
 import os
@@ -310,7 +314,7 @@ def _resident_bytes() -> int:
 def bench_one(task: Task, device: torch.device, steps: int, repeats: int, warmup: int,
               train_iterations: int, check_for_nan: bool | None = None, train_log_dir: str | None = None,
               log: Callable[[str], None] = print, seeds_together: int = 1,
-              probe_overlap: bool = False) -> dict[str, Any]:
+              probe_overlap: bool = False, pipeline: bool = False) -> dict[str, Any]:
     """Every measurement of one task at one env count (the env of ``seeds_together`` groups); the env
     is freed before returning."""
     from hexwarp.envs.hexapod_env import HexapodEnv
@@ -372,6 +376,11 @@ def bench_one(task: Task, device: torch.device, steps: int, repeats: int, warmup
         training = bench_training(task, env, device, train_iterations, check_for_nan, log_dir,
                                   probe_overlap=probe_overlap, repeats=repeats)
         training["train_seeds"] = seeds_together
+        if pipeline:
+            training.update(bench_pipelined(task, device, train_iterations, seeds_together, check_for_nan))
+            log(f"  pipelined halves: in turn {training['pipeline_in_turn_env_steps_per_s']:,.0f}, queued beside "
+                f"{training['pipeline_queued_beside_env_steps_per_s']:,.0f} policy-steps/s (one env: "
+                f"{training['train_env_steps_per_s']:,.0f})")
         if "overlap" in training:
             o = training["overlap"]
             log(f"  overlap: {o['env_steps']} env steps {1e3 * o['env_s']:.1f} ms, update {1e3 * o['update_s']:.1f} ms, "
@@ -497,6 +506,40 @@ def bench_training(task: Task, env: Any, device: torch.device, iterations: int,
             "train_check_for_nan": bool(train_cfg.get("check_for_nan", True)), "train_logged": log_dir is not None}
 
 
+def bench_pipelined(task: Task, device: torch.device, iterations: int, seeds: int,
+                    check_for_nan: bool | None = None) -> dict[str, Any]:
+    """``seeds`` learners as two halves on an env each (``train.py --pipeline``): one untimed iteration, then
+    ``iterations`` with the halves in turn and ``iterations`` with each half's update queued beside the other's
+    collection (:func:`hexwarp.rl.runner.learn_pipelined`), each timed whole, synchronized on both ends."""
+    from hexwarp.envs.hexapod_env import HexapodEnv
+    from hexwarp.rl.runner import EnvGroupView, HexwarpRunner, learn_pipelined
+
+    train_cfg = task.train.rsl_rl_dict()
+    if check_for_nan is not None:
+        train_cfg["check_for_nan"] = check_for_nan
+    per_seed = task.env.num_envs // seeds
+    halves = []
+    for groups in ((seeds + 1) // 2, seeds // 2):
+        env = HexapodEnv(dataclasses.replace(task.env, num_envs=per_seed * groups), device=str(device),
+                         num_groups=groups)
+        halves.append(([HexwarpRunner(EnvGroupView(env, g), dict(train_cfg), device=str(device))
+                        for g in range(groups)], env))
+    learn_pipelined(halves, 1)  # compiles, captures
+    rates = {}
+    for name, overlap in (("in_turn", False), ("queued_beside", True)):
+        synchronize(device)
+        start = time.perf_counter()
+        learn_pipelined(halves, iterations, overlap=overlap)
+        synchronize(device)
+        wall = time.perf_counter() - start
+        rates[name] = {"env_steps_per_s": iterations * train_cfg["num_steps_per_env"] * per_seed * seeds / wall,
+                       "s_per_iteration": wall / iterations}
+    del halves
+    gc.collect()
+    return {"pipeline_iterations": iterations, "pipeline_halves": [(seeds + 1) // 2, seeds // 2], **{
+        f"pipeline_{name}_{key}": value for name, rate in rates.items() for key, value in rate.items()}}
+
+
 # ------------------------------------------------------------------------- report
 def device_name(device: torch.device) -> str:
     return torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
@@ -563,6 +606,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--overlap_probe", action="store_true",
                    help="after the training, time one rollout's env steps and one update alone and queued together "
                         "on two streams (needs --train_iterations >= 1)")
+    p.add_argument("--pipeline", action="store_true",
+                   help="also train the --seeds_together G seeds as two pipelined halves, in turn and queued beside "
+                        "each other (train.py --pipeline; needs G >= 2 and --train_iterations >= 1)")
     p.add_argument("--no_nan_check", action="store_true",
                    help="train with rsl_rl's check_for_nan off (it syncs the host four times per step)")
     p.add_argument("--train_log_dir", default=None,
@@ -582,6 +628,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Measure as the command line says; a bad argument (one line, exit status 2 from the command line) is
     found before any env is built, an unwritable --out included."""
     args = parse_args(argv)
+    if args.pipeline and (args.seeds_together < 2 or args.train_iterations == 0):
+        raise CliError(f"--pipeline needs --seeds_together >= 2 and --train_iterations >= 1 (got "
+                       f"{args.seeds_together} and {args.train_iterations}): it trains two halves of the seeds")
     if args.overlap_probe and args.train_iterations == 0:
         raise CliError("--overlap_probe needs --train_iterations >= 1 (it times the update of a stored rollout)")
     if args.out:
@@ -609,7 +658,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             report["results"].append(bench_one(task, device, args.steps, args.repeats, args.warmup,
                                                args.train_iterations, False if args.no_nan_check else None,
                                                args.train_log_dir, seeds_together=args.seeds_together,
-                                               probe_overlap=args.overlap_probe))
+                                               probe_overlap=args.overlap_probe, pipeline=args.pipeline))
             if args.out:  # written after every N, so a run cut short keeps what it measured
                 write_json(args.out, report)
     report["scaling"] = scaling_summary(report["results"])

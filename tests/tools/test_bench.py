@@ -91,6 +91,20 @@ def test_the_overlap_probe_times_the_env_steps_the_update_and_both(tmp_path, cap
         bench.main(["--device", "cpu", "--train_iterations", "0", "--overlap_probe", "--out", str(out)])
 
 
+def test_pipelined_halves_are_trained_in_turn_and_queued_beside_each_other(tmp_path, capsys) -> None:
+    out = tmp_path / "bench.json"
+    bench.main(["--device", "cpu", "--task", "hexapod_flat", "--num_envs", "2", "--steps", "2", "--repeats", "1",
+                "--warmup", "2", "--train_iterations", "1", "--seeds_together", "3", "--pipeline", "--out", str(out)])
+    (row,) = json.loads(out.read_text())["results"]
+    assert row["pipeline_halves"] == [2, 1] and row["pipeline_iterations"] == 1
+    for key in ("pipeline_in_turn_env_steps_per_s", "pipeline_queued_beside_env_steps_per_s",
+                "pipeline_in_turn_s_per_iteration", "pipeline_queued_beside_s_per_iteration"):
+        assert _finite_number(row[key]) and row[key] > 0, f"{key} = {row[key]!r}"
+    assert "pipelined halves: in turn" in capsys.readouterr().out
+    with pytest.raises(CliError, match="--pipeline needs --seeds_together >= 2 and --train_iterations >= 1"):
+        bench.main(["--device", "cpu", "--pipeline", "--out", str(out)])
+
+
 def test_contact_meter_matches_solver_contact_list() -> None:
     """Per-world counts from the device-side meter equal a NumPy count over the solver's contact list."""
     torch.set_num_threads(1)
