@@ -71,16 +71,19 @@ class SeedGroup:
         """What the group still runs; ``model_<it>.pt`` holds iterations 0..it."""
         return self.iterations if self.progress is None else max(self.iterations - 1 - self.progress, 0)
 
-    def argv(self, python: str, log_root: str, num_envs: int | None, device: str | None) -> list[str]:
+    def argv(self, python: str, log_root: str, num_envs: int | None, device: str | None,
+             pipeline: bool = False) -> list[str]:
         """The fresh command: the first seed's one-seed command with ``--seed S --run_name seedS`` replaced by
-        ``--seeds ...`` (train.py names each folder ``<stamp>_seed<S>`` itself), so both stay one command line."""
+        ``--seeds ...`` (train.py names each folder ``<stamp>_seed<S>`` itself), so both stay one command line;
+        ``pipeline``: with ``--pipeline`` (two halves of the seeds, when there are two or more)."""
         cmd = self.runs[0].argv(python, log_root, num_envs, device)
         at = cmd.index("--seed")
         rest = cmd[at + 2:]
         if "--run_name" in rest:
             name_at = rest.index("--run_name")
             rest = rest[:name_at] + rest[name_at + 2:]
-        return cmd[:at] + ["--seeds", *map(str, self.seeds)] + rest
+        layout = ["--pipeline"] if pipeline and len(self.seeds) > 1 else []
+        return cmd[:at] + ["--seeds", *map(str, self.seeds), *layout] + rest
 
     def resume_argv(self, argv: Sequence[str], log_root: str) -> list[str] | None:
         """The command that continues the group from the newest iteration all its seeds saved, as train.py's
@@ -94,9 +97,10 @@ class SeedGroup:
             return None
         return with_iterations_left(argv, self.iterations, iteration) + ["--resume"]
 
-    def command(self, python: str, log_root: str, num_envs: int | None, device: str | None) -> list[str]:
+    def command(self, python: str, log_root: str, num_envs: int | None, device: str | None,
+                pipeline: bool = False) -> list[str]:
         """The command to run now: the resume if there is one, else the fresh one."""
-        fresh = self.argv(python, log_root, num_envs, device)
+        fresh = self.argv(python, log_root, num_envs, device, pipeline)
         return self.resume_argv(fresh, log_root) or fresh
 
 

@@ -185,6 +185,7 @@ class Protocol:
     device: str | None = None
     seeds_together: int = 1  # G: seeds per training process (train.py --seeds)
     records_root: str | None = None  # where finished trainings are kept in the repository (records.py)
+    pipeline: bool = False  # each group of seeds as two pipelined halves (train.py --pipeline)
 
     def recorded(self, run: TrainingRun) -> bool:
         """The training's record is in the repository: it is done, whatever logs/ holds."""
@@ -198,7 +199,7 @@ class Protocol:
         group of the unfinished seeds as they stand in the run folders now, resumes included."""
         if self.seeds_together > 1:
             train = [Step("train", f"train {g.task} {g.label}", tuple(g.command(
-                self.python, self.log_root, self.scale.num_envs, self.device)), g.runs[0], g)
+                self.python, self.log_root, self.scale.num_envs, self.device, self.pipeline)), g.runs[0], g)
                      for g in self.groups()]
         else:
             train = [Step("train", f"train {r.task} seed{r.seed}", tuple(r.argv(
@@ -292,7 +293,8 @@ def figure_commands(scale: Scale, runs: Sequence[TrainingRun], *, python: str, l
 def build_protocol(scale: Scale = PAPER_SCALE, *, methods: Sequence[str] = TRAINED_METHODS,
                    rewards: Sequence[str] = REWARD_SETS, grounds: Sequence[str] = GROUNDS,
                    log_root: str | None = None, out_dir: str | None = None, python: str = sys.executable,
-                   device: str | None = None, seeds_together: int = 1, records_root: str | None = None) -> Protocol:
+                   device: str | None = None, seeds_together: int = 1, records_root: str | None = None,
+                   pipeline: bool = False) -> Protocol:
     """The training runs and figure commands of a scale (optionally a subset of methods/rewards/grounds),
     its trainings up to ``seeds_together`` seeds per process: more than the scale's seeds is clamped to them
     (all of a task's seeds in one process; one seed is the plain one-seed command). A training recorded under
@@ -311,7 +313,7 @@ def build_protocol(scale: Scale = PAPER_SCALE, *, methods: Sequence[str] = TRAIN
     figures = figure_commands(scale, runs, python=python, log_root=log_root, out_dir=out_dir, device=device,
                               records_root=records_root)
     return Protocol(scale, log_root, out_dir, tuple(runs), tuple(figures), python, device, seeds_together,
-                    records_root)
+                    records_root, pipeline)
 
 
 def has_finished_run(log_root: str, run: TrainingRun) -> bool:

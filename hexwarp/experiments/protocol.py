@@ -5,6 +5,7 @@
     hexwarp protocol --max_wall_time 3000            # a time-limited job: repeat it
     hexwarp protocol --seeds 2 --iterations 300      # reduced scale
     hexwarp protocol --seeds_together 1              # one seed per training process
+    hexwarp protocol --pipeline                      # each process's seeds as two pipelined halves
 
 Training: every trained method (cpg_rl, foot_rl) x reward set (reward1, reward2) x ground (flat,
 rough) x seed runs ``hexwarp train --task T --seed k --run_name seed<k>``, K of them at a
@@ -155,7 +156,7 @@ def _training_jobs(protocol: Protocol, pending: Sequence[TrainingRun]) -> list[_
     python, log_root, num_envs, device = protocol.python, protocol.log_root, protocol.scale.num_envs, protocol.device
     if protocol.seeds_together > 1:
         return [_Job(g.runs, f"{g.task} {g.label}", group_log(log_root, g),
-                     partial(g.command, python, log_root, num_envs, device))
+                     partial(g.command, python, log_root, num_envs, device, protocol.pipeline))
                 for g in group_trainings(pending, log_root, protocol.seeds_together)]
 
     def command(run: TrainingRun) -> list[str]:
@@ -348,6 +349,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
                              "robots), seeds of the same progress only; a G above the seed count puts them all in "
                              f"one (default {DEFAULT_SEEDS_TOGETHER}: the paper's four seeds of a task in one "
                              "process, as its records were trained; 1: one seed per process)")
+    parser.add_argument("--pipeline", action="store_true",
+                        help="train each group of seeds as two pipelined halves (train.py --pipeline: an env per "
+                             "half, each half's update beside the other's collection); the plan prices it at the "
+                             "one-env rates")
     parser.add_argument("--max_wall_time", type=float, default=None, metavar="S",
                         help="every training saves and exits before S seconds from now; run the same command again "
                              "to continue (exit status 75 while work is left)")
@@ -371,6 +376,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     args.seeds_together_given = args.seeds_together is not None  # the clamp to the seeds is said only then
     if args.seeds_together is None:
         args.seeds_together = DEFAULT_SEEDS_TOGETHER
+    if args.pipeline and args.seeds_together < 2:
+        parser.error(f"--pipeline needs --seeds_together >= 2 (got {args.seeds_together}): it splits a process's "
+                     f"seeds into two halves")
     for name in ("concurrent", "max_wall_time", "min_child_time"):
         value = getattr(args, name)
         if value is not None and (value <= 0 if name != "min_child_time" else value < 0):
@@ -393,7 +401,7 @@ def main(argv: Sequence[str] | None = None, started: float | None = None) -> int
                            env=args.env, agent=args.agent)
         protocol = build_protocol(scale, methods=args.methods, rewards=args.rewards, grounds=args.grounds,
                                   log_root=args.log_root, out_dir=args.out_dir, python=args.python,
-                                  device=args.device, seeds_together=args.seeds_together,
+                                  device=args.device, seeds_together=args.seeds_together, pipeline=args.pipeline,
                                   records_root=args.records_root or (None if args.log_root else f"policies/{scale.name}"))
         rates = args.rates if args.rates is not None else (
             [os.path.relpath(DEFAULT_RATES)] if DEFAULT_RATES.is_dir() else [])

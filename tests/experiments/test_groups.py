@@ -74,6 +74,21 @@ def test_a_group_command_is_the_one_seed_command_with_all_its_seeds(tmp_path: Pa
     assert argv[argv.index("--max_iterations") + 1] == "10" and argv[-2:] == ["--agent", "matmul_precision=tf32"]
     assert group.resume_argv(argv, str(tmp_path)) is None  # nothing saved yet: the fresh command runs
     assert group.command("py", str(tmp_path), 8, "cpu") == group.argv("py", str(tmp_path), 8, "cpu")
+    piped = group.argv("py", "L", 8, "cpu", pipeline=True)
+    assert piped[5:10] == ["--seeds", "1", "2", "3", "--pipeline"] and [a for a in piped if a != "--pipeline"] == argv
+    assert "--pipeline" not in SeedGroup(tuple(runs[:1]), None).argv("py", "L", 8, "cpu", pipeline=True)
+
+
+def test_the_protocol_passes_pipeline_to_every_group_and_refuses_it_without_groups(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["--dry_run", "--concurrent", "1", "--seeds", "4", "--iterations", "5", "--grounds", "flat",
+            "--rewards", "reward1", "--methods", "cpg_rl", "foot_rl"]
+    assert protocol.main([*argv, "--pipeline"]) == 0
+    commands = [line for line in capsys.readouterr().out.splitlines() if "hexwarp.train" in line]
+    assert len(commands) == 2 and all("--seeds 1 2 3 4 --pipeline --max_iterations 5" in c for c in commands)
+    with pytest.raises(SystemExit):
+        protocol.main([*argv, "--pipeline", "--seeds_together", "1"])
+    assert "--pipeline needs --seeds_together >= 2 (got 1)" in capsys.readouterr().err
 
 
 def test_a_group_resumes_from_the_iteration_all_its_seeds_saved_as_train_py_does(tmp_path: Path) -> None:
