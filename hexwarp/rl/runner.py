@@ -38,8 +38,8 @@ import io
 import os
 import re
 import shutil
-import sys
 import signal
+import sys
 import threading
 import time
 from collections import deque
