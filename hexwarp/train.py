@@ -364,13 +364,13 @@ def build(request: TrainRequest, plan: TrainingPlan):
     import torch
 
     from hexwarp.envs.hexapod_env import HexapodEnv
-    from hexwarp.rl.runner import EnvGroupView, HexwarpRunner
+    from hexwarp.rl.runner import EnvGroupView, HexwarpRunner, pipeline_halves
 
     task, members, seeds, rank = plan.task, plan.members, plan.seeds, plan.rank
     torch.manual_seed(members[0][0].seed)
     claim = RunFolderClaim(plan.task_dir, files.run_stamp(), [m[1] for m in members])
     # one env of every member's robots; with --pipeline one per half of the members
-    cuts = [0, (len(members) + 1) // 2, len(members)] if request.pipeline else [0, len(members)]
+    cuts = [0, pipeline_halves(len(members))[0], len(members)] if request.pipeline else [0, len(members)]
     envs, home = [], []  # home[member] = (its env, its group there)
     for lo, hi in zip(cuts, cuts[1:]):
         wide_cfg = dataclasses.replace(members[lo][0], num_envs=members[lo][0].num_envs * (hi - lo))

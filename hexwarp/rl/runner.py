@@ -656,13 +656,16 @@ class _Cohort:
         self.updates = updates if updates is not None else GroupUpdate([r.alg for r in runners])
         self.steps, self.rnd = lead.cfg["num_steps_per_env"], bool(lead.cfg["algorithm"].get("rnd_cfg"))
         self.check = lead.cfg.get("check_for_nan", True)
+        self.collect_time = 0.0  # the last rollout's seconds
+        self._queued: tuple[float, list, torch.cuda.Event | None] | None = None  # an update launched, not read
 
     @property
     def save_s(self) -> float:
         return sum(r._last_save_s for r in self.runners)
 
     def collect(self) -> float:
-        """One rollout of every runner and its returns; the seconds it took (the whole env's)."""
+        """One rollout of every runner and its returns; the seconds it took (the whole env's, also kept as
+        ``collect_time`` for the log of its update)."""
         runners, blocks, many, env, lead = self.runners, self.blocks, self.many, self.env, self.lead
         start = time.time()
         with torch.inference_mode():
@@ -681,11 +684,23 @@ class _Cohort:
                         (obs, rewards, dones, extras)
                     r.alg.process_env_step(*part)
                     r.logger.process_env_step(*part[1:], r.alg.intrinsic_rewards if self.rnd else None)
-            collect_time = time.time() - start
+            self.collect_time = time.time() - start
             for r, b in zip(runners, blocks):
                 r.alg.compute_returns(obs[b] if many else obs)
         self.obs = obs
-        return collect_time
+        return self.collect_time
+
+    def launch_update(self, side: torch.cuda.Stream | None) -> None:
+        """Queue every runner's update (on ``side`` behind the rollout, see :func:`queue_update`); its losses
+        are read by :meth:`read_update`."""
+        self._queued = (time.time(), *queue_update(self.updates, side))
+
+    def read_update(self, it: int) -> None:
+        """Wait for the launched update (later work on the env's stream too), read its losses, log and save."""
+        started, pending, done = self._queued
+        self._queued = None
+        self.log(it, self.collect_time, time.time() - started,
+                 read_update(self.updates, pending, done, self.lead.device))
 
     def log(self, it: int, collect_time: float, learn_time: float, losses: list[dict[str, float]]) -> None:
         """Every runner's log line and scalars of iteration ``it``, and its checkpoint when one is due."""
@@ -748,6 +763,12 @@ def learn_together(runners: list[HexwarpRunner], env: Any, num_learning_iteratio
         cohort.finish()
 
 
+def pipeline_halves(count: int) -> tuple[int, int]:
+    """How many of ``count`` seeds each half of a pipelined training takes (``train.py --pipeline``): the
+    first half takes the odd one."""
+    return (count + 1) // 2, count // 2
+
+
 def learn_pipelined(halves: Sequence[tuple[list[HexwarpRunner], Any]], num_learning_iterations: int,
                     init_at_random_ep_len: bool = False, *, deadline: float | None = None,
                     overlap: bool = True) -> None:
@@ -773,21 +794,20 @@ def learn_pipelined(halves: Sequence[tuple[list[HexwarpRunner], Any]], num_learn
         side = torch.cuda.Stream(device=device) if device.type == "cuda" and overlap else None
         first, second = cohorts
         recent: deque[float] = deque(maxlen=5)
-        collected, launched = {}, {}
-        collected[first] = first.collect()
+        first.collect()
         for it in range(first.start_it, first.total_it):
             began = time.monotonic()
-            launched[first] = (time.time(), _launch_update(first, side, device))
-            collected[second] = second.collect()  # beside the first cohort's update
-            launched[second] = (time.time(), _launch_update(second, side, device))
-            _read_update(first, launched, collected, it, device)
+            first.launch_update(side)
+            second.collect()  # beside the first cohort's update
+            second.launch_update(side)
+            first.read_update(it)
             last, reason = it == first.total_it - 1, None
             if not last:  # decided before the first cohort's next rollout: a stop leaves its env after iteration it
                 recent.append(time.monotonic() - began)
                 reason = first.lead._stop_requested(signals, deadline, recent, save_s=first.save_s + second.save_s)
                 if reason is None:
-                    collected[first] = first.collect()  # beside the second cohort's update
-            _read_update(second, launched, collected, it, device)
+                    first.collect()  # beside the second cohort's update
+            second.read_update(it)
             if reason is not None:
                 for cohort in cohorts:
                     cohort.stop(it, reason)
@@ -797,25 +817,24 @@ def learn_pipelined(halves: Sequence[tuple[list[HexwarpRunner], Any]], num_learn
             cohort.finish()
 
 
-def _launch_update(cohort: _Cohort, side: torch.cuda.Stream | None,
-                   device: torch.device) -> tuple[list, torch.cuda.Event | None]:
-    """Queue the cohort's update, on ``side`` after everything queued so far (its rollout) when on CUDA;
-    returns what :meth:`GroupUpdate.finish` reads and the event of the update's end (None: done in turn)."""
+def queue_update(updates: GroupUpdate, side: torch.cuda.Stream | None) -> tuple[list, torch.cuda.Event | None]:
+    """Launch ``updates`` (:meth:`GroupUpdate.launch`), on CUDA on the stream ``side`` behind everything the
+    current stream has queued (the rollout it learns from), so that work queued next on the current stream
+    runs beside it; returns what :func:`read_update` reads and the event of its end (None: it ran in turn)."""
     if side is None:
-        return cohort.updates.launch(), None
-    side.wait_stream(torch.cuda.current_stream(device))
+        return updates.launch(), None
+    side.wait_stream(torch.cuda.current_stream(side.device))
     with torch.cuda.stream(side):
-        pending = cohort.updates.launch()
+        pending = updates.launch()
         done = torch.cuda.Event()
         done.record(side)
     return pending, done
 
 
-def _read_update(cohort: _Cohort, launched: dict, collected: dict, it: int, device: torch.device) -> None:
-    """Wait for the cohort's update (later work on the env's stream too, but not for an update queued after
-    it), read its losses, log and save."""
-    started, (pending, done) = launched[cohort]
+def read_update(updates: GroupUpdate, pending: list, done: torch.cuda.Event | None,
+                device: torch.device | str) -> list[dict[str, float]]:
+    """The losses of an update :func:`queue_update` launched, once it ended; work queued later on ``device``'s
+    current stream waits for it too (but not for an update queued on the side stream after it)."""
     if done is not None:
         torch.cuda.current_stream(device).wait_event(done)
-    losses = cohort.updates.finish(pending)
-    cohort.log(it, collected[cohort], time.time() - started, losses)
+    return updates.finish(pending)

@@ -427,21 +427,15 @@ def overlap_probe(env: Any, updates: Any, env_steps: int, repeats: int, device: 
         for _ in range(env_steps):
             env.step(actions)
 
+    from hexwarp.rl.runner import queue_update, read_update
+
     concurrent = device.type == "cuda"
     side = torch.cuda.Stream(device=device) if concurrent else None
 
     def both() -> None:
-        if side is None:
-            updates.finish(updates.launch())
-            physics()
-            return
-        here = torch.cuda.current_stream(device)
-        side.wait_stream(here)
-        with torch.cuda.stream(side):
-            launched = updates.launch()
+        pending, done = queue_update(updates, side)
         physics()
-        here.wait_stream(side)
-        updates.finish(launched)
+        read_update(updates, pending, done, device)
 
     both()  # a warm-up of the side stream's first use
     env_s = statistics.median(seconds_per_call(physics, 1, repeats, device))
@@ -512,14 +506,14 @@ def bench_pipelined(task: Task, device: torch.device, iterations: int, seeds: in
     ``iterations`` with the halves in turn and ``iterations`` with each half's update queued beside the other's
     collection (:func:`hexwarp.rl.runner.learn_pipelined`), each timed whole, synchronized on both ends."""
     from hexwarp.envs.hexapod_env import HexapodEnv
-    from hexwarp.rl.runner import EnvGroupView, HexwarpRunner, learn_pipelined
+    from hexwarp.rl.runner import EnvGroupView, HexwarpRunner, learn_pipelined, pipeline_halves
 
     train_cfg = task.train.rsl_rl_dict()
     if check_for_nan is not None:
         train_cfg["check_for_nan"] = check_for_nan
     per_seed = task.env.num_envs // seeds
     halves = []
-    for groups in ((seeds + 1) // 2, seeds // 2):
+    for groups in pipeline_halves(seeds):
         env = HexapodEnv(dataclasses.replace(task.env, num_envs=per_seed * groups), device=str(device),
                          num_groups=groups)
         halves.append(([HexwarpRunner(EnvGroupView(env, g), dict(train_cfg), device=str(device))
@@ -536,7 +530,7 @@ def bench_pipelined(task: Task, device: torch.device, iterations: int, seeds: in
                        "s_per_iteration": wall / iterations}
     del halves
     gc.collect()
-    return {"pipeline_iterations": iterations, "pipeline_halves": [(seeds + 1) // 2, seeds // 2], **{
+    return {"pipeline_iterations": iterations, "pipeline_halves": list(pipeline_halves(seeds)), **{
         f"pipeline_{name}_{key}": value for name, rate in rates.items() for key, value in rate.items()}}
 
 
